@@ -1,0 +1,91 @@
+//! What each job kind computes, on top of the pure modules. The same `execute` serves
+//! `occsim run` and the service's workers; they differ only in the [`JobContext`] they pass
+//! (where measured data may come from, and the progress-and-cancel handle).
+
+pub mod calibrate;
+pub mod illumination;
+pub mod simulate;
+pub mod sweep;
+
+use std::path::PathBuf;
+
+use serde_json::Value;
+
+use crate::progress::{Cancelled, Progress};
+use crate::spec::{JobSpec, Source, SpecError};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JobError {
+    /// The spec or its data is wrong: exit 2, HTTP 4xx, never retried.
+    #[error(transparent)]
+    Invalid(#[from] SpecError),
+    #[error("cancelled")]
+    Cancelled,
+    /// Anything else (I/O, a bug): exit 1.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl From<Cancelled> for JobError {
+    fn from(_: Cancelled) -> Self {
+        JobError::Cancelled
+    }
+}
+
+/// Where a job's measured-data sources live. The CLI allows local files; the service maps
+/// dataset ids to its own files and refuses client paths.
+pub trait DataSources: Sync {
+    /// The local file behind `source`, named at `field` in the spec for errors.
+    fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError>;
+}
+
+/// `occsim run`: `{"file": path}` is a local file; datasets live on a server.
+pub struct LocalFiles;
+
+impl DataSources for LocalFiles {
+    fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError> {
+        match source {
+            Source::File(p) => Ok(p.clone()),
+            Source::Dataset(id) => Err(SpecError::new(
+                field,
+                format!("dataset '{id}' lives on an occsim server; in `occsim run` give {{\"file\": \"path\"}}"),
+            )
+            .into()),
+        }
+    }
+}
+
+pub struct JobContext<'a> {
+    pub sources: &'a dyn DataSources,
+    pub progress: &'a Progress,
+}
+
+/// Runs a validated job to its result JSON.
+pub fn execute(spec: &JobSpec, ctx: &JobContext) -> Result<Value, JobError> {
+    let value = match spec {
+        JobSpec::Simulate(s) => to_json(&simulate::run(s, ctx)?),
+        JobSpec::Sweep(s) => to_json(&sweep::run(s, ctx)?),
+        JobSpec::Illumination(s) => to_json(&illumination::run(s)),
+        JobSpec::Calibrate(s) => to_json(&calibrate::run(s, ctx)?),
+    };
+    ctx.progress.set(1.0);
+    Ok(value)
+}
+
+fn to_json<T: serde::Serialize>(t: &T) -> Value {
+    // Results hold only numbers, strings and maps: serialisation cannot fail.
+    serde_json::to_value(t).expect("results serialise")
+}
+
+/// Opens a measured flow series.
+pub fn load_flows(
+    ctx: &JobContext,
+    source: &Source,
+    field: &str,
+) -> Result<crate::physics::motion::Flows, JobError> {
+    let path = ctx.sources.resolve(source, field)?;
+    let file = std::fs::File::open(&path)
+        .map_err(|e| SpecError::new(field, format!("cannot open {}: {e}", path.display())))?;
+    crate::measure::csv::read_flows(std::io::BufReader::new(file), &path.display().to_string())
+        .map_err(|e| SpecError::new(field, e.to_string()).into())
+}

@@ -1,0 +1,130 @@
+//! `simulate`: flows of one scenario, their statistics and histograms, and KL against measured
+//! flows when given.
+
+use serde::Serialize;
+
+use super::{load_flows, JobContext, JobError};
+use crate::physics::motion::{analytic_flows, Flows, MotionError};
+use crate::physics::scenario::Scenario;
+use crate::spec::{join, Method, SimulateSpec, SpecError};
+use crate::stats::{flow_stats, kl_flows, FlowStats, Histogram1d, Histogram2d, Kl, BIN_PX};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Histograms {
+    pub bin_px: f64,
+    pub du: Histogram1d,
+    pub dv: Histogram1d,
+    pub joint: Histogram2d,
+}
+
+impl Histograms {
+    pub fn of(flows: &Flows) -> Self {
+        Self {
+            bin_px: BIN_PX,
+            du: Histogram1d::from_samples(&flows.du),
+            dv: Histogram1d::from_samples(&flows.dv),
+            joint: Histogram2d::from_samples(&flows.du, &flows.dv),
+        }
+    }
+}
+
+/// Statistics every flow-producing job reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlowSummary {
+    pub pairs: usize,
+    pub stats: FlowStats,
+    pub p_exceed_1px: f64,
+    pub histogram: Histograms,
+}
+
+impl FlowSummary {
+    pub fn of(flows: &Flows) -> Self {
+        let (stats, p_exceed_1px) = flow_stats(&flows.du, &flows.dv);
+        Self {
+            pairs: flows.du.len(),
+            stats,
+            p_exceed_1px,
+            histogram: Histograms::of(flows),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FlowSeries {
+    pub du: Vec<f64>,
+    pub dv: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MeasuredSummary {
+    pub pairs: usize,
+    pub stats: FlowStats,
+    pub p_exceed_1px: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SimulateResult {
+    pub kind: &'static str,
+    pub method: Method,
+    pub scenario: Scenario,
+    #[serde(flatten)]
+    pub summary: FlowSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flows: Option<FlowSeries>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured: Option<MeasuredSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kl: Option<Kl>,
+}
+
+/// The scenario's analytic flows; a motion that leaves the model's domain is the spec's fault,
+/// reported at `path` (`scenario`, `base`).
+pub fn scenario_flows(s: &Scenario, path: &str) -> Result<Flows, JobError> {
+    analytic_flows(s).map(|(_, flows)| flows).map_err(|e| {
+        let field = match e {
+            MotionError::Reached { .. } => join(path, "distance_m"),
+            MotionError::LeavesImage { .. } => join(path, "led_offset_m"),
+        };
+        let hint = match e {
+            MotionError::Reached { .. } => "; make distance_m larger or lower speed_kmh or frames",
+            MotionError::LeavesImage { .. } => {
+                "; move the transmitter nearer the axis, shorten the record or use a wider image"
+            }
+        };
+        JobError::Invalid(SpecError::new(field, format!("{e}{hint}")))
+    })
+}
+
+pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobError> {
+    ctx.progress.checkpoint(0.0)?;
+    let flows = scenario_flows(&spec.scenario, "scenario")?;
+    ctx.progress.checkpoint(0.5)?;
+    let (measured, kl) = match &spec.measured {
+        Some(src) => {
+            let m = load_flows(ctx, src, "measured")?;
+            let (stats, p) = flow_stats(&m.du, &m.dv);
+            let kl = kl_flows((&m.du, &m.dv), (&flows.du, &flows.dv));
+            (
+                Some(MeasuredSummary {
+                    pairs: m.du.len(),
+                    stats,
+                    p_exceed_1px: p,
+                }),
+                Some(kl),
+            )
+        }
+        None => (None, None),
+    };
+    Ok(SimulateResult {
+        kind: "simulate",
+        method: spec.method,
+        scenario: spec.scenario.clone(),
+        summary: FlowSummary::of(&flows),
+        flows: spec.include_flows.then(|| FlowSeries {
+            du: flows.du.clone(),
+            dv: flows.dv.clone(),
+        }),
+        measured,
+        kl,
+    })
+}

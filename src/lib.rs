@@ -1,0 +1,18 @@
+//! occsim: a channel simulator for image-sensor visible light communication (optical camera
+//! communication) between vehicles and roadside lights, after Yamazato et al., IEEE JSAC 2015.
+//!
+//! Data flows one way: job spec (JSON) -> validated spec -> model run -> statistics -> result.
+//!
+//! - [`spec`]: the wire format of every job kind and its validation into resolved types.
+//! - [`physics`]: pure models: pinhole camera, vehicle motion, vibration, pixel illumination.
+//! - [`stats`]: pure statistics: histograms on 0.1 px bins, moments, KL divergence, spectra.
+//! - [`measure`]: pure readers of measured data (CSV flows and curves, frames) and measurement.
+//! - [`jobs`]: what each job kind computes, on top of the pure modules.
+//! - [`progress`]: the progress-and-cancel handle long computations report through.
+
+pub mod jobs;
+pub mod measure;
+pub mod physics;
+pub mod progress;
+pub mod spec;
+pub mod stats;

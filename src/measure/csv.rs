@@ -1,0 +1,209 @@
+//! CSV readers for measured flow series (`frame,du,dv`, optional `t_s`) and peak-luminance
+//! curves (`distance_m,peak`). Errors name the row (1-based, counting the header as row 1).
+
+use std::io::BufRead;
+
+use crate::physics::motion::Flows;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{source_name} row {row}: {message}")]
+pub struct CsvError {
+    pub source_name: String,
+    pub row: usize,
+    pub message: String,
+}
+
+/// Most rows one CSV may have.
+pub const ROWS_MAX: usize = 10_000_000;
+
+fn columns(header: &str, want: &[&str], optional: &[&str]) -> Result<Vec<Option<usize>>, String> {
+    let names: Vec<String> = header
+        .split(',')
+        .map(|s| s.trim().trim_start_matches('\u{feff}').to_string())
+        .collect();
+    for n in &names {
+        if !want.contains(&n.as_str()) && !optional.contains(&n.as_str()) {
+            return Err(format!(
+                "unexpected column '{n}'; the header must be {}",
+                want.join(",")
+            ));
+        }
+    }
+    let mut idx = Vec::new();
+    for w in want.iter().chain(optional) {
+        let pos = names.iter().position(|n| n == w);
+        if pos.is_none() && want.contains(w) {
+            return Err(format!(
+                "missing column '{w}'; the header must be {}",
+                want.join(",")
+            ));
+        }
+        idx.push(pos);
+    }
+    Ok(idx)
+}
+
+fn parse_rows<R: BufRead>(
+    reader: R,
+    source_name: &str,
+    want: &[&str],
+    optional: &[&str],
+    mut row_fn: impl FnMut(usize, &[Option<f64>]) -> Result<(), String>,
+) -> Result<usize, CsvError> {
+    let err = |row: usize, message: String| CsvError {
+        source_name: source_name.to_string(),
+        row,
+        message,
+    };
+    let mut lines = reader.lines();
+    let header = match lines.next() {
+        Some(Ok(h)) => h,
+        Some(Err(e)) => return Err(err(1, format!("unreadable: {e}"))),
+        None => {
+            return Err(err(
+                1,
+                format!("empty file; expected a header {}", want.join(",")),
+            ))
+        }
+    };
+    let idx = columns(&header, want, optional).map_err(|m| err(1, m))?;
+    let mut n = 0;
+    for (i, line) in lines.enumerate() {
+        let row = i + 2;
+        let line = line.map_err(|e| err(row, format!("unreadable: {e}")))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        if n >= ROWS_MAX {
+            return Err(err(row, format!("more than {ROWS_MAX} rows")));
+        }
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let mut vals = Vec::with_capacity(idx.len());
+        for (w, pos) in want.iter().chain(optional).zip(&idx) {
+            let Some(p) = *pos else {
+                vals.push(None);
+                continue;
+            };
+            let cell = cells.get(p).copied().unwrap_or("");
+            if cell.is_empty() {
+                return Err(err(row, format!("{w} is missing")));
+            }
+            let v: f64 = cell
+                .parse()
+                .map_err(|_| err(row, format!("{w} = '{cell}' is not a number")))?;
+            if !v.is_finite() {
+                return Err(err(row, format!("{w} = {cell} is not finite")));
+            }
+            vals.push(Some(v));
+        }
+        row_fn(row, &vals).map_err(|m| err(row, m))?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// Reads a flow series. Frames must count up by one from the first row (no gaps).
+pub fn read_flows<R: BufRead>(reader: R, source_name: &str) -> Result<Flows, CsvError> {
+    let mut flows = Flows::default();
+    let mut first_frame: Option<f64> = None;
+    let n = parse_rows(
+        reader,
+        source_name,
+        &["frame", "du", "dv"],
+        &["t_s"],
+        |_, v| {
+            let frame = v[0].expect("required");
+            let expected = first_frame.map(|f| f + flows.du.len() as f64);
+            if let Some(e) = expected {
+                if frame != e {
+                    return Err(format!("frame {frame} where {e} was expected: rows must be consecutive frame pairs"));
+                }
+            } else {
+                first_frame = Some(frame);
+            }
+            flows.du.push(v[1].expect("required"));
+            flows.dv.push(v[2].expect("required"));
+            Ok(())
+        },
+    )?;
+    if n == 0 {
+        return Err(CsvError {
+            source_name: source_name.to_string(),
+            row: 2,
+            message: "no data rows".into(),
+        });
+    }
+    Ok(flows)
+}
+
+/// One measured brightest-pixel value at a distance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeakSample {
+    pub distance_m: f64,
+    pub peak: f64,
+}
+
+/// Reads a peak-luminance curve; distances must be positive (repeats allowed).
+pub fn read_peaks<R: BufRead>(reader: R, source_name: &str) -> Result<Vec<PeakSample>, CsvError> {
+    let mut out = Vec::new();
+    let n = parse_rows(reader, source_name, &["distance_m", "peak"], &[], |_, v| {
+        let (d, p) = (v[0].expect("required"), v[1].expect("required"));
+        if d <= 0.0 {
+            return Err(format!("distance_m = {d} must be positive"));
+        }
+        if p < 0.0 {
+            return Err(format!("peak = {p} must not be negative"));
+        }
+        out.push(PeakSample {
+            distance_m: d,
+            peak: p,
+        });
+        Ok(())
+    })?;
+    if n == 0 {
+        return Err(CsvError {
+            source_name: source_name.to_string(),
+            row: 2,
+            message: "no data rows".into(),
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_flows_and_names_bad_rows() {
+        let ok = read_flows(
+            "frame,du,dv,t_s\n0,0.1,-0.2,0\n1,0.0,0.3,0.001\n".as_bytes(),
+            "f.csv",
+        )
+        .unwrap();
+        assert_eq!(ok.du, vec![0.1, 0.0]);
+        assert_eq!(ok.dv, vec![-0.2, 0.3]);
+        let e = read_flows("frame,du,dv\n0,0.1,0.2\n1,nan,0.1\n".as_bytes(), "f.csv").unwrap_err();
+        assert_eq!(e.row, 3);
+        assert!(e.to_string().contains("du"), "{e}");
+        let e = read_flows("frame,du,dv\n0,0.1,0.2\n2,0.1,0.1\n".as_bytes(), "f.csv").unwrap_err();
+        assert!(e.message.contains("consecutive"), "{e}");
+        let e = read_flows("frame,dx,dv\n".as_bytes(), "f.csv").unwrap_err();
+        assert_eq!(e.row, 1);
+        assert!(read_flows("frame,du,dv\n0,1,\n".as_bytes(), "f.csv")
+            .unwrap_err()
+            .message
+            .contains("dv is missing"));
+    }
+
+    #[test]
+    fn reads_peaks_with_repeats() {
+        let p = read_peaks(
+            "distance_m,peak\n10,200\n10,198\n20,50\n".as_bytes(),
+            "p.csv",
+        )
+        .unwrap();
+        assert_eq!(p.len(), 3);
+        assert!(read_peaks("distance_m,peak\n-1,2\n".as_bytes(), "p.csv").is_err());
+    }
+}

@@ -1,0 +1,155 @@
+//! Vehicle motion (the paper's eqs. 11-15): where the transmitter's image is in each frame.
+//!
+//! The world frame is the camera frame at t = 0 without vibration. At frame k the camera sits at
+//! C_k (driving plus its vibration) with posture R_k, the transmitter at P_k; the transmitter is
+//! seen at X_k = R_k (P_k - C_k) and imaged at u = cx + f X.x / X.z, v = cy + f X.y / X.z.
+//! For i2v and v2i the distance shrinks as d - v t (the camera's motion in i2v equals the
+//! transmitter's in v2i, eqs. 14-15); for v2v both drive at the same speed and the spacing stays d.
+
+use nalgebra::{Rotation3, Vector3};
+
+use super::camera::posture;
+use super::scenario::Scenario;
+use super::vibration::{Dof, VibrationSeries};
+
+/// Closer than this the pinhole model (and the vehicle) stops making sense.
+pub const MIN_DEPTH_M: f64 = 1.0;
+
+/// Where the transmitter is relative to the camera in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    /// Camera posture R.
+    pub rotation: Rotation3<f64>,
+    /// Transmitter reference point minus camera position, world axes, metres.
+    pub relative_m: Vector3<f64>,
+}
+
+impl Pose {
+    /// A point of the transmitter, given by its offset from the reference point (world axes),
+    /// in the camera frame.
+    pub fn to_camera(&self, offset_m: Vector3<f64>) -> Vector3<f64> {
+        self.rotation * (self.relative_m + offset_m)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum MotionError {
+    #[error("the transmitter comes within {MIN_DEPTH_M} m of the camera at frame {frame} (t = {time_s:.3} s)")]
+    Reached { frame: usize, time_s: f64 },
+    #[error(
+        "the transmitter leaves the image at frame {frame} (u = {u_px:.1} px, v = {v_px:.1} px)"
+    )]
+    LeavesImage { frame: usize, u_px: f64, v_px: f64 },
+}
+
+/// Nominal distance along the axis at time t, without vibration.
+pub fn nominal_depth_m(s: &Scenario, t_s: f64) -> f64 {
+    if s.link.closes_distance() {
+        s.distance_m - s.speed_mps() * t_s
+    } else {
+        s.distance_m
+    }
+}
+
+/// First frame at which the nominal motion comes within [`MIN_DEPTH_M`], if any.
+pub fn frame_reaching_transmitter(s: &Scenario) -> Option<usize> {
+    let last = nominal_depth_m(s, s.duration_s());
+    if last > MIN_DEPTH_M {
+        return None;
+    }
+    let t_reach = (s.distance_m - MIN_DEPTH_M) / s.speed_mps();
+    Some((t_reach * s.fps).ceil().max(0.0) as usize)
+}
+
+/// The pose of every frame, vibration included.
+pub fn poses(s: &Scenario, vib: &VibrationSeries) -> Vec<Pose> {
+    let [x0, y0] = s.led_offset_m;
+    let (cam, tx) = (&vib.camera, &vib.transmitter);
+    let at = |series: &[Vec<f64>; 5], dof: Dof, k: usize| series[dof as usize][k];
+    (0..s.frames as usize)
+        .map(|k| {
+            let t = k as f64 / s.fps;
+            let z = nominal_depth_m(s, t);
+            let relative_m = Vector3::new(
+                x0 + at(tx, Dof::X, k) - at(cam, Dof::X, k),
+                y0 + at(tx, Dof::Y, k) - at(cam, Dof::Y, k),
+                z,
+            );
+            let rotation = posture(
+                at(cam, Dof::Pitch, k),
+                at(cam, Dof::Yaw, k),
+                at(cam, Dof::Roll, k),
+            );
+            Pose {
+                rotation,
+                relative_m,
+            }
+        })
+        .collect()
+}
+
+/// Image position of the transmitter's reference point in every frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageTrack {
+    pub u_px: Vec<f64>,
+    pub v_px: Vec<f64>,
+    pub depth_m: Vec<f64>,
+}
+
+/// Per-pair optical flow: du_k = u_(k+1) - u_k, px per frame (N frames give N-1 flows).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Flows {
+    pub du: Vec<f64>,
+    pub dv: Vec<f64>,
+}
+
+impl ImageTrack {
+    pub fn flows(&self) -> Flows {
+        let diff = |x: &[f64]| x.windows(2).map(|w| w[1] - w[0]).collect();
+        Flows {
+            du: diff(&self.u_px),
+            dv: diff(&self.v_px),
+        }
+    }
+}
+
+/// Projects the reference point of every pose; fails where it is too close or outside the image.
+pub fn image_track(s: &Scenario, poses: &[Pose]) -> Result<ImageTrack, MotionError> {
+    let n = poses.len();
+    let mut track = ImageTrack {
+        u_px: Vec::with_capacity(n),
+        v_px: Vec::with_capacity(n),
+        depth_m: Vec::with_capacity(n),
+    };
+    for (k, pose) in poses.iter().enumerate() {
+        let p = pose.to_camera(Vector3::zeros());
+        if p.z < MIN_DEPTH_M {
+            return Err(MotionError::Reached {
+                frame: k,
+                time_s: k as f64 / s.fps,
+            });
+        }
+        let (u, v) = s.camera.project(&p).expect("depth checked above");
+        if !s.camera.contains(u, v) {
+            return Err(MotionError::LeavesImage {
+                frame: k,
+                u_px: u,
+                v_px: v,
+            });
+        }
+        track.u_px.push(u);
+        track.v_px.push(v);
+        track.depth_m.push(p.z);
+    }
+    Ok(track)
+}
+
+/// The analytic method: sample the vibration, move, project, difference.
+pub fn analytic_flows(s: &Scenario) -> Result<(ImageTrack, Flows), MotionError> {
+    let vib = s
+        .vibration
+        .sample(s.seed, s.frames as usize, s.fps, s.speed_mps());
+    let track = image_track(s, &poses(s, &vib))?;
+    let flows = track.flows();
+    Ok((track, flows))
+}

@@ -1,0 +1,474 @@
+//! Vehicle vibration (the paper's eqs. 16-17), one model per degree of freedom of each vehicle:
+//! a sum of sinusoidal modes plus a road-irregularity term.
+//!
+//! How speed enters: the road term is a spatial process sampled at the vehicle's speed. An
+//! ISO 8608 road profile with waviness w = 2 is Brownian along the road, so over one frame the
+//! vehicle covers v/fps metres and the road input's increment has variance
+//! `road^2 * v / fps`; the suspension keeps the body bounded, modelled as a first-order
+//! restoring term with time constant `road_time_constant_s` (an Ornstein-Uhlenbeck process).
+//! The per-frame motion from the road therefore grows as sqrt(speed), while the sinusoidal
+//! body modes keep their amplitude. At speed 0 only the modes remain.
+//!
+//! Random draws (mode phases left unset, road innovations) come from a ChaCha8 stream per
+//! degree of freedom, so changing one axis never changes the draws of another.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+/// A sinusoidal body mode of a translational axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TranslationMode {
+    pub freq_hz: f64,
+    pub amplitude_mm: f64,
+    /// Phase at t = 0; drawn uniformly from the seed when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_deg: Option<f64>,
+}
+
+/// A sinusoidal mode of a posture axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationMode {
+    pub freq_hz: f64,
+    pub amplitude_mrad: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_deg: Option<f64>,
+}
+
+pub const DEFAULT_ROAD_TIME_CONSTANT_S: f64 = 0.1;
+
+fn default_tau() -> f64 {
+    DEFAULT_ROAD_TIME_CONSTANT_S
+}
+
+/// Vibration of a translational degree of freedom (x or y), millimetres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TranslationAxis {
+    pub modes: Vec<TranslationMode>,
+    /// Road roughness seen through the suspension: increment std in mm per sqrt(metre driven).
+    pub road_mm_per_sqrt_m: f64,
+    #[serde(default = "default_tau")]
+    pub road_time_constant_s: f64,
+}
+
+/// Vibration of a posture degree of freedom (pitch, yaw or roll), milliradians.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RotationAxis {
+    pub modes: Vec<RotationMode>,
+    /// Road-induced posture noise: increment std in mrad per sqrt(metre driven).
+    pub road_mrad_per_sqrt_m: f64,
+    #[serde(default = "default_tau")]
+    pub road_time_constant_s: f64,
+}
+
+impl Default for TranslationAxis {
+    fn default() -> Self {
+        Self {
+            modes: Vec::new(),
+            road_mm_per_sqrt_m: 0.0,
+            road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+        }
+    }
+}
+
+impl Default for RotationAxis {
+    fn default() -> Self {
+        Self {
+            modes: Vec::new(),
+            road_mrad_per_sqrt_m: 0.0,
+            road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+        }
+    }
+}
+
+/// The five degrees of freedom of one vehicle (or of a fixed mount, which has none by default).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleVibration {
+    pub x: TranslationAxis,
+    pub y: TranslationAxis,
+    /// Rotation about x (alpha in the paper): moves the image vertically.
+    pub pitch: RotationAxis,
+    /// Rotation about y (beta): moves the image horizontally.
+    pub yaw: RotationAxis,
+    /// Rotation about the optical axis (gamma): not in the paper's model; zero by default.
+    pub roll: RotationAxis,
+}
+
+/// Vibration of the camera's vehicle and of the transmitter's.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vibration {
+    pub camera: VehicleVibration,
+    pub transmitter: VehicleVibration,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Vehicle {
+    Camera,
+    Transmitter,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Dof {
+    X,
+    Y,
+    Pitch,
+    Yaw,
+    Roll,
+}
+
+impl Dof {
+    pub const ALL: [Dof; 5] = [Dof::X, Dof::Y, Dof::Pitch, Dof::Yaw, Dof::Roll];
+
+    /// Which image axis this degree of freedom mainly moves: 'u' (x, yaw), 'v' (y, pitch), none for roll.
+    pub fn image_axis(self) -> Option<char> {
+        match self {
+            Dof::X | Dof::Yaw => Some('u'),
+            Dof::Y | Dof::Pitch => Some('v'),
+            Dof::Roll => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Dof::X => "x",
+            Dof::Y => "y",
+            Dof::Pitch => "pitch",
+            Dof::Yaw => "yaw",
+            Dof::Roll => "roll",
+        }
+    }
+}
+
+/// One degree of freedom reduced to SI units (metres or radians) for sampling.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisModel {
+    /// (frequency Hz, amplitude m or rad, phase rad if fixed).
+    pub modes: Vec<(f64, f64, Option<f64>)>,
+    /// Increment std per sqrt(metre driven), m or rad.
+    pub road_per_sqrt_m: f64,
+    pub road_time_constant_s: f64,
+}
+
+impl TranslationAxis {
+    pub fn model(&self) -> AxisModel {
+        AxisModel {
+            modes: self
+                .modes
+                .iter()
+                .map(|m| {
+                    (
+                        m.freq_hz,
+                        m.amplitude_mm * 1e-3,
+                        m.phase_deg.map(f64::to_radians),
+                    )
+                })
+                .collect(),
+            road_per_sqrt_m: self.road_mm_per_sqrt_m * 1e-3,
+            road_time_constant_s: self.road_time_constant_s,
+        }
+    }
+
+    fn scale(&mut self, k: f64) {
+        self.modes.iter_mut().for_each(|m| m.amplitude_mm *= k);
+        self.road_mm_per_sqrt_m *= k;
+    }
+
+    fn is_still(&self) -> bool {
+        self.road_mm_per_sqrt_m == 0.0 && self.modes.iter().all(|m| m.amplitude_mm == 0.0)
+    }
+}
+
+impl RotationAxis {
+    pub fn model(&self) -> AxisModel {
+        AxisModel {
+            modes: self
+                .modes
+                .iter()
+                .map(|m| {
+                    (
+                        m.freq_hz,
+                        m.amplitude_mrad * 1e-3,
+                        m.phase_deg.map(f64::to_radians),
+                    )
+                })
+                .collect(),
+            road_per_sqrt_m: self.road_mrad_per_sqrt_m * 1e-3,
+            road_time_constant_s: self.road_time_constant_s,
+        }
+    }
+
+    fn scale(&mut self, k: f64) {
+        self.modes.iter_mut().for_each(|m| m.amplitude_mrad *= k);
+        self.road_mrad_per_sqrt_m *= k;
+    }
+
+    fn is_still(&self) -> bool {
+        self.road_mrad_per_sqrt_m == 0.0 && self.modes.iter().all(|m| m.amplitude_mrad == 0.0)
+    }
+}
+
+/// The raw parameters of one degree of freedom in its wire units, with their field names
+/// (what validation checks and reports).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisParams {
+    /// (freq_hz, amplitude in mm or mrad, phase_deg).
+    pub modes: Vec<(f64, f64, Option<f64>)>,
+    pub road: f64,
+    pub road_time_constant_s: f64,
+    pub amplitude_field: &'static str,
+    pub road_field: &'static str,
+}
+
+impl VehicleVibration {
+    pub fn params(&self, dof: Dof) -> AxisParams {
+        let rot = |a: &RotationAxis| AxisParams {
+            modes: a.modes.iter().map(|m| (m.freq_hz, m.amplitude_mrad, m.phase_deg)).collect(),
+            road: a.road_mrad_per_sqrt_m,
+            road_time_constant_s: a.road_time_constant_s,
+            amplitude_field: "amplitude_mrad",
+            road_field: "road_mrad_per_sqrt_m",
+        };
+        let tr = |a: &TranslationAxis| AxisParams {
+            modes: a.modes.iter().map(|m| (m.freq_hz, m.amplitude_mm, m.phase_deg)).collect(),
+            road: a.road_mm_per_sqrt_m,
+            road_time_constant_s: a.road_time_constant_s,
+            amplitude_field: "amplitude_mm",
+            road_field: "road_mm_per_sqrt_m",
+        };
+        match dof {
+            Dof::X => tr(&self.x),
+            Dof::Y => tr(&self.y),
+            Dof::Pitch => rot(&self.pitch),
+            Dof::Yaw => rot(&self.yaw),
+            Dof::Roll => rot(&self.roll),
+        }
+    }
+
+    pub fn model(&self, dof: Dof) -> AxisModel {
+        match dof {
+            Dof::X => self.x.model(),
+            Dof::Y => self.y.model(),
+            Dof::Pitch => self.pitch.model(),
+            Dof::Yaw => self.yaw.model(),
+            Dof::Roll => self.roll.model(),
+        }
+    }
+
+    /// Multiplies every amplitude of one degree of freedom (modes and road) by `k`.
+    pub fn scale(&mut self, dof: Dof, k: f64) {
+        match dof {
+            Dof::X => self.x.scale(k),
+            Dof::Y => self.y.scale(k),
+            Dof::Pitch => self.pitch.scale(k),
+            Dof::Yaw => self.yaw.scale(k),
+            Dof::Roll => self.roll.scale(k),
+        }
+    }
+
+    pub fn is_still(&self, dof: Dof) -> bool {
+        match dof {
+            Dof::X => self.x.is_still(),
+            Dof::Y => self.y.is_still(),
+            Dof::Pitch => self.pitch.is_still(),
+            Dof::Yaw => self.yaw.is_still(),
+            Dof::Roll => self.roll.is_still(),
+        }
+    }
+}
+
+impl Vibration {
+    pub fn vehicle(&self, v: Vehicle) -> &VehicleVibration {
+        match v {
+            Vehicle::Camera => &self.camera,
+            Vehicle::Transmitter => &self.transmitter,
+        }
+    }
+
+    pub fn vehicle_mut(&mut self, v: Vehicle) -> &mut VehicleVibration {
+        match v {
+            Vehicle::Camera => &mut self.camera,
+            Vehicle::Transmitter => &mut self.transmitter,
+        }
+    }
+
+    /// Samples every degree of freedom at frames 0..frames.
+    pub fn sample(&self, seed: u64, frames: usize, fps: f64, speed_mps: f64) -> VibrationSeries {
+        let sample_vehicle = |v: Vehicle| {
+            let vib = self.vehicle(v);
+            Dof::ALL.map(|dof| {
+                let stream = stream_id(v, dof);
+                vib.model(dof).sample(seed, stream, frames, fps, speed_mps)
+            })
+        };
+        VibrationSeries {
+            camera: sample_vehicle(Vehicle::Camera),
+            transmitter: sample_vehicle(Vehicle::Transmitter),
+        }
+    }
+}
+
+/// Sampled vibration in SI units (m for x and y, rad for pitch, yaw, roll), indexed by
+/// `Dof as usize` in the order of [`Dof::ALL`].
+#[derive(Debug, Clone)]
+pub struct VibrationSeries {
+    pub camera: [Vec<f64>; 5],
+    pub transmitter: [Vec<f64>; 5],
+}
+
+fn stream_id(v: Vehicle, dof: Dof) -> u64 {
+    let vehicle = match v {
+        Vehicle::Camera => 0,
+        Vehicle::Transmitter => 1,
+    };
+    // Two streams per degree of freedom: phases, road innovations.
+    2 * (vehicle * 8 + dof as u64)
+}
+
+impl AxisModel {
+    /// n(t_k) for k in 0..frames: modes plus the road process (see the module doc).
+    pub fn sample(
+        &self,
+        seed: u64,
+        stream: u64,
+        frames: usize,
+        fps: f64,
+        speed_mps: f64,
+    ) -> Vec<f64> {
+        let dt_s = 1.0 / fps;
+        let mut phase_rng = ChaCha8Rng::seed_from_u64(seed);
+        phase_rng.set_stream(stream);
+        let modes: Vec<(f64, f64, f64)> = self
+            .modes
+            .iter()
+            .map(|&(f, a, phase)| {
+                let drawn: f64 = phase_rng.gen_range(0.0..std::f64::consts::TAU);
+                (f, a, phase.unwrap_or(drawn))
+            })
+            .collect();
+        let mut out: Vec<f64> = (0..frames)
+            .map(|k| {
+                let t = k as f64 * dt_s;
+                modes
+                    .iter()
+                    .map(|&(f, a, p)| a * (std::f64::consts::TAU * f * t + p).cos())
+                    .sum()
+            })
+            .collect();
+
+        let step_var = self.road_per_sqrt_m.powi(2) * speed_mps * dt_s;
+        if step_var > 0.0 {
+            let mut road_rng = ChaCha8Rng::seed_from_u64(seed);
+            road_rng.set_stream(stream + 1);
+            let rho = (-dt_s / self.road_time_constant_s).exp();
+            let step_sd = step_var.sqrt();
+            let stationary_sd = (step_var / (1.0 - rho * rho)).sqrt();
+            let mut g = stationary_sd * road_rng.sample::<f64, _>(StandardNormal);
+            for n in out.iter_mut() {
+                *n += g;
+                g = rho * g + step_sd * road_rng.sample::<f64, _>(StandardNormal);
+            }
+        }
+        out
+    }
+}
+
+/// Relative amplitudes of the default vibration template, per unit road coefficient r: the
+/// 3 Hz and 10 Hz modes (the paper's representative frequencies) get amplitudes 2.42 r and
+/// 0.726 r, which makes each mode carry 1/8 of the road term's per-frame flow variance at
+/// 30 km/h and 1000 fps (so the road term carries 80 %). Tables I-II of the paper are not
+/// legible; this split is our assumption, the overall scale r is calibrated (see `defaults`).
+pub const TEMPLATE_MODES: [(f64, f64); 2] = [(3.0, 2.42), (10.0, 0.726)];
+
+pub fn translation_template(road_mm_per_sqrt_m: f64) -> TranslationAxis {
+    TranslationAxis {
+        modes: TEMPLATE_MODES
+            .iter()
+            .map(|&(f, rel)| TranslationMode {
+                freq_hz: f,
+                amplitude_mm: rel * road_mm_per_sqrt_m,
+                phase_deg: None,
+            })
+            .collect(),
+        road_mm_per_sqrt_m,
+        road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+    }
+}
+
+pub fn rotation_template(road_mrad_per_sqrt_m: f64) -> RotationAxis {
+    RotationAxis {
+        modes: TEMPLATE_MODES
+            .iter()
+            .map(|&(f, rel)| RotationMode {
+                freq_hz: f,
+                amplitude_mrad: rel * road_mrad_per_sqrt_m,
+                phase_deg: None,
+            })
+            .collect(),
+        road_mrad_per_sqrt_m,
+        road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fixed_phase_mode_is_a_cosine() {
+        let m = AxisModel {
+            modes: vec![(10.0, 2.0, Some(0.0))],
+            road_per_sqrt_m: 0.0,
+            road_time_constant_s: 0.1,
+        };
+        let s = m.sample(1, 0, 200, 1000.0, 10.0);
+        for (k, x) in s.iter().enumerate() {
+            let want = 2.0 * (std::f64::consts::TAU * 10.0 * k as f64 / 1000.0).cos();
+            assert!((x - want).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn road_increments_grow_as_sqrt_speed_and_vanish_at_rest() {
+        let m = AxisModel {
+            modes: vec![],
+            road_per_sqrt_m: 1e-3,
+            road_time_constant_s: 0.1,
+        };
+        let inc_var = |v: f64| {
+            let s = m.sample(7, 0, 20_000, 1000.0, v);
+            let d: Vec<f64> = s.windows(2).map(|w| w[1] - w[0]).collect();
+            d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64
+        };
+        let (slow, fast) = (inc_var(5.0), inc_var(20.0));
+        // Expected increment variance: r^2 v dt (plus a small restoring term).
+        assert!(
+            (slow / (1e-6 * 5.0 / 1000.0) - 1.0).abs() < 0.05,
+            "slow {slow}"
+        );
+        assert!((fast / slow - 4.0).abs() < 0.05, "ratio {}", fast / slow);
+        assert!(m.sample(7, 0, 100, 1000.0, 0.0).iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn streams_are_independent_of_other_axes() {
+        let mut a = Vibration::default();
+        a.camera.pitch = rotation_template(1.0);
+        let mut b = a.clone();
+        b.camera.yaw = rotation_template(3.0);
+        let (sa, sb) = (a.sample(5, 100, 1000.0, 8.0), b.sample(5, 100, 1000.0, 8.0));
+        assert_eq!(
+            sa.camera[Dof::Pitch as usize],
+            sb.camera[Dof::Pitch as usize]
+        );
+        assert_ne!(sa.camera[Dof::Yaw as usize], sb.camera[Dof::Yaw as usize]);
+    }
+}

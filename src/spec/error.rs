@@ -1,0 +1,151 @@
+//! The one error type of spec validation: which field, and what is wrong with it.
+
+use serde::Serialize;
+
+/// A rejected spec. `field` is the path into the submitted JSON (`scenario.speed_kmh`,
+/// `axes.link[1]`); `message` says what is allowed and what was given.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct SpecError {
+    pub field: String,
+    pub message: String,
+}
+
+impl SpecError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Joins a parent path and a child name: `join("scenario", "speed_kmh")`.
+pub fn join(parent: &str, child: &str) -> String {
+    if parent.is_empty() {
+        child.to_string()
+    } else {
+        format!("{parent}.{child}")
+    }
+}
+
+/// Deserialises `value` into `T`, reporting the path of a type error or unknown field.
+pub fn from_value<T: serde::de::DeserializeOwned>(
+    value: &serde_json::Value,
+    path: &str,
+) -> Result<T, SpecError> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let inner = e.path().to_string();
+        let mut field = if inner == "." {
+            path.to_string()
+        } else {
+            join(path, &inner)
+        };
+        let message = e.inner().to_string();
+        // serde reports a missing field at its parent; name the field itself.
+        if let Some(name) = message
+            .strip_prefix("missing field `")
+            .and_then(|r| r.split('`').next())
+        {
+            field = join(&field, name);
+        }
+        // An unknown field is reported at its parent too; name it.
+        if let Some(name) = message
+            .strip_prefix("unknown field `")
+            .and_then(|r| r.split('`').next())
+        {
+            if !field.ends_with(name) {
+                field = join(&field, name);
+            }
+        }
+        SpecError::new(field, message)
+    })
+}
+
+/// Range checks with messages in interval notation: `must be in (0, 300], got -5`.
+#[derive(Debug, Clone, Copy)]
+pub struct Range {
+    pub lo: f64,
+    pub lo_open: bool,
+    pub hi: f64,
+    pub hi_open: bool,
+}
+
+impl Range {
+    pub const fn closed(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_open: false,
+            hi,
+            hi_open: false,
+        }
+    }
+    pub const fn open_closed(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_open: true,
+            hi,
+            hi_open: false,
+        }
+    }
+    pub const fn open(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_open: true,
+            hi,
+            hi_open: true,
+        }
+    }
+
+    pub fn contains(&self, x: f64) -> bool {
+        let above = if self.lo_open {
+            x > self.lo
+        } else {
+            x >= self.lo
+        };
+        let below = if self.hi_open {
+            x < self.hi
+        } else {
+            x <= self.hi
+        };
+        x.is_finite() && above && below
+    }
+
+    pub fn check(&self, field: &str, x: f64) -> Result<f64, SpecError> {
+        if self.contains(x) {
+            Ok(x)
+        } else {
+            Err(SpecError::new(field, format!("must be in {self}, got {x}")))
+        }
+    }
+}
+
+impl std::fmt::Display for Range {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}{}, {}{}",
+            if self.lo_open { "(" } else { "[" },
+            self.lo,
+            self.hi,
+            if self.hi_open { ")" } else { "]" }
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_messages_use_interval_notation() {
+        let e = Range::open_closed(0.0, 300.0)
+            .check("scenario.speed_kmh", -5.0)
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "scenario.speed_kmh: must be in (0, 300], got -5"
+        );
+        assert!(Range::closed(0.0, 1.0).check("x", f64::NAN).is_err());
+    }
+}

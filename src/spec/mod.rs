@@ -1,0 +1,475 @@
+//! The wire format of every job kind (the same JSON over HTTP and in `occsim run`) and its
+//! validation into resolved specs. The only module that knows field names of the wire format.
+//!
+//! Parse, don't validate: `parse_job` turns JSON into a [`JobSpec`] whose scenarios are fully
+//! resolved, or a [`SpecError`] naming the field.
+
+pub mod error;
+pub mod scenario;
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+pub use error::{from_value, join, Range, SpecError};
+pub use scenario::{parse_scenario, ScenarioDto};
+
+use crate::physics::camera::Camera;
+use crate::physics::illumination::{Led, LinkAngles};
+use crate::physics::scenario::Scenario;
+use crate::physics::vibration::{Dof, Vehicle};
+
+/// Every job kind of the contract; those this build does not run are refused by name.
+pub const JOB_KINDS: [&str; 7] = [
+    "simulate",
+    "sweep",
+    "illumination",
+    "track",
+    "calibrate",
+    "audit",
+    "illumination_audit",
+];
+
+/// Where measured data comes from. `file` only in `occsim run`; the server only takes datasets.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    File(PathBuf),
+    Dataset(String),
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SourceDto {
+    file: Option<String>,
+    dataset: Option<String>,
+}
+
+fn parse_source(value: &Value, path: &str) -> Result<Source, SpecError> {
+    let dto: SourceDto = from_value(value, path)?;
+    match (dto.file, dto.dataset) {
+        (Some(f), None) if !f.is_empty() => Ok(Source::File(PathBuf::from(f))),
+        (None, Some(d)) if !d.is_empty() => Ok(Source::Dataset(d)),
+        _ => Err(SpecError::new(
+            path,
+            "must be exactly one of {\"file\": \"path\"} or {\"dataset\": \"id\"}",
+        )),
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Flows from the exact projection of the transmitter's reference point.
+    Analytic,
+    /// Render frames and measure them (not built yet: refused with a clear error).
+    Image,
+}
+
+#[derive(Debug, Clone)]
+pub struct SimulateSpec {
+    pub scenario: Scenario,
+    pub method: Method,
+    pub measured: Option<Source>,
+    pub include_flows: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct SweepPoint {
+    /// The axis values of this point, in axis order.
+    pub values: serde_json::Map<String, Value>,
+    pub scenario: Scenario,
+}
+
+#[derive(Debug, Clone)]
+pub struct SweepSpec {
+    pub axes: Vec<(String, Vec<Value>)>,
+    pub points: Vec<SweepPoint>,
+}
+
+#[derive(Debug, Clone)]
+pub struct IlluminationSpec {
+    pub camera: Camera,
+    pub led: Led,
+    pub angles: LinkAngles,
+    pub distances_m: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VarianceTarget {
+    pub du_variance_px2: f64,
+    pub dv_variance_px2: f64,
+}
+
+#[derive(Debug, Clone)]
+pub enum CalibrationTarget {
+    Variances(VarianceTarget),
+    Measured(Source),
+}
+
+#[derive(Debug, Clone)]
+pub struct CalibrateSpec {
+    pub scenario: Scenario,
+    /// True when the spec fixed `scenario.frames` (a measured series must then match it).
+    pub frames_given: bool,
+    pub target: CalibrationTarget,
+    /// Degrees of freedom whose amplitudes are scaled; every vibrating one when not given.
+    pub fit_axes: Vec<(Vehicle, Dof)>,
+}
+
+#[derive(Debug, Clone)]
+pub enum JobSpec {
+    Simulate(SimulateSpec),
+    Sweep(SweepSpec),
+    Illumination(IlluminationSpec),
+    Calibrate(CalibrateSpec),
+}
+
+impl JobSpec {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            JobSpec::Simulate(_) => "simulate",
+            JobSpec::Sweep(_) => "sweep",
+            JobSpec::Illumination(_) => "illumination",
+            JobSpec::Calibrate(_) => "calibrate",
+        }
+    }
+}
+
+/// Parses a job spec from JSON text.
+pub fn parse_job_str(text: &str) -> Result<JobSpec, SpecError> {
+    let value: Value = serde_json::from_str(text).map_err(|e| {
+        SpecError::new(
+            "",
+            format!(
+                "invalid JSON at line {} column {}: {e}",
+                e.line(),
+                e.column()
+            ),
+        )
+    })?;
+    parse_job(&value)
+}
+
+/// Parses and validates a job spec.
+pub fn parse_job(value: &Value) -> Result<JobSpec, SpecError> {
+    let obj = value
+        .as_object()
+        .ok_or_else(|| SpecError::new("", "a job spec must be a JSON object"))?;
+    let kind = match obj.get("kind") {
+        Some(Value::String(k)) => k.as_str(),
+        Some(other) => {
+            return Err(SpecError::new(
+                "kind",
+                format!("must be a string, got {other}"),
+            ))
+        }
+        None => {
+            return Err(SpecError::new(
+                "kind",
+                format!("missing; one of {}", JOB_KINDS.join(", ")),
+            ))
+        }
+    };
+    match kind {
+        "simulate" => parse_simulate(value).map(JobSpec::Simulate),
+        "sweep" => parse_sweep(value).map(JobSpec::Sweep),
+        "illumination" => parse_illumination(value).map(JobSpec::Illumination),
+        "calibrate" => parse_calibrate(value).map(JobSpec::Calibrate),
+        k if JOB_KINDS.contains(&k) => Err(SpecError::new(
+            "kind",
+            format!("job kind '{k}' is not built in this version of occsim"),
+        )),
+        k => Err(SpecError::new(
+            "kind",
+            format!("unknown job kind '{k}'; one of {}", JOB_KINDS.join(", ")),
+        )),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulateDto {
+    #[allow(dead_code)]
+    kind: String,
+    scenario: Value,
+    method: Option<Method>,
+    measured: Option<Value>,
+    include_flows: Option<bool>,
+}
+
+fn parse_simulate(value: &Value) -> Result<SimulateSpec, SpecError> {
+    let dto: SimulateDto = from_value(value, "")?;
+    let method = dto.method.unwrap_or(Method::Analytic);
+    if method == Method::Image {
+        return Err(SpecError::new(
+            "method",
+            "method 'image' (rendered frames) is not built in this version; use 'analytic'",
+        ));
+    }
+    Ok(SimulateSpec {
+        scenario: parse_scenario(&dto.scenario, "scenario")?,
+        method,
+        measured: dto
+            .measured
+            .as_ref()
+            .map(|m| parse_source(m, "measured"))
+            .transpose()?,
+        include_flows: dto.include_flows.unwrap_or(false),
+    })
+}
+
+/// Most points one sweep may have.
+pub const SWEEP_POINTS_MAX: usize = 100_000;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepDto {
+    #[allow(dead_code)]
+    kind: String,
+    base: Value,
+    axes: serde_json::Map<String, Value>,
+}
+
+/// Sets a dotted field path (`camera.focal_length_mm`) in a JSON object.
+fn set_path(target: &mut Value, path: &str, value: Value) {
+    let mut cur = target;
+    let parts: Vec<&str> = path.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        if !cur.is_object() {
+            *cur = Value::Object(Default::default());
+        }
+        let obj = cur.as_object_mut().expect("made an object above");
+        if i + 1 == parts.len() {
+            obj.insert(part.to_string(), value);
+            return;
+        }
+        cur = obj
+            .entry(part.to_string())
+            .or_insert_with(|| Value::Object(Default::default()));
+    }
+}
+
+fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
+    let dto: SweepDto = from_value(value, "")?;
+    if !dto.base.is_object() {
+        return Err(SpecError::new("base", "must be a scenario object"));
+    }
+    if dto.axes.is_empty() {
+        return Err(SpecError::new(
+            "axes",
+            "needs at least one axis: field name -> list of values",
+        ));
+    }
+    let mut axes = Vec::new();
+    let mut total: usize = 1;
+    for (name, vals) in &dto.axes {
+        let field = format!("axes.{name}");
+        let list = vals
+            .as_array()
+            .ok_or_else(|| SpecError::new(&field, "must be a list of values"))?;
+        if list.is_empty() {
+            return Err(SpecError::new(&field, "must list at least one value"));
+        }
+        if name.is_empty() || name.split('.').any(|p| p.is_empty()) {
+            return Err(SpecError::new(&field, "is not a scenario field name"));
+        }
+        total = total.saturating_mul(list.len());
+        axes.push((name.clone(), list.clone()));
+    }
+    if total > SWEEP_POINTS_MAX {
+        return Err(SpecError::new(
+            "axes",
+            format!("the axes make {total} points; at most {SWEEP_POINTS_MAX}"),
+        ));
+    }
+    let mut points = Vec::with_capacity(total);
+    for index in 0..total {
+        let mut scenario = dto.base.clone();
+        let mut values = serde_json::Map::new();
+        let mut rest = index;
+        // The last axis varies fastest.
+        let mut picks = vec![0; axes.len()];
+        for (a, (_, list)) in axes.iter().enumerate().rev() {
+            picks[a] = rest % list.len();
+            rest /= list.len();
+        }
+        for ((name, list), &i) in axes.iter().zip(&picks) {
+            set_path(&mut scenario, name, list[i].clone());
+            values.insert(name.clone(), list[i].clone());
+        }
+        let resolved = parse_scenario(&scenario, "base").map_err(|e| {
+            // Name the axis value when the failing field is a swept one.
+            let swept = axes.iter().zip(&picks).find(|((name, _), _)| {
+                e.field == format!("base.{name}")
+                    || e.field.starts_with(&format!("base.{name}."))
+                    || e.field.starts_with(&format!("base.{name}["))
+            });
+            match swept {
+                Some(((name, _), &i)) => {
+                    SpecError::new(format!("axes.{name}[{i}]"), e.message.clone())
+                }
+                None => e,
+            }
+        })?;
+        points.push(SweepPoint {
+            values,
+            scenario: resolved,
+        });
+    }
+    Ok(SweepSpec { axes, points })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LedDto {
+    diameter_mm: Option<f64>,
+    half_angle_deg: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IlluminationDto {
+    #[allow(dead_code)]
+    kind: String,
+    camera: Option<scenario::CameraDto>,
+    led: Option<LedDto>,
+    distances_m: Option<Vec<f64>>,
+    irradiance_angle_deg: Option<f64>,
+    incidence_angle_deg: Option<f64>,
+}
+
+pub const DISTANCES_MAX: usize = 100_000;
+
+fn parse_illumination(value: &Value) -> Result<IlluminationSpec, SpecError> {
+    let dto: IlluminationDto = from_value(value, "")?;
+    let camera = dto.camera.unwrap_or_default().resolve("camera")?;
+    let led_dto = dto.led.unwrap_or(LedDto {
+        diameter_mm: None,
+        half_angle_deg: None,
+    });
+    let led = Led {
+        diameter_mm: scenario::limits::LENGTH_MM
+            .check("led.diameter_mm", led_dto.diameter_mm.unwrap_or(5.0))?,
+        half_angle_deg: scenario::limits::HALF_ANGLE_DEG
+            .check("led.half_angle_deg", led_dto.half_angle_deg.unwrap_or(26.0))?,
+    };
+    let distances_m = dto
+        .distances_m
+        .unwrap_or_else(|| (2..=60).map(|i| i as f64 * 0.5).collect());
+    if distances_m.is_empty() || distances_m.len() > DISTANCES_MAX {
+        return Err(SpecError::new(
+            "distances_m",
+            format!(
+                "must list 1 to {DISTANCES_MAX} distances, got {}",
+                distances_m.len()
+            ),
+        ));
+    }
+    let range = Range::open_closed(0.0, 100_000.0);
+    for (i, &d) in distances_m.iter().enumerate() {
+        range.check(&format!("distances_m[{i}]"), d)?;
+        if d <= camera.focal_length_mm * 1e-3 {
+            return Err(SpecError::new(
+                format!("distances_m[{i}]"),
+                format!(
+                    "must exceed the focal length ({} mm) for a real image, got {d} m",
+                    camera.focal_length_mm
+                ),
+            ));
+        }
+    }
+    let angle = Range::closed(0.0, 89.9);
+    let angles = LinkAngles {
+        irradiance_deg: angle.check(
+            "irradiance_angle_deg",
+            dto.irradiance_angle_deg.unwrap_or(0.0),
+        )?,
+        incidence_deg: angle.check(
+            "incidence_angle_deg",
+            dto.incidence_angle_deg.unwrap_or(0.0),
+        )?,
+    };
+    Ok(IlluminationSpec {
+        camera,
+        led,
+        angles,
+        distances_m,
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CalibrateDto {
+    #[allow(dead_code)]
+    kind: String,
+    scenario: Value,
+    target: Option<Value>,
+    measured: Option<Value>,
+    fit_axes: Option<Vec<String>>,
+}
+
+/// Parses `camera.pitch`-style names of vibration degrees of freedom.
+pub fn parse_axis_name(name: &str) -> Option<(Vehicle, Dof)> {
+    let (v, d) = name.split_once('.')?;
+    let vehicle = match v {
+        "camera" => Vehicle::Camera,
+        "transmitter" => Vehicle::Transmitter,
+        _ => return None,
+    };
+    let dof = Dof::ALL.into_iter().find(|dof| dof.name() == d)?;
+    Some((vehicle, dof))
+}
+
+fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError> {
+    let dto: CalibrateDto = from_value(value, "")?;
+    let scenario = parse_scenario(&dto.scenario, "scenario")?;
+    let frames_given = dto.scenario.get("frames").is_some();
+    let target = match (&dto.target, &dto.measured) {
+        (Some(t), None) => {
+            let t: VarianceTarget = from_value(t, "target")?;
+            let positive = Range::open_closed(0.0, 1e6);
+            positive.check("target.du_variance_px2", t.du_variance_px2)?;
+            positive.check("target.dv_variance_px2", t.dv_variance_px2)?;
+            CalibrationTarget::Variances(t)
+        }
+        (None, Some(m)) => CalibrationTarget::Measured(parse_source(m, "measured")?),
+        _ => return Err(SpecError::new("target", "give exactly one of target {du_variance_px2, dv_variance_px2} or measured (a flow series)")),
+    };
+    let fit_axes = match dto.fit_axes {
+        None => {
+            let mut all = Vec::new();
+            for vehicle in [Vehicle::Camera, Vehicle::Transmitter] {
+                for dof in Dof::ALL {
+                    if dof.image_axis().is_some()
+                        && !scenario.vibration.vehicle(vehicle).is_still(dof)
+                    {
+                        all.push((vehicle, dof));
+                    }
+                }
+            }
+            all
+        }
+        Some(names) => names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                let parsed = parse_axis_name(n).filter(|(_, d)| d.image_axis().is_some());
+                parsed.ok_or_else(|| {
+                    SpecError::new(
+                        format!("fit_axes[{i}]"),
+                        format!("'{n}' is not one of camera|transmitter . x|y|pitch|yaw"),
+                    )
+                })
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    Ok(CalibrateSpec {
+        scenario,
+        frames_given,
+        target,
+        fit_axes,
+    })
+}

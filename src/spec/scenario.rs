@@ -1,0 +1,396 @@
+//! The scenario as submitted (every field but `link` optional) and its resolution into a
+//! validated [`Scenario`] with the link's defaults.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use super::error::{from_value, join, Range, SpecError};
+use crate::physics::camera::Camera;
+use crate::physics::defaults;
+use crate::physics::motion::{frame_reaching_transmitter, MIN_DEPTH_M};
+use crate::physics::scenario::{Link, Scenario, Transmitter};
+use crate::physics::vibration::Vibration;
+
+/// Documented limits of a scenario (also in docs/spec.md).
+pub mod limits {
+    use super::Range;
+    pub const SPEED_KMH: Range = Range::open_closed(0.0, 300.0);
+    pub const FPS: Range = Range::open_closed(0.0, 100_000.0);
+    pub const FRAMES_MIN: u32 = 2;
+    pub const FRAMES_MAX: u32 = 1_000_000;
+    pub const DISTANCE_M: Range = Range::open_closed(1.0, 10_000.0);
+    pub const OFFSET_M: Range = Range::closed(-1000.0, 1000.0);
+    pub const FOCAL_LENGTH_MM: Range = Range::open_closed(0.0, 5000.0);
+    pub const PIXEL_PITCH_UM: Range = Range::open_closed(0.0, 1000.0);
+    pub const SIDE_PX_MIN: u32 = 2;
+    pub const SIDE_PX_MAX: u32 = 16_384;
+    pub const F_NUMBER: Range = Range::closed(0.5, 128.0);
+    pub const LEDS_MAX: u32 = 256;
+    pub const LENGTH_MM: Range = Range::open_closed(0.0, 10_000.0);
+    pub const SPACING_M: Range = Range::closed(0.0, 20.0);
+    pub const HALF_ANGLE_DEG: Range = Range::open(0.0, 90.0);
+    pub const FREQ_HZ: Range = Range::open_closed(0.0, 50_000.0);
+    pub const AMPLITUDE: Range = Range::closed(-10_000.0, 10_000.0);
+    pub const ROAD: Range = Range::closed(0.0, 10_000.0);
+    pub const TIME_CONSTANT_S: Range = Range::open_closed(0.0, 10_000.0);
+    pub const PHASE_DEG: Range = Range::closed(-360_000.0, 360_000.0);
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraDto {
+    pub focal_length_mm: Option<f64>,
+    pub pixel_pitch_um: Option<f64>,
+    pub width_px: Option<u32>,
+    pub height_px: Option<u32>,
+    pub f_number: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TransmitterType {
+    Array,
+    Led,
+    Headlight,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransmitterDto {
+    #[serde(rename = "type")]
+    pub kind: Option<TransmitterType>,
+    pub rows: Option<u32>,
+    pub cols: Option<u32>,
+    pub pitch_mm: Option<f64>,
+    pub diameter_mm: Option<f64>,
+    pub half_angle_deg: Option<f64>,
+    pub spacing_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioDto {
+    pub link: Link,
+    pub speed_kmh: Option<f64>,
+    pub fps: Option<f64>,
+    pub frames: Option<u32>,
+    pub seed: Option<u64>,
+    pub distance_m: Option<f64>,
+    pub led_offset_m: Option<[f64; 2]>,
+    pub camera: Option<CameraDto>,
+    pub transmitter: Option<TransmitterDto>,
+    /// A JSON merge patch (RFC 7386) onto the link's calibrated default vibration.
+    pub vibration: Option<Value>,
+}
+
+impl CameraDto {
+    pub fn resolve(&self, path: &str) -> Result<Camera, SpecError> {
+        let d = Camera::default();
+        let side = |name: &str, v: Option<u32>, default: u32| -> Result<u32, SpecError> {
+            let v = v.unwrap_or(default);
+            if (limits::SIDE_PX_MIN..=limits::SIDE_PX_MAX).contains(&v) {
+                Ok(v)
+            } else {
+                Err(SpecError::new(
+                    join(path, name),
+                    format!(
+                        "must be in [{}, {}], got {v}",
+                        limits::SIDE_PX_MIN,
+                        limits::SIDE_PX_MAX
+                    ),
+                ))
+            }
+        };
+        Ok(Camera {
+            focal_length_mm: limits::FOCAL_LENGTH_MM.check(
+                &join(path, "focal_length_mm"),
+                self.focal_length_mm.unwrap_or(d.focal_length_mm),
+            )?,
+            pixel_pitch_um: limits::PIXEL_PITCH_UM.check(
+                &join(path, "pixel_pitch_um"),
+                self.pixel_pitch_um.unwrap_or(d.pixel_pitch_um),
+            )?,
+            width_px: side("width_px", self.width_px, d.width_px)?,
+            height_px: side("height_px", self.height_px, d.height_px)?,
+            f_number: limits::F_NUMBER
+                .check(&join(path, "f_number"), self.f_number.unwrap_or(d.f_number))?,
+        })
+    }
+}
+
+impl TransmitterDto {
+    pub fn resolve(&self, path: &str, default: &Transmitter) -> Result<Transmitter, SpecError> {
+        let default_type = match default {
+            Transmitter::Array { .. } => TransmitterType::Array,
+            Transmitter::Led { .. } => TransmitterType::Led,
+            Transmitter::Headlight { .. } => TransmitterType::Headlight,
+        };
+        let kind = self.kind.unwrap_or(default_type);
+        // Defaults of the chosen type: the link's own if it is that type, else the paper's values.
+        let base = if kind == default_type {
+            default.clone()
+        } else {
+            match kind {
+                TransmitterType::Array => defaults::transmitter(Link::I2v),
+                TransmitterType::Headlight => defaults::transmitter(Link::V2i),
+                TransmitterType::Led => Transmitter::Led {
+                    diameter_mm: 5.0,
+                    half_angle_deg: 26.0,
+                },
+            }
+        };
+        let f = |name: &str| join(path, name);
+        let not_for = |name: &str, given: bool| -> Result<(), SpecError> {
+            if given {
+                Err(SpecError::new(
+                    f(name),
+                    format!("is not a field of a transmitter of type {kind:?}").to_lowercase(),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let count = |name: &str, v: Option<u32>, d: u32| -> Result<u32, SpecError> {
+            let v = v.unwrap_or(d);
+            if (1..=limits::LEDS_MAX).contains(&v) {
+                Ok(v)
+            } else {
+                Err(SpecError::new(
+                    f(name),
+                    format!("must be in [1, {}], got {v}", limits::LEDS_MAX),
+                ))
+            }
+        };
+        let half_angle = |d: f64| {
+            limits::HALF_ANGLE_DEG.check(&f("half_angle_deg"), self.half_angle_deg.unwrap_or(d))
+        };
+        let diameter =
+            |d: f64| limits::LENGTH_MM.check(&f("diameter_mm"), self.diameter_mm.unwrap_or(d));
+        Ok(match base {
+            Transmitter::Array {
+                rows,
+                cols,
+                pitch_mm,
+                diameter_mm,
+                half_angle_deg,
+            } => {
+                not_for("spacing_m", self.spacing_m.is_some())?;
+                let pitch =
+                    limits::LENGTH_MM.check(&f("pitch_mm"), self.pitch_mm.unwrap_or(pitch_mm))?;
+                let diameter_mm = diameter(diameter_mm)?;
+                if diameter_mm > pitch {
+                    return Err(SpecError::new(
+                        f("diameter_mm"),
+                        format!("LEDs of {diameter_mm} mm overlap at a pitch of {pitch} mm; must be <= pitch_mm"),
+                    ));
+                }
+                Transmitter::Array {
+                    rows: count("rows", self.rows, rows)?,
+                    cols: count("cols", self.cols, cols)?,
+                    pitch_mm: pitch,
+                    diameter_mm,
+                    half_angle_deg: half_angle(half_angle_deg)?,
+                }
+            }
+            Transmitter::Led {
+                diameter_mm,
+                half_angle_deg,
+            } => {
+                for (name, given) in [
+                    ("rows", self.rows.is_some()),
+                    ("cols", self.cols.is_some()),
+                    ("pitch_mm", self.pitch_mm.is_some()),
+                    ("spacing_m", self.spacing_m.is_some()),
+                ] {
+                    not_for(name, given)?;
+                }
+                Transmitter::Led {
+                    diameter_mm: diameter(diameter_mm)?,
+                    half_angle_deg: half_angle(half_angle_deg)?,
+                }
+            }
+            Transmitter::Headlight {
+                spacing_m,
+                diameter_mm,
+                half_angle_deg,
+            } => {
+                for (name, given) in [
+                    ("rows", self.rows.is_some()),
+                    ("cols", self.cols.is_some()),
+                    ("pitch_mm", self.pitch_mm.is_some()),
+                ] {
+                    not_for(name, given)?;
+                }
+                Transmitter::Headlight {
+                    spacing_m: limits::SPACING_M
+                        .check(&f("spacing_m"), self.spacing_m.unwrap_or(spacing_m))?,
+                    diameter_mm: diameter(diameter_mm)?,
+                    half_angle_deg: half_angle(half_angle_deg)?,
+                }
+            }
+        })
+    }
+}
+
+/// RFC 7386 merge patch: objects merge key by key, `null` deletes, anything else replaces.
+pub fn merge_patch(target: &mut Value, patch: &Value) {
+    match (target, patch) {
+        (Value::Object(t), Value::Object(p)) => {
+            for (k, v) in p {
+                if v.is_null() {
+                    t.remove(k);
+                } else {
+                    merge_patch(t.entry(k.clone()).or_insert(Value::Null), v);
+                }
+            }
+        }
+        (t, p) => *t = p.clone(),
+    }
+}
+
+fn resolve_vibration(
+    path: &str,
+    link: Link,
+    patch: Option<&Value>,
+    fps: f64,
+) -> Result<Vibration, SpecError> {
+    let vib = match patch {
+        None => defaults::vibration(link),
+        Some(p) => {
+            if !p.is_object() {
+                return Err(SpecError::new(
+                    path,
+                    "must be an object (a merge patch onto the link's default vibration)",
+                ));
+            }
+            let mut v =
+                serde_json::to_value(defaults::vibration(link)).expect("vibration serialises");
+            merge_patch(&mut v, p);
+            from_value::<Vibration>(&v, path)?
+        }
+    };
+    validate_vibration(path, &vib, fps)?;
+    Ok(vib)
+}
+
+fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecError> {
+    use crate::physics::vibration::{Dof, Vehicle};
+    for vehicle in [Vehicle::Camera, Vehicle::Transmitter] {
+        let vp = join(
+            path,
+            if vehicle == Vehicle::Camera {
+                "camera"
+            } else {
+                "transmitter"
+            },
+        );
+        let v = vib.vehicle(vehicle);
+        for dof in Dof::ALL {
+            let ap = join(&vp, dof.name());
+            let params = v.params(dof);
+            let (modes, road, tau) = (&params.modes, params.road, params.road_time_constant_s);
+            let (amp_name, road_name) = (params.amplitude_field, params.road_field);
+            if modes.len() > 64 {
+                return Err(SpecError::new(
+                    join(&ap, "modes"),
+                    format!("at most 64 modes, got {}", modes.len()),
+                ));
+            }
+            for (i, (freq, amp, phase)) in modes.iter().enumerate() {
+                let mp = format!("{ap}.modes[{i}]");
+                limits::FREQ_HZ.check(&join(&mp, "freq_hz"), *freq)?;
+                if *freq >= fps / 2.0 {
+                    return Err(SpecError::new(
+                        join(&mp, "freq_hz"),
+                        format!(
+                            "must be below the Nyquist frequency fps/2 = {} Hz, got {freq}",
+                            fps / 2.0
+                        ),
+                    ));
+                }
+                limits::AMPLITUDE.check(&join(&mp, amp_name), *amp)?;
+                if let Some(p) = phase {
+                    limits::PHASE_DEG.check(&join(&mp, "phase_deg"), *p)?;
+                }
+            }
+            limits::ROAD.check(&join(&ap, road_name), road)?;
+            limits::TIME_CONSTANT_S.check(&join(&ap, "road_time_constant_s"), tau)?;
+        }
+    }
+    Ok(())
+}
+
+impl ScenarioDto {
+    /// Applies the link's defaults and checks every field; `path` prefixes field names.
+    pub fn resolve(&self, path: &str) -> Result<Scenario, SpecError> {
+        let f = |name: &str| join(path, name);
+        let link = self.link;
+        let speed_kmh = limits::SPEED_KMH.check(
+            &f("speed_kmh"),
+            self.speed_kmh.unwrap_or(defaults::DEFAULT_SPEED_KMH),
+        )?;
+        let fps = limits::FPS.check(&f("fps"), self.fps.unwrap_or(defaults::DEFAULT_FPS))?;
+        let frames = self.frames.unwrap_or(defaults::DEFAULT_FRAMES);
+        if !(limits::FRAMES_MIN..=limits::FRAMES_MAX).contains(&frames) {
+            return Err(SpecError::new(
+                f("frames"),
+                format!(
+                    "must be in [{}, {}], got {frames}",
+                    limits::FRAMES_MIN,
+                    limits::FRAMES_MAX
+                ),
+            ));
+        }
+        let distance_m = limits::DISTANCE_M.check(
+            &f("distance_m"),
+            self.distance_m.unwrap_or(defaults::distance_m(link)),
+        )?;
+        let led_offset_m = self.led_offset_m.unwrap_or([0.0, 0.0]);
+        for (i, x) in led_offset_m.iter().enumerate() {
+            limits::OFFSET_M.check(&format!("{}[{i}]", f("led_offset_m")), *x)?;
+        }
+        let camera = self
+            .camera
+            .clone()
+            .unwrap_or_default()
+            .resolve(&f("camera"))?;
+        let transmitter = self
+            .transmitter
+            .clone()
+            .unwrap_or_default()
+            .resolve(&f("transmitter"), &defaults::transmitter(link))?;
+        let vibration = resolve_vibration(&f("vibration"), link, self.vibration.as_ref(), fps)?;
+        let s = Scenario {
+            link,
+            speed_kmh,
+            fps,
+            frames,
+            seed: self.seed.unwrap_or(defaults::DEFAULT_SEED),
+            distance_m,
+            led_offset_m,
+            camera,
+            transmitter,
+            vibration,
+        };
+        if let Some(frame) = frame_reaching_transmitter(&s) {
+            let travel_m = s.speed_mps() * s.duration_s();
+            return Err(SpecError::new(
+                f("distance_m"),
+                format!(
+                    "the vehicle comes within {MIN_DEPTH_M} m of the transmitter at frame {frame} (t = {:.3} s): \
+                     {} frames at {} km/h cover {travel_m:.1} m; make distance_m greater than {:.1}, or lower speed_kmh or frames",
+                    frame as f64 / fps,
+                    s.frames,
+                    s.speed_kmh,
+                    travel_m + MIN_DEPTH_M
+                ),
+            ));
+        }
+        Ok(s)
+    }
+}
+
+/// Parses and resolves a scenario from JSON.
+pub fn parse_scenario(value: &Value, path: &str) -> Result<Scenario, SpecError> {
+    from_value::<ScenarioDto>(value, path)?.resolve(path)
+}

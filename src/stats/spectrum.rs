@@ -1,0 +1,109 @@
+//! Welch power spectral density (one-sided, Hann window, 50 % overlap, mean removed per segment).
+//!
+//! FFT normalisation: rustfft computes the unnormalised DFT X_k = sum_n x_n e^(-2 pi i k n / N).
+//! The density is P_k = c |X_k|^2 / (fs sum_n w_n^2) with c = 2 for 0 < k < N/2 (one-sided) and 1
+//! at DC and Nyquist, so sum_k P_k * fs / N equals the variance of the windowed series.
+
+use rustfft::{num_complex::Complex, FftPlanner};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Spectrum {
+    pub freq_hz: Vec<f64>,
+    /// Power spectral density, series units squared per Hz.
+    pub psd: Vec<f64>,
+}
+
+impl Spectrum {
+    pub fn bin_width_hz(&self) -> f64 {
+        self.freq_hz.get(1).copied().unwrap_or(0.0)
+    }
+}
+
+/// Welch estimate with segments of `segment_len` samples (shortened to the series if longer).
+/// NaN samples are replaced by the series mean. Needs at least 4 samples.
+pub fn welch(x: &[f64], fs_hz: f64, segment_len: usize) -> Spectrum {
+    let finite: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
+    let mean = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+    let x: Vec<f64> = x
+        .iter()
+        .map(|&v| if v.is_finite() { v } else { mean })
+        .collect();
+    let n = segment_len.min(x.len()).max(4) & !1;
+    if x.len() < n {
+        return Spectrum {
+            freq_hz: Vec::new(),
+            psd: Vec::new(),
+        };
+    }
+    let window: Vec<f64> = (0..n)
+        .map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos())
+        .collect();
+    let window_power: f64 = window.iter().map(|w| w * w).sum();
+    let fft = FftPlanner::new().plan_fft_forward(n);
+    let step = n / 2;
+    let mut acc = vec![0.0; n / 2 + 1];
+    let mut buf = vec![Complex::new(0.0, 0.0); n];
+    let mut segments = 0usize;
+    let mut start = 0;
+    while start + n <= x.len() {
+        let seg = &x[start..start + n];
+        let seg_mean = seg.iter().sum::<f64>() / n as f64;
+        for ((b, &s), &w) in buf.iter_mut().zip(seg).zip(&window) {
+            *b = Complex::new((s - seg_mean) * w, 0.0);
+        }
+        fft.process(&mut buf);
+        for (a, b) in acc.iter_mut().zip(&buf) {
+            *a += b.norm_sqr();
+        }
+        segments += 1;
+        start += step;
+    }
+    let psd = acc
+        .iter()
+        .enumerate()
+        .map(|(k, &p)| {
+            let one_sided = if k == 0 || k == n / 2 { 1.0 } else { 2.0 };
+            one_sided * p / (segments as f64 * fs_hz * window_power)
+        })
+        .collect();
+    Spectrum {
+        freq_hz: (0..=n / 2).map(|k| k as f64 * fs_hz / n as f64).collect(),
+        psd,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sinusoid_peaks_at_its_frequency_and_carries_its_power() {
+        let fs = 1000.0;
+        let x: Vec<f64> = (0..5000)
+            .map(|k| 0.3 * (std::f64::consts::TAU * 62.5 * k as f64 / fs).sin())
+            .collect();
+        let s = welch(&x, fs, 512);
+        let (k_max, _) = s
+            .psd
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |m, (k, &p)| if p > m.1 { (k, p) } else { m });
+        assert!((s.freq_hz[k_max] - 62.5).abs() < s.bin_width_hz());
+        let power: f64 = s.psd.iter().sum::<f64>() * s.bin_width_hz();
+        assert!((power / (0.09 / 2.0) - 1.0).abs() < 0.02, "power {power}");
+    }
+
+    #[test]
+    fn white_noise_is_flat_at_variance_over_nyquist() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let x: Vec<f64> = (0..50_000)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
+        let s = welch(&x, 1000.0, 256);
+        let mid: f64 = s.psd[10..100].iter().sum::<f64>() / 90.0;
+        assert!((mid / (1.0 / 500.0) - 1.0).abs() < 0.05, "{mid}");
+    }
+}
