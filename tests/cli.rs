@@ -1,0 +1,218 @@
+//! `occsim run` as a user meets it: exit codes, one-line errors naming the field, stdin.
+
+use std::io::Write;
+use std::process::{Command, Output, Stdio};
+
+fn occsim_stdin(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_occsim"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn run_spec(spec: &str) -> (i32, String, String) {
+    let out = occsim_stdin(&["run", "-"], spec);
+    (
+        out.status.code().unwrap(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+#[test]
+fn every_example_runs() {
+    let dir = format!("{}/examples", env!("CARGO_MANIFEST_DIR"));
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "json") {
+            let out = Command::new(env!("CARGO_BIN_EXE_occsim"))
+                .arg("run")
+                .arg(&path)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                path.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert!(v["kind"].is_string(), "{}", path.display());
+        }
+    }
+}
+
+#[test]
+fn simulate_prints_the_contract_fields() {
+    let (code, out, _) = run_spec(
+        r#"{"kind":"simulate","scenario":{"link":"i2v","speed_kmh":30,"frames":500,"seed":1},"method":"analytic"}"#,
+    );
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for path in [
+        "/stats/du/mean_px",
+        "/stats/du/variance_px2",
+        "/stats/du/max_abs_px",
+        "/stats/dv/variance_px2",
+        "/p_exceed_1px",
+        "/histogram/bin_px",
+    ] {
+        assert!(v.pointer(path).is_some_and(|x| x.is_number()), "{path}");
+    }
+    assert!(v.pointer("/histogram/joint/counts").is_some());
+}
+
+#[test]
+fn bad_specs_exit_2_with_one_line_naming_the_field() {
+    let cases = [
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","speed_kmh":-5}}"#,
+            "scenario.speed_kmh: must be in (0, 300], got -5",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","frames":1}}"#,
+            "scenario.frames: must be in [2,",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"x2y"}}"#,
+            "scenario.link",
+        ),
+        (r#"{"kind":"simulate","scenario":{}}"#, "scenario.link"),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"v2v","sped_kmh":3}}"#,
+            "scenario.sped_kmh",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"v2v"},"extra":1}"#,
+            "extra",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"v2v","camera":{"width_px":0}}}"#,
+            "scenario.camera.width_px",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"v2v","fps":"fast"}}"#,
+            "scenario.fps",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","transmitter":{"spacing_m":1}}}"#,
+            "scenario.transmitter.spacing_m",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"pitch":{"modes":[{"freq_hz":600,"amplitude_mrad":1}]}}}}}"#,
+            "scenario.vibration.camera.pitch.modes[0].freq_hz",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"wobble":{}}}}}"#,
+            "scenario.vibration.camera.wobble",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","led_offset_m":[0, 5000]}}"#,
+            "scenario.led_offset_m[1]",
+        ),
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v"},"measured":{"dataset":"abc"}}"#,
+            "measured",
+        ),
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v"},"axes":{"speed_kmh":[30,-1]}}"#,
+            "axes.speed_kmh[1]: must be in (0, 300]",
+        ),
+        (
+            r#"{"kind":"illumination","led":{"diameter_mm":5,"half_angle_deg":95}}"#,
+            "led.half_angle_deg",
+        ),
+        (
+            r#"{"kind":"illumination","distances_m":[10,-2]}"#,
+            "distances_m[1]",
+        ),
+        (
+            r#"{"kind":"calibrate","scenario":{"link":"i2v"}}"#,
+            "target",
+        ),
+        (
+            r#"{"kind":"teleport"}"#,
+            "kind: unknown job kind 'teleport'",
+        ),
+        (r#"{"scenario":{}}"#, "kind"),
+        (r#"{"kind":"simulate","#, "invalid JSON at line 1"),
+    ];
+    for (spec, want) in cases {
+        let (code, out, err) = run_spec(spec);
+        assert_eq!(code, 2, "{spec}: exit {code}, stderr {err}");
+        assert!(out.is_empty(), "{spec}: nothing on stdout");
+        assert!(
+            err.contains(want),
+            "{spec}: stderr {err:?} should contain {want:?}"
+        );
+        assert_eq!(
+            err.trim_end().lines().count(),
+            1,
+            "{spec}: one line, got {err:?}"
+        );
+    }
+}
+
+#[test]
+fn driving_into_the_transmitter_is_rejected_with_the_frame() {
+    let (code, _, err) = run_spec(
+        r#"{"kind":"simulate","scenario":{"link":"i2v","speed_kmh":100,"distance_m":60}}"#,
+    );
+    assert_eq!(code, 2);
+    assert!(err.starts_with("scenario.distance_m: "), "{err}");
+    assert!(err.contains("at frame 2124"), "{err}");
+    assert!(err.contains("greater than 139.9"), "{err}");
+}
+
+#[test]
+fn a_transmitter_leaving_the_image_is_rejected() {
+    let (code, _, err) =
+        run_spec(r#"{"kind":"simulate","scenario":{"link":"i2v","led_offset_m":[6, 0]}}"#);
+    assert_eq!(code, 2);
+    assert!(
+        err.starts_with("scenario.led_offset_m: the transmitter leaves the image at frame"),
+        "{err}"
+    );
+}
+
+#[test]
+fn measured_flows_from_a_file_give_kl() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("flows.csv");
+    let mut csv = String::from("frame,du,dv\n");
+    for k in 0..999 {
+        csv += &format!(
+            "{k},{},{}\n",
+            0.01 * ((k % 7) as f64 - 3.0),
+            0.02 * ((k % 5) as f64 - 2.0)
+        );
+    }
+    std::fs::write(&path, csv).unwrap();
+    let spec = format!(
+        r#"{{"kind":"simulate","scenario":{{"link":"v2i","frames":1000}},"measured":{{"file":{:?}}}}}"#,
+        path
+    );
+    let (code, out, err) = run_spec(&spec);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["kl"]["kl_nats"].as_f64().unwrap() > 0.0);
+    assert!(v["kl"]["kl_paper"].as_f64().unwrap() > 0.0);
+
+    std::fs::write(&path, "frame,du,dv\n0,0.1,0.1\n1,oops,0.1\n").unwrap();
+    let (code, _, err) = run_spec(&spec);
+    assert_eq!(code, 2);
+    assert!(
+        err.starts_with("measured: ") && err.contains("row 3") && err.contains("du"),
+        "{err}"
+    );
+}
