@@ -8,11 +8,13 @@
 //! - [`stats`]: pure statistics: histograms on 0.1 px bins, moments, KL divergence, spectra.
 //! - [`measure`]: pure readers of measured data (CSV flows and curves, frames) and measurement.
 //! - [`jobs`]: what each job kind computes, on top of the pure modules.
+//! - [`report`]: pure presentation: SVG figures, HTML job and index pages, sweep CSV.
 //! - [`progress`]: the progress-and-cancel handle long computations report through.
 
 pub mod jobs;
 pub mod measure;
 pub mod physics;
 pub mod progress;
+pub mod report;
 pub mod spec;
 pub mod stats;

@@ -1,0 +1,175 @@
+//! Figures of the pixel illumination model (`illumination`, `illumination_audit`): the
+//! normalised brightest pixel and the projected LED area S_I against distance (Fig. 14).
+
+use serde_json::Value;
+
+use super::plot::{color, num, sci, text, tick, xy_figure, Series, Style, XyChart};
+
+fn rows<'a>(result: &'a Value, field: &str) -> Vec<&'a Value> {
+    result
+        .get(field)
+        .and_then(Value::as_array)
+        .map(|a| a.iter().collect())
+        .unwrap_or_default()
+}
+
+fn curve(rows: &[&Value], y: &str) -> Vec<(f64, f64)> {
+    let mut pts: Vec<(f64, f64)> = rows
+        .iter()
+        .filter_map(|r| Some((num(r, &["distance_m"])?, num(r, &[y])?)))
+        .collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pts
+}
+
+/// Measured points as normalised peaks. Raw `peak` values are divided by their mean nearer
+/// than the crossover (the plateau the model normalises by), or by their maximum without one.
+fn measured(result: &Value, crossover_m: Option<f64>) -> (Vec<(f64, f64)>, Option<String>) {
+    let rs = rows(result, "measured");
+    let normalised = curve(&rs, "normalized_peak");
+    if !normalised.is_empty() {
+        return (normalised, None);
+    }
+    let raw = curve(&rs, "peak");
+    if raw.is_empty() {
+        return (raw, None);
+    }
+    let near: Vec<f64> = raw
+        .iter()
+        .filter(|(d, _)| crossover_m.is_some_and(|c| *d < c))
+        .map(|p| p.1)
+        .collect();
+    let (scale, how) = if near.is_empty() {
+        (raw.iter().fold(0.0f64, |m, p| m.max(p.1)), "their maximum")
+    } else {
+        (
+            near.iter().sum::<f64>() / near.len() as f64,
+            "their mean nearer than the crossover",
+        )
+    };
+    if !(scale > 0.0 && scale.is_finite()) {
+        return (Vec::new(), None);
+    }
+    (
+        raw.iter().map(|&(d, p)| (d, p / scale)).collect(),
+        Some(format!("measured peaks divided by {how} ({})", sci(scale))),
+    )
+}
+
+fn model_notes(result: &Value) -> Vec<String> {
+    let mut first = Vec::new();
+    if let Some(d) = num(result, &["led", "diameter_mm"]) {
+        first.push(format!("LED {} mm", tick(d)));
+    }
+    if let Some(a) = num(result, &["led", "half_angle_deg"]) {
+        first.push(format!("half angle {} deg", tick(a)));
+    }
+    if let Some(m) = num(result, &["lambertian_order"]) {
+        first.push(format!("Lambertian order m = {m:.2}"));
+    }
+    if let (Some(f), Some(p)) = (
+        num(result, &["camera", "focal_length_mm"]),
+        num(result, &["camera", "pixel_pitch_um"]),
+    ) {
+        first.push(format!("f = {} mm, pixel pitch {} µm", tick(f), tick(p)));
+    }
+    let mut notes = Vec::new();
+    if !first.is_empty() {
+        notes.push(first.join("   "));
+    }
+    if let Some(c) = num(result, &["crossover_distance_m"]) {
+        notes.push(format!("S_I = 1 px at {c:.2} m: nearer, the brightest pixel is flat; farther, it falls as 1/d²"));
+    }
+    if let Some(v) = text(result, &["verdict"]) {
+        let top = result
+            .pointer("/findings/0")
+            .and_then(|f| Some((text(f, &["effect"])?, num(f, &["confidence"]))))
+            .map(|(e, c)| {
+                format!(
+                    "; top finding: {e} (confidence {})",
+                    c.map_or("n/a".into(), tick)
+                )
+            })
+            .unwrap_or_default();
+        notes.push(format!("audit verdict: {v}{top}"));
+    }
+    notes
+}
+
+fn crossover_mark(result: &Value) -> Vec<(f64, String)> {
+    num(result, &["crossover_distance_m"])
+        .map(|c| vec![(c, format!("S_I = 1 at {c:.2} m"))])
+        .unwrap_or_default()
+}
+
+/// The normalised brightest pixel against distance: model, extended model, measured points.
+pub fn brightest_pixel(result: &Value) -> Option<String> {
+    let crossover = num(result, &["crossover_distance_m"]);
+    let model = curve(&rows(result, "rows"), "normalized_peak");
+    let extended = curve(&rows(result, "extended_rows"), "normalized_peak");
+    let (points, scale_note) = measured(result, crossover);
+    let mut series = Vec::new();
+    if !model.is_empty() {
+        series.push(Series {
+            label: "model: min(1, S_I)".to_string(),
+            points: model,
+            style: Style::Line,
+            color: color(0),
+        });
+    }
+    if !extended.is_empty() {
+        series.push(Series {
+            label: "extended model".to_string(),
+            points: extended,
+            style: Style::Dashed,
+            color: color(2),
+        });
+    }
+    if !points.is_empty() {
+        series.push(Series {
+            label: "measured".to_string(),
+            points,
+            style: Style::Points,
+            color: color(1),
+        });
+    }
+    if series.is_empty() {
+        return None;
+    }
+    let mut notes = model_notes(result);
+    notes.extend(scale_note);
+    let chart = XyChart {
+        x_label: "distance d (m)".to_string(),
+        y_label: "brightest pixel / near-field plateau".to_string(),
+        series,
+        v_marks: crossover_mark(result),
+        ..Default::default()
+    };
+    xy_figure("Brightest pixel against distance", &notes, &chart)
+}
+
+/// The projected LED area S_I against distance, log scale, with the one-pixel line.
+pub fn projected_area(result: &Value) -> Option<String> {
+    let model = curve(&rows(result, "rows"), "projected_area_px");
+    if model.is_empty() {
+        return None;
+    }
+    let chart = XyChart {
+        x_label: "distance d (m)".to_string(),
+        y_label: "projected LED area S_I (px)".to_string(),
+        series: vec![Series {
+            label: "S_I = f² S / (σ² d²)".to_string(),
+            points: model,
+            style: Style::Line,
+            color: color(0),
+        }],
+        log_y: true,
+        v_marks: crossover_mark(result),
+        h_marks: vec![(1.0, "one pixel".to_string())],
+    };
+    xy_figure(
+        "Projected LED area S_I against distance",
+        &model_notes(result),
+        &chart,
+    )
+}
