@@ -1,13 +1,15 @@
 //! The `occsim` command line: thin; the work is in the library.
 
 use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
+use occsim::jobs::shard::{merge, parse_shard, run_shard, Shard, INDEX_ENV};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::progress::Progress;
-use occsim::spec::parse_job_str;
+use occsim::spec::{parse_job_str, JobSpec};
 
 #[derive(Parser)]
 #[command(
@@ -26,6 +28,18 @@ enum Command {
     Run {
         /// The job spec file, or - for standard input.
         spec: String,
+        /// Also write the job's figures as SVG files into this folder.
+        #[arg(long, value_name = "DIR")]
+        figures: Option<PathBuf>,
+        /// Compute only shard I (0-based) of N of a sweep; JOB_COMPLETION_INDEX, when set, gives I.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+    },
+    /// Merge the results of `run --shard` into the result of the unsharded sweep.
+    Merge {
+        /// The shard results (JSON files), in any order.
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
     },
 }
 
@@ -41,7 +55,7 @@ fn read_spec(path: &str) -> Result<String, String> {
     }
 }
 
-fn run(spec_path: &str) -> ExitCode {
+fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode {
     let text = match read_spec(spec_path) {
         Ok(t) => t,
         Err(e) => {
@@ -60,6 +74,23 @@ fn run(spec_path: &str) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let shard: Option<Shard> = match shard {
+        None => None,
+        Some(arg) => match parse_shard(arg, std::env::var(INDEX_ENV).ok().as_deref()) {
+            Ok(s) if matches!(spec, JobSpec::Sweep(_)) => Some(s),
+            Ok(_) => {
+                eprintln!(
+                    "--shard applies to sweep specs only; this spec is a {}",
+                    spec.kind()
+                );
+                return ExitCode::from(2);
+            }
+            Err(e) => {
+                eprintln!("{e}");
+                return ExitCode::from(2);
+            }
+        },
+    };
     let progress = Progress::new();
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_style(
@@ -69,13 +100,15 @@ fn run(spec_path: &str) -> ExitCode {
     bar.set_prefix(spec.kind());
     let result = std::thread::scope(|scope| {
         let worker = scope.spawn(|| {
-            execute(
-                &spec,
-                &JobContext {
-                    sources: &LocalFiles,
-                    progress: &progress,
-                },
-            )
+            let ctx = JobContext {
+                sources: &LocalFiles,
+                progress: &progress,
+            };
+            match (&spec, shard) {
+                (JobSpec::Sweep(s), Some(shard)) => run_shard(s, shard, &ctx)
+                    .map(|r| serde_json::to_value(r).expect("results serialise")),
+                _ => execute(&spec, &ctx),
+            }
         });
         while !worker.is_finished() {
             bar.set_position((progress.fraction() * 1000.0) as u64);
@@ -86,6 +119,12 @@ fn run(spec_path: &str) -> ExitCode {
     bar.finish_and_clear();
     match result {
         Ok(Ok(value)) => {
+            if let Some(dir) = figures {
+                if let Err(e) = write_figures(dir, spec.kind(), &value) {
+                    eprintln!("occsim: {e}");
+                    return ExitCode::from(1);
+                }
+            }
             println!(
                 "{}",
                 serde_json::to_string_pretty(&value).expect("JSON values serialise")
@@ -107,9 +146,66 @@ fn run(spec_path: &str) -> ExitCode {
     }
 }
 
+/// Writes every figure the result has as DIR/{name}.svg.
+fn write_figures(dir: &Path, kind: &str, result: &serde_json::Value) -> Result<(), String> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| format!("cannot create the figures folder {}: {e}", dir.display()))?;
+    let figures = occsim::report::figures(kind, result);
+    for f in &figures {
+        let path = dir.join(format!("{}.svg", f.name));
+        std::fs::write(&path, &f.svg)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    let names: Vec<&str> = figures.iter().map(|f| f.name.as_str()).collect();
+    eprintln!(
+        "wrote {} figure(s) to {}: {}",
+        names.len(),
+        dir.display(),
+        names.join(", ")
+    );
+    Ok(())
+}
+
+fn merge_files(paths: &[PathBuf]) -> ExitCode {
+    let mut results = Vec::with_capacity(paths.len());
+    for p in paths {
+        let parsed = std::fs::read_to_string(p)
+            .map_err(|e| format!("cannot read {}: {e}", p.display()))
+            .and_then(|t| {
+                serde_json::from_str::<serde_json::Value>(&t)
+                    .map_err(|e| format!("{} is not JSON: {e}", p.display()))
+            });
+        match parsed {
+            Ok(v) => results.push(v),
+            Err(e) => {
+                eprintln!("{e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    match merge(&results) {
+        Ok(v) => {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&v).expect("JSON values serialise")
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("occsim merge: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { spec } => run(&spec),
+        Command::Run {
+            spec,
+            figures,
+            shard,
+        } => run(&spec, figures.as_deref(), shard.as_deref()),
+        Command::Merge { results } => merge_files(&results),
     }
 }

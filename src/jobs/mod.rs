@@ -3,7 +3,9 @@
 //! (where measured data may come from, and the progress-and-cancel handle).
 
 pub mod calibrate;
+pub mod design;
 pub mod illumination;
+pub mod shard;
 pub mod simulate;
 pub mod sweep;
 
@@ -67,6 +69,7 @@ pub fn execute(spec: &JobSpec, ctx: &JobContext) -> Result<Value, JobError> {
         JobSpec::Sweep(s) => to_json(&sweep::run(s, ctx)?),
         JobSpec::Illumination(s) => to_json(&illumination::run(s)),
         JobSpec::Calibrate(s) => to_json(&calibrate::run(s, ctx)?),
+        JobSpec::Design(s) => to_json(&design::run(s, ctx)?),
     };
     ctx.progress.set(1.0);
     Ok(value)

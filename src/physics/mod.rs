@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod defaults;
+pub mod design;
 pub mod illumination;
 pub mod motion;
 pub mod scenario;

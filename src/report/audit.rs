@@ -66,13 +66,13 @@ pub fn histograms(result: &Value) -> Option<String> {
                 let points = if *style == Style::Points {
                     // Measured as dots at bin centres, so both model lines stay visible.
                     let total: f64 = bins.iter().map(|b| b.1).sum();
-                    (total > 0.0)
-                        .then(|| {
-                            bins.iter()
-                                .map(|&(c, n)| (c, n / (total * crate::stats::BIN_PX)))
-                                .collect()
-                        })
-                        .unwrap_or_default()
+                    if total > 0.0 {
+                        bins.iter()
+                            .map(|&(c, n)| (c, n / (total * crate::stats::BIN_PX)))
+                            .collect()
+                    } else {
+                        Vec::new()
+                    }
                 } else {
                     density_steps(&bins)
                 };

@@ -276,27 +276,20 @@ fn audit_findings(out: &mut String, result: &Value) {
     }
 }
 
-fn design_answers(out: &mut String, result: &Value) {
-    let Some(answers) = result.get("answers").and_then(Value::as_array) else {
-        return;
-    };
-    for a in answers {
-        let q = a
-            .get("question")
-            .and_then(Value::as_str)
-            .unwrap_or("answer");
-        let _ = write!(out, "<h2>{}</h2>", escape(q));
-        if let Some(s) = a.get("answer").and_then(Value::as_str) {
-            let _ = write!(out, "<p>{}</p>", escape(s));
+fn design_answer(out: &mut String, result: &Value) {
+    if let Some(s) = result.get("answer").and_then(Value::as_str) {
+        let _ = write!(out, "<p><b>{}</b></p>", escape(s));
+    }
+    if let Some(s) = result.get("reason").and_then(Value::as_str) {
+        let _ = write!(out, "<p>Why: {}</p>", escape(s));
+    }
+    scalars_table(out, result, &["kind", "answer", "reason"]);
+    if let Some(assumptions) = result.get("assumptions").and_then(Value::as_array) {
+        out.push_str("<p>Model assumptions:</p><ul>");
+        for s in assumptions {
+            let _ = write!(out, "<li>{}</li>", escape(&evidence_text(s)));
         }
-        scalars_table(out, a, &["question", "answer"]);
-        if let Some(assumptions) = a.get("assumptions").and_then(Value::as_array) {
-            out.push_str("<p>Model assumptions:</p><ul>");
-            for s in assumptions {
-                let _ = write!(out, "<li>{}</li>", escape(&evidence_text(s)));
-            }
-            out.push_str("</ul>");
-        }
+        out.push_str("</ul>");
     }
 }
 
@@ -314,7 +307,7 @@ fn key_numbers(out: &mut String, kind: &str, result: &Value, spec: &Value) {
         }
         "sweep" => sweep_points(out, result, spec),
         "audit" | "illumination_audit" => audit_findings(out, result),
-        "design" => design_answers(out, result),
+        "design" => design_answer(out, result),
         _ => scalars_table(out, result, &["kind"]),
     }
 }
@@ -403,9 +396,12 @@ pub fn index_page(rows: &[IndexRow], filters: &IndexFilters) -> String {
         &["queued", "running", "succeeded", "failed", "cancelled"],
         filters.status.as_deref(),
     );
-    let mut kinds: Vec<&str> = crate::spec::JOB_KINDS.to_vec();
-    kinds.push("design");
-    select(&mut b, "kind", &kinds, filters.kind.as_deref());
+    select(
+        &mut b,
+        "kind",
+        &crate::spec::JOB_KINDS,
+        filters.kind.as_deref(),
+    );
     b.push_str("<button type=\"submit\">filter</button></form>");
     if rows.is_empty() {
         b.push_str("<p>No jobs match.</p>");

@@ -4,6 +4,7 @@
 //! Parse, don't validate: `parse_job` turns JSON into a [`JobSpec`] whose scenarios are fully
 //! resolved, or a [`SpecError`] naming the field.
 
+pub mod design;
 pub mod error;
 pub mod scenario;
 
@@ -21,7 +22,7 @@ use crate::physics::scenario::Scenario;
 use crate::physics::vibration::{Dof, Vehicle};
 
 /// Every job kind of the contract; those this build does not run are refused by name.
-pub const JOB_KINDS: [&str; 7] = [
+pub const JOB_KINDS: [&str; 8] = [
     "simulate",
     "sweep",
     "illumination",
@@ -29,6 +30,7 @@ pub const JOB_KINDS: [&str; 7] = [
     "calibrate",
     "audit",
     "illumination_audit",
+    "design",
 ];
 
 /// Where measured data comes from. `file` only in `occsim run`; the server only takes datasets.
@@ -125,6 +127,7 @@ pub enum JobSpec {
     Sweep(SweepSpec),
     Illumination(IlluminationSpec),
     Calibrate(CalibrateSpec),
+    Design(design::DesignSpec),
 }
 
 impl JobSpec {
@@ -134,6 +137,7 @@ impl JobSpec {
             JobSpec::Sweep(_) => "sweep",
             JobSpec::Illumination(_) => "illumination",
             JobSpec::Calibrate(_) => "calibrate",
+            JobSpec::Design(_) => "design",
         }
     }
 }
@@ -178,6 +182,7 @@ pub fn parse_job(value: &Value) -> Result<JobSpec, SpecError> {
         "sweep" => parse_sweep(value).map(JobSpec::Sweep),
         "illumination" => parse_illumination(value).map(JobSpec::Illumination),
         "calibrate" => parse_calibrate(value).map(JobSpec::Calibrate),
+        "design" => design::parse_design(value).map(JobSpec::Design),
         k if JOB_KINDS.contains(&k) => Err(SpecError::new(
             "kind",
             format!("job kind '{k}' is not built in this version of occsim"),
@@ -324,9 +329,9 @@ fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct LedDto {
-    diameter_mm: Option<f64>,
-    half_angle_deg: Option<f64>,
+pub(crate) struct LedDto {
+    pub(crate) diameter_mm: Option<f64>,
+    pub(crate) half_angle_deg: Option<f64>,
 }
 
 #[derive(Deserialize)]
