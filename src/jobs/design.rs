@@ -126,7 +126,7 @@ fn area(q: Question, a: &AreaQuestion) -> DesignResult {
         Some(c) => (
             true,
             format!(
-                "A {what} of {c:.4} {unit} keeps S_I >= {k} px at {d} m (the target needs {bound} {required:.4} {unit})."
+                "With a {what} of {c:.4} {unit}, S_I >= {k} px at {d} m (the target needs {bound} {required:.4} {unit})."
             ),
             None,
         ),

@@ -164,7 +164,7 @@ pub fn joint_density(result: &Value) -> Option<String> {
         .sum();
     let mut notes = vec![
         format!(
-            "{} pairs on 0.1 px bins   var du = {} px²   var dv = {} px²   mean du = {} px   mean dv = {} px",
+            "{} pairs on 0.1 px bins · var du = {} px² · var dv = {} px² · mean du = {} px · mean dv = {} px",
             total,
             sci(du_var),
             sci(dv_var),
@@ -190,7 +190,7 @@ pub fn joint_density(result: &Value) -> Option<String> {
     svg((1280, 620), |root| {
         let body = super::plot::headed(root, &title, &notes)?;
         let (left, right) = body.split_horizontally(560);
-        let (map, bar) = left.split_horizontally(470);
+        let (map, bar) = left.split_horizontally(480);
         draw_heatmap(&map, &joint, (c0, c1), (r0, r1), peak_density)?;
         draw_colour_bar(&bar, peak_density)?;
         let (top, bottom) = right.split_vertically(right.dim_in_pixel().1 / 2);
@@ -258,8 +258,8 @@ fn draw_colour_bar(area: &Area, peak_density: f64) -> DrawResult {
     let mut chart = ChartBuilder::on(area)
         .margin_top(40)
         .margin_bottom(57)
-        .margin_right(8)
-        .y_label_area_size(50)
+        .margin_left(4)
+        .set_label_area_size(LabelAreaPosition::Right, 50)
         .build_cartesian_2d(0.0..1.0, 0.0..peak_density)?;
     chart
         .configure_mesh()

@@ -65,7 +65,7 @@ fn model_notes(result: &Value) -> Vec<String> {
         first.push(format!("half angle {} deg", tick(a)));
     }
     if let Some(m) = num(result, &["lambertian_order"]) {
-        first.push(format!("Lambertian order m = {m:.2}"));
+        first.push(format!("Lambertian order m = {m:.3}"));
     }
     if let (Some(f), Some(p)) = (
         num(result, &["camera", "focal_length_mm"]),
@@ -75,7 +75,7 @@ fn model_notes(result: &Value) -> Vec<String> {
     }
     let mut notes = Vec::new();
     if !first.is_empty() {
-        notes.push(first.join("   "));
+        notes.push(first.join(" · "));
     }
     if let Some(c) = num(result, &["crossover_distance_m"]) {
         notes.push(format!("S_I = 1 px at {c:.2} m: nearer, the brightest pixel is flat; farther, it falls as 1/d²"));

@@ -73,7 +73,8 @@ pub fn sci(x: f64) -> String {
 /// A short tick label: plain decimals for moderate magnitudes, scientific otherwise.
 pub fn tick(x: f64) -> String {
     let a = x.abs();
-    if x == 0.0 {
+    // Ticks computed as lo + i * step land a rounding error off zero (-2.2e-16).
+    if a < 1e-12 {
         "0".to_string()
     } else if (1e-2..1e4).contains(&a) {
         let s = format!("{x:.3}");

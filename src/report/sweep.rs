@@ -157,7 +157,7 @@ fn du_dv_figure(
     let get = |axis: &'static str| move |p: &Value| num(p, &["stats", axis, field]);
     let mut notes = vec![count_note(result)];
     for axis in ["du", "dv"] {
-        if let Some(n) = extreme_note(&g, &x, &format!("{axis} {field}"), get(axis)) {
+        if let Some(n) = extreme_note(&g, &x, &format!("{axis} {y_label}"), get(axis)) {
             notes.push(n);
         }
     }
