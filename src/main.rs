@@ -40,6 +40,9 @@ enum Command {
         /// The shard results (JSON files), in any order.
         #[arg(required = true)]
         results: Vec<PathBuf>,
+        /// Also write the merged sweep's figures as SVG files into this folder.
+        #[arg(long, value_name = "DIR")]
+        figures: Option<PathBuf>,
     },
 }
 
@@ -120,7 +123,8 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
     match result {
         Ok(Ok(value)) => {
             if let Some(dir) = figures {
-                if let Err(e) = write_figures(dir, spec.kind(), &value) {
+                let spec_json = serde_json::from_str(&text).unwrap_or(serde_json::Value::Null);
+                if let Err(e) = write_figures(dir, spec.kind(), &spec_json, &value) {
                     eprintln!("occsim: {e}");
                     return ExitCode::from(1);
                 }
@@ -146,8 +150,13 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
     }
 }
 
-/// Writes every figure the result has as DIR/{name}.svg.
-fn write_figures(dir: &Path, kind: &str, result: &serde_json::Value) -> Result<(), String> {
+/// Writes every figure the result has as DIR/{name}.svg, and DIR/report.html showing them.
+fn write_figures(
+    dir: &Path,
+    kind: &str,
+    spec: &serde_json::Value,
+    result: &serde_json::Value,
+) -> Result<(), String> {
     std::fs::create_dir_all(dir)
         .map_err(|e| format!("cannot create the figures folder {}: {e}", dir.display()))?;
     let figures = occsim::report::figures(kind, result);
@@ -156,9 +165,24 @@ fn write_figures(dir: &Path, kind: &str, result: &serde_json::Value) -> Result<(
         std::fs::write(&path, &f.svg)
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
-    let names: Vec<&str> = figures.iter().map(|f| f.name.as_str()).collect();
+    let names: Vec<String> = figures.into_iter().map(|f| f.name).collect();
+    // A page beside the figures, to look at them with the key numbers in any browser.
+    let page = occsim::report::html_page(&occsim::report::JobPageInput {
+        id: "local",
+        kind,
+        status: "succeeded",
+        progress: 1.0,
+        spec_json: spec,
+        result_json: Some(result),
+        error: None,
+        figure_names: &names,
+        figures_href: "",
+        links: &[],
+    });
+    let path = dir.join("report.html");
+    std::fs::write(&path, page).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     eprintln!(
-        "wrote {} figure(s) to {}: {}",
+        "wrote {} figure(s) and report.html to {}: {}",
         names.len(),
         dir.display(),
         names.join(", ")
@@ -166,7 +190,7 @@ fn write_figures(dir: &Path, kind: &str, result: &serde_json::Value) -> Result<(
     Ok(())
 }
 
-fn merge_files(paths: &[PathBuf]) -> ExitCode {
+fn merge_files(paths: &[PathBuf], figures: Option<&Path>) -> ExitCode {
     let mut results = Vec::with_capacity(paths.len());
     for p in paths {
         let parsed = std::fs::read_to_string(p)
@@ -185,6 +209,12 @@ fn merge_files(paths: &[PathBuf]) -> ExitCode {
     }
     match merge(&results) {
         Ok(v) => {
+            if let Some(dir) = figures {
+                if let Err(e) = write_figures(dir, "sweep", &serde_json::Value::Null, &v) {
+                    eprintln!("occsim: {e}");
+                    return ExitCode::from(1);
+                }
+            }
             println!(
                 "{}",
                 serde_json::to_string_pretty(&v).expect("JSON values serialise")
@@ -206,6 +236,6 @@ fn main() -> ExitCode {
             figures,
             shard,
         } => run(&spec, figures.as_deref(), shard.as_deref()),
-        Command::Merge { results } => merge_files(&results),
+        Command::Merge { results, figures } => merge_files(&results, figures.as_deref()),
     }
 }

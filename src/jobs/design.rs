@@ -122,11 +122,12 @@ fn area(q: Question, a: &AreaQuestion) -> DesignResult {
     values.insert("pixel_pitch_um_used".into(), json!(pitch_um));
     values.insert("led_diameter_mm_used".into(), json!(diameter_mm));
     let bound = if larger_ok { "at least" } else { "at most" };
+    let article = if what.starts_with("LED") { "an" } else { "a" };
     let (reachable, answer, reason) = match chosen {
         Some(c) => (
             true,
             format!(
-                "With a {what} of {c:.4} {unit}, S_I >= {k} px at {d} m (the target needs {bound} {required:.4} {unit})."
+                "With {article} {what} of {c:.4} {unit}, S_I >= {k} px at {d} m (the target needs {bound} {required:.4} {unit})."
             ),
             None,
         ),
@@ -136,7 +137,7 @@ fn area(q: Question, a: &AreaQuestion) -> DesignResult {
                 false,
                 format!("No available {what} keeps S_I >= {k} px at {d} m."),
                 Some(format!(
-                    "S_I >= {k} px at {d} m needs a {what} of {bound} {required:.4} {unit}; the {word} available is {edge} {unit}."
+                    "S_I >= {k} px at {d} m needs {article} {what} of {bound} {required:.4} {unit}; the {word} available is {edge} {unit}."
                 )),
             )
         }

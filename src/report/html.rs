@@ -1,6 +1,6 @@
 //! Self-contained HTML pages: one per job (`GET /v1/jobs/{id}/report`) and the job list (`/`).
 //! No external hosts: styles are inline, figures are linked relative to the report
-//! (`figures/{name}.svg`), so the pages work with no internet.
+//! (`figures/{name}.svg` under the service), so the pages work with no internet.
 
 use std::fmt::Write;
 
@@ -27,8 +27,11 @@ pub struct JobPageInput<'a> {
     pub spec_json: &'a Value,
     pub result_json: Option<&'a Value>,
     pub error: Option<&'a str>,
-    /// Figure names, linked as `figures/{name}.svg` (see [`super::figure_names`]).
+    /// Figure names (see [`super::figure_names`]), linked as `{figures_href}{name}.svg`.
     pub figure_names: &'a [String],
+    /// Where the figures are relative to the page: `figures/` under `/v1/jobs/{id}/report`,
+    /// empty for a page written beside its SVG files (`occsim run --figures DIR`).
+    pub figures_href: &'a str,
     pub links: &'a [Link],
 }
 
@@ -355,7 +358,7 @@ pub fn html_page(input: &JobPageInput) -> String {
     if !input.figure_names.is_empty() {
         b.push_str("<h2>Figures</h2>");
         for name in input.figure_names {
-            let href = format!("figures/{}.svg", url_segment(name));
+            let href = format!("{}{}.svg", input.figures_href, url_segment(name));
             let _ = write!(
                 b,
                 "<figure><a href=\"{h}\"><img src=\"{h}\" alt=\"figure {n}\"></a><figcaption>{n}</figcaption></figure>",
@@ -451,6 +454,7 @@ mod tests {
             result_json: Some(&result),
             error: None,
             figure_names: &names,
+            figures_href: "figures/",
             links: &links,
         });
         assert!(html.contains("1 points done of 4"), "{html}");
