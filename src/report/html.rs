@@ -113,7 +113,7 @@ fn progress_pct(p: f64) -> f64 {
 
 fn number(v: &Value) -> String {
     match v.as_f64() {
-        Some(x) if x != 0.0 && (x.abs() < 1e-2 || x.abs() >= 1e5) => sci(x),
+        Some(x) if x != 0.0 && (x.abs() < 0.1 || x.abs() >= 1e5) => sci(x),
         Some(x) => tick(x),
         None => match v {
             Value::Null => "n/a".to_string(),
