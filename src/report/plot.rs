@@ -84,6 +84,21 @@ pub fn tick(x: f64) -> String {
     }
 }
 
+/// Three significant digits (`31.6`, `0.00316`): ticks of a log axis fall between decades.
+pub fn tick3(x: f64) -> String {
+    let a = x.abs();
+    if !(1e-2..1e4).contains(&a) {
+        return tick(x);
+    }
+    let decimals = (2 - a.log10().floor() as i32).max(0) as usize;
+    let s = format!("{x:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 /// A finite, non-empty plotting range around `values` with a little room on both sides.
 pub fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
     let (lo, hi) = values
@@ -199,7 +214,7 @@ impl XyChart {
         let log_y = self.log_y;
         let y_fmt = move |y: &f64| {
             if log_y {
-                tick(10f64.powf(*y))
+                tick3(10f64.powf(*y))
             } else {
                 tick(*y)
             }
@@ -356,6 +371,10 @@ mod tests {
         assert_eq!(tick(0.25), "0.25");
         assert_eq!(tick(15.0), "15");
         assert_eq!(tick(1e-4), "1.0e-4");
+        assert_eq!(tick3(31.6227), "31.6");
+        assert_eq!(tick3(316.227), "316");
+        assert_eq!(tick3(0.0316227), "0.0316");
+        assert_eq!(tick3(100.0), "100");
     }
 
     #[test]
