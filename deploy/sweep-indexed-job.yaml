@@ -3,7 +3,7 @@
 # Job controller sets in each pod) and writes its shard result to a shared volume.
 # Merge when the Job completes: see deploy/README.md.
 #
-#   kubectl create configmap occsim-sweep-spec --from-file=sweep.json=examples/fig10_11_sweep_speed.json
+#   kubectl create configmap occsim-sweep-spec --from-file=sweep.json=examples/paper_fig10_11_speed_sweep.json
 #   kubectl apply -f deploy/sweep-indexed-job.yaml
 #   kubectl wait --for=condition=complete job/occsim-sweep --timeout=1h
 ---
