@@ -341,6 +341,16 @@ fn design_motion_answers_agree_with_the_simulated_flows() {
     assert!(f(&r, "half_width_px_at_min_fps") > 0.01);
     let fps = f(&r, "fps");
     assert!(fps > 1000.0 && fps < 20000.0, "{r}");
+    let t = texts("design", &r);
+    has(
+        &t[0].1,
+        &[
+            "frame rate (frames/s)",
+            "per-frame motion quantile (px)",
+            "bound: 0.01 px",
+            &format!("answer: {} fps", fps),
+        ],
+    );
     let r = run(spec(1e-5, 2000.0));
     assert_eq!(r["reachable"], json!(false));
     assert!(r["reason"].as_str().unwrap().contains("At 2000 fps"), "{r}");

@@ -200,6 +200,16 @@ fn tracking_window(s: &Scenario, p: f64) -> Result<DesignResult, JobError> {
     values.insert("window_side_px".into(), json!(side));
     values.insert("pairs".into(), json!(pairs));
     values.insert("p_exceed_1px".into(), json!(p_exceed));
+    // The whole trade-off, for the figure: probability against half-width, 1 % steps.
+    let grid: Vec<f64> = (1..=100).map(|i| i as f64 / 100.0).collect();
+    let widths: Vec<Option<f64>> = grid
+        .iter()
+        .map(|&q| window_half_width_px(&flows.du, &flows.dv, q))
+        .collect();
+    values.insert(
+        "window_curve".into(),
+        json!({"probability": grid, "half_width_px": widths}),
+    );
     let mut assumptions = motion_assumptions(s);
     if p > 1.0 - 1.0 / pairs as f64 {
         assumptions.push(format!(
@@ -230,10 +240,29 @@ fn at_rate(s: &Scenario, fps: f64) -> Scenario {
     }
 }
 
-fn motion_at(s: &Scenario, fps: f64, p: f64) -> Result<f64, JobError> {
-    let flows = scenario_flows(&at_rate(s, fps), "scenario")?;
-    window_half_width_px(&flows.du, &flows.dv, p)
-        .ok_or_else(|| JobError::Failed("the scenario produced no finite flows".into()))
+/// The motion quantile at each rate tried, kept for the figure of the search.
+struct Search<'a> {
+    scenario: &'a Scenario,
+    probability: f64,
+    tried: Vec<(f64, f64)>,
+}
+
+impl Search<'_> {
+    fn motion_at(&mut self, fps: f64) -> Result<f64, JobError> {
+        let flows = scenario_flows(&at_rate(self.scenario, fps), "scenario")?;
+        let w = window_half_width_px(&flows.du, &flows.dv, self.probability)
+            .ok_or_else(|| JobError::Failed("the scenario produced no finite flows".into()))?;
+        self.tried.push((fps, w));
+        Ok(w)
+    }
+
+    fn tried_json(&self) -> Value {
+        let mut t = self.tried.clone();
+        t.sort_by(|a, b| a.0.total_cmp(&b.0));
+        t.dedup_by(|a, b| a.0 == b.0);
+        json!({"fps": t.iter().map(|p| p.0).collect::<Vec<_>>(),
+               "half_width_px": t.iter().map(|p| p.1).collect::<Vec<_>>()})
+    }
 }
 
 /// The lowest frame rate keeping the per-frame motion within `bound` px with probability p.
@@ -267,10 +296,16 @@ fn frame_rate(
     values.insert("max_motion_px".into(), json!(bound_px));
     values.insert("fps_range_hz".into(), json!([lo, hi]));
     ctx.progress.checkpoint(0.0)?;
-    let at_hi = motion_at(s, hi, p)?;
+    let mut search = Search {
+        scenario: s,
+        probability: p,
+        tried: Vec::new(),
+    };
+    let at_hi = search.motion_at(hi)?;
     if at_hi > bound_px {
         values.insert("fps".into(), Value::Null);
         values.insert("half_width_px_at_max_fps".into(), json!(at_hi));
+        values.insert("rates_tried".into(), search.tried_json());
         return Ok(DesignResult {
             kind: "design",
             question: "frame_rate",
@@ -283,7 +318,7 @@ fn frame_rate(
             assumptions,
         });
     }
-    let at_lo = motion_at(s, lo, p)?;
+    let at_lo = search.motion_at(lo)?;
     let fps = if at_lo <= bound_px {
         lo
     } else {
@@ -295,7 +330,7 @@ fn frame_rate(
             }
             ctx.progress.checkpoint(step as f64 / 40.0)?;
             let m = (a * b).sqrt();
-            if motion_at(s, m, p)? <= bound_px {
+            if search.motion_at(m)? <= bound_px {
                 b = m;
             } else {
                 a = m;
@@ -303,15 +338,16 @@ fn frame_rate(
         }
         // Report a whole rate that its own simulation confirms.
         let mut f = b.ceil().min(hi);
-        while f < hi && motion_at(s, f, p)? > bound_px {
+        while f < hi && search.motion_at(f)? > bound_px {
             f = (f * 1.001).ceil().min(hi);
         }
         f
     };
-    let w = motion_at(s, fps, p)?;
+    let w = search.motion_at(fps)?;
     values.insert("fps".into(), json!(fps));
     values.insert("half_width_px".into(), json!(w));
     values.insert("half_width_px_at_min_fps".into(), json!(at_lo));
+    values.insert("rates_tried".into(), search.tried_json());
     let answer = if fps == lo && at_lo <= bound_px {
         format!("Already the lowest rate searched, {lo} fps, keeps the per-frame motion within {bound_px} px with probability {p} ({w:.4} px).")
     } else {

@@ -166,6 +166,7 @@ pub fn projected_area(result: &Value) -> Option<String> {
         log_y: true,
         v_marks: crossover_mark(result),
         h_marks: vec![(1.0, "one pixel".to_string())],
+        ..Default::default()
     };
     xy_figure(
         "Projected LED area S_I against distance",

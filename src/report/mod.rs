@@ -18,6 +18,7 @@
 
 mod audit;
 mod csv;
+mod design;
 mod flows;
 mod html;
 mod illumination;
@@ -53,6 +54,10 @@ fn renderers(kind: &str) -> &'static [(&'static str, Renderer)] {
         "illumination" | "illumination_audit" => &[
             ("brightest_pixel", illumination::brightest_pixel),
             ("projected_area", illumination::projected_area),
+        ],
+        "design" => &[
+            ("window", design::window),
+            ("frame_rate", design::frame_rate),
         ],
         "audit" => &[
             ("histograms", audit::histograms),

@@ -165,23 +165,30 @@ pub struct XyChart {
     pub series: Vec<Series>,
     /// Plot log10(y) and label ticks with y: for quantities spanning decades.
     pub log_y: bool,
+    /// The same for x.
+    pub log_x: bool,
     /// Vertical marker lines: (x, legend label).
     pub v_marks: Vec<(f64, String)>,
     /// Horizontal marker lines: (y, legend label).
     pub h_marks: Vec<(f64, String)>,
 }
 
+/// The plotted coordinate: log10 on a log axis (non-positive values are not drawn).
+fn axis_of(log: bool, v: f64) -> f64 {
+    match (log, v > 0.0) {
+        (false, _) => v,
+        (true, true) => v.log10(),
+        (true, false) => f64::NAN,
+    }
+}
+
 impl XyChart {
     fn y_of(&self, y: f64) -> f64 {
-        if self.log_y {
-            if y > 0.0 {
-                y.log10()
-            } else {
-                f64::NAN
-            }
-        } else {
-            y
-        }
+        axis_of(self.log_y, y)
+    }
+
+    fn x_of(&self, x: f64) -> f64 {
+        axis_of(self.log_x, x)
     }
 
     /// Draws the chart into `area`; fails (no figure) when there is nothing finite to draw.
@@ -189,7 +196,7 @@ impl XyChart {
         let pts = |s: &Series| -> Vec<(f64, f64)> {
             s.points
                 .iter()
-                .map(|&(x, y)| (x, self.y_of(y)))
+                .map(|&(x, y)| (self.x_of(x), self.y_of(y)))
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
                 .collect()
         };
@@ -197,7 +204,7 @@ impl XyChart {
         let (x0, x1) = span(
             all.iter()
                 .map(|p| p.0)
-                .chain(self.v_marks.iter().map(|m| m.0)),
+                .chain(self.v_marks.iter().map(|m| self.x_of(m.0))),
         )
         .ok_or("no finite x")?;
         let (y0, y1) = span(
@@ -211,19 +218,21 @@ impl XyChart {
             .x_label_area_size(45)
             .y_label_area_size(75)
             .build_cartesian_2d(x0..x1, y0..y1)?;
-        let log_y = self.log_y;
-        let y_fmt = move |y: &f64| {
-            if log_y {
-                tick3(10f64.powf(*y))
-            } else {
-                tick(*y)
+        let fmt = |log: bool| {
+            move |v: &f64| {
+                if log {
+                    tick3(10f64.powf(*v))
+                } else {
+                    tick(*v)
+                }
             }
         };
+        let (x_fmt, y_fmt) = (fmt(self.log_x), fmt(self.log_y));
         chart
             .configure_mesh()
             .x_desc(self.x_label.as_str())
             .y_desc(self.y_label.as_str())
-            .x_label_formatter(&|x| tick(*x))
+            .x_label_formatter(&x_fmt)
             .y_label_formatter(&y_fmt)
             .axis_desc_style((FONT, 15))
             .label_style((FONT, 12))
@@ -259,6 +268,7 @@ impl XyChart {
         }
         let grey = RGBColor(110, 110, 110);
         for (x, label) in &self.v_marks {
+            let x = &self.x_of(*x);
             chart
                 .draw_series(DashedLineSeries::new(
                     vec![(*x, y0), (*x, y1)],
