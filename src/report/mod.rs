@@ -11,7 +11,7 @@
 //! - `audit`: `histograms` {`measured`, `baseline`, `extended`}, each {`du`, `dv`} histograms
 //!   in the `{first_center_px, counts}` form; each finding's `signature` {`title`, `x_label`,
 //!   `y_label`, `x`, `y`, optional `model` (a second curve on the same x), optional `mark_x`
-//!   (the value that decided, e.g. the found peak frequency)}.
+//!   (the value that decided, e.g. the found peak frequency), optional `log_y`}.
 //! - `illumination_audit` (and `illumination`): `rows` (the baseline model, as in
 //!   `illumination`), `extended_rows` (the extended model, same shape) and `measured`, a list
 //!   of {`distance_m`, `normalized_peak` or `peak`}.
