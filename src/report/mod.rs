@@ -11,13 +11,14 @@
 //! - `audit`: `histograms` {`measured`, `baseline`, `extended`}, each {`du`, `dv`} histograms
 //!   in the `{first_center_px, counts}` form; each finding's `signature` {`title`, `x_label`,
 //!   `y_label`, `x`, `y`, optional `model` (a second curve on the same x), optional `mark_x`
-//!   (the value that decided, e.g. the found peak frequency)}.
+//!   (the value that decided, e.g. the found peak frequency), optional `log_y`}.
 //! - `illumination_audit` (and `illumination`): `rows` (the baseline model, as in
 //!   `illumination`), `extended_rows` (the extended model, same shape) and `measured`, a list
 //!   of {`distance_m`, `normalized_peak` or `peak`}.
 
 mod audit;
 mod csv;
+mod design;
 mod flows;
 mod html;
 mod illumination;
@@ -53,6 +54,10 @@ fn renderers(kind: &str) -> &'static [(&'static str, Renderer)] {
         "illumination" | "illumination_audit" => &[
             ("brightest_pixel", illumination::brightest_pixel),
             ("projected_area", illumination::projected_area),
+        ],
+        "design" => &[
+            ("window", design::window),
+            ("frame_rate", design::frame_rate),
         ],
         "audit" => &[
             ("histograms", audit::histograms),
