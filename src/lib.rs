@@ -9,10 +9,17 @@
 //! - [`measure`]: pure readers of measured data (CSV flows and curves, frames) and measurement.
 //! - [`jobs`]: what each job kind computes, on top of the pure modules.
 //! - [`progress`]: the progress-and-cancel handle long computations report through.
+//! - [`store`]: the service's SQLite store (jobs, results, datasets).
+//! - [`http`]: the service's HTTP API, its OpenAPI document and offline docs page.
+//! - [`service`], [`config`]: `occsim serve`: settings, start-up and orderly shutdown.
 
+pub mod config;
+pub mod http;
 pub mod jobs;
 pub mod measure;
 pub mod physics;
 pub mod progress;
+pub mod service;
 pub mod spec;
 pub mod stats;
+pub mod store;

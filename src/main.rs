@@ -27,6 +27,10 @@ enum Command {
         /// The job spec file, or - for standard input.
         spec: String,
     },
+    /// Serve the HTTP API and its worker pool (see docs/service.md).
+    Serve(occsim::config::ServeArgs),
+    /// Print the OpenAPI document the server serves at /openapi.json.
+    Openapi,
 }
 
 fn read_spec(path: &str) -> Result<String, String> {
@@ -107,9 +111,49 @@ fn run(spec_path: &str) -> ExitCode {
     }
 }
 
+fn serve(args: occsim::config::ServeArgs) -> ExitCode {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let logs = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    if std::env::var("OCCSIM_LOG_FORMAT").as_deref() == Ok("json") {
+        logs.json().init();
+    } else {
+        logs.with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .init();
+    }
+    let config = match occsim::config::Config::from_args(args, std::env::var("OCCSIM_TOKEN").ok()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("occsim: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("occsim: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(occsim::service::run(config)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("occsim: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Run { spec } => run(&spec),
+        Command::Serve(args) => serve(args),
+        Command::Openapi => {
+            print!("{}", occsim::http::openapi::document_json());
+            ExitCode::SUCCESS
+        }
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod calibrate;
 pub mod illumination;
+pub mod queue;
 pub mod simulate;
 pub mod sweep;
 

@@ -1,0 +1,397 @@
+//! `/v1/datasets`: upload measured data (multipart), read its metadata, delete it. The server
+//! writes the files itself under its data directory; specs then name `{"dataset": "<id>"}`.
+
+use std::path::{Path, PathBuf};
+
+use axum::extract::multipart::MultipartRejection;
+use axum::extract::{DefaultBodyLimit, Multipart, State};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Serialize;
+use serde_json::{json, Value};
+use tokio::io::AsyncWriteExt;
+use utoipa_axum::{router::OpenApiRouter, routes};
+
+use super::error::{Error, ErrorBody, Result};
+use super::extract::ResourceId;
+use super::AppState;
+use crate::store::datasets::{new_row, DatasetRow, DeleteOutcome};
+use crate::store::{new_id, rfc3339};
+
+pub fn router(max_upload_bytes: usize) -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(upload_dataset))
+        .routes(routes!(get_dataset, delete_dataset))
+        .layer(DefaultBodyLimit::max(max_upload_bytes))
+}
+
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct Dataset {
+    pub id: String,
+    /// csv | npy | photron
+    pub format: String,
+    /// The uploaded file's name (the .cih/.cihx one for a Photron pair).
+    pub filename: String,
+    pub bytes: i64,
+    /// What the upload check read: CSV columns and rows, .npy dtype and shape, ...
+    #[schema(value_type = Object)]
+    pub details: Value,
+    pub created_at: String,
+}
+
+impl From<DatasetRow> for Dataset {
+    fn from(r: DatasetRow) -> Self {
+        Dataset {
+            details: serde_json::from_str(&r.details).unwrap_or(Value::Null),
+            id: r.id,
+            format: r.format,
+            filename: r.filename,
+            bytes: r.bytes,
+            created_at: rfc3339(r.created_at),
+        }
+    }
+}
+
+/// A multipart form part of the upload, as the client sent it.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)] // documentation of the form
+pub struct UploadForm {
+    /// One `.csv` (`frame,du,dv` flows or `distance_m,peak` curve) or `.npy` (uint8/uint16,
+    /// shape (T, H, W)) file, or a Photron `.cih`/`.cihx` file and its `.mraw`, as parts
+    /// with file names.
+    #[schema(value_type = String, format = Binary)]
+    file: Vec<u8>,
+}
+
+/// Upload a dataset.
+#[utoipa::path(post, path = "/v1/datasets", tag = "datasets",
+    request_body(content = UploadForm, content_type = "multipart/form-data"),
+    responses(
+        (status = 201, description = "Stored", body = Dataset,
+         headers(("Location" = String, description = "The dataset's URL"))),
+        (status = 401, body = ErrorBody), (status = 413, body = ErrorBody),
+        (status = 415, description = "Not multipart/form-data", body = ErrorBody),
+        (status = 422, description = "The files are not a dataset occsim reads", body = ErrorBody)),
+    security((), ("bearer" = [])))]
+pub async fn upload_dataset(
+    State(state): State<AppState>,
+    multipart: std::result::Result<Multipart, MultipartRejection>,
+) -> Result<Response> {
+    let multipart = multipart.map_err(|e| {
+        Error::UnsupportedMediaType(format!(
+            "upload the files as multipart/form-data: {}",
+            e.body_text()
+        ))
+    })?;
+    let id = new_id();
+    let dir = state.queue.config.data_dir.join(&id);
+    tokio::fs::create_dir_all(&dir)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    let limit = state.queue.config.max_upload_bytes;
+    let stored = match receive(multipart, &dir, limit).await {
+        Ok(parts) => check(parts).await,
+        Err(e) => Err(e),
+    };
+    let row = match stored {
+        Ok((format, filename, path, bytes, details)) => new_row(
+            id.clone(),
+            format,
+            filename,
+            bytes,
+            path.display().to_string(),
+            details,
+        ),
+        Err(e) => {
+            let _ = tokio::fs::remove_dir_all(&dir).await;
+            return Err(e);
+        }
+    };
+    if let Err(e) = state.queue.store.insert_dataset(&row).await {
+        let _ = tokio::fs::remove_dir_all(&dir).await;
+        return Err(e.into());
+    }
+    tracing::info!(dataset_id = %id, format = %row.format, bytes = row.bytes, "dataset stored");
+    let location = format!("/v1/datasets/{id}");
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(Dataset::from(row)),
+    )
+        .into_response())
+}
+
+/// One received file: the kind its name says, the client's name, where we wrote it, its size.
+struct Part {
+    ext: &'static str,
+    filename: String,
+    path: PathBuf,
+    bytes: i64,
+}
+
+const EXTENSIONS: [&str; 5] = ["csv", "npy", "cih", "cihx", "mraw"];
+
+/// Streams every part to a file of ours named by its extension only (the client's name never
+/// becomes a path).
+async fn receive(mut multipart: Multipart, dir: &Path, limit: usize) -> Result<Vec<Part>> {
+    let mut parts: Vec<Part> = Vec::new();
+    let multipart_error = |e: axum::extract::multipart::MultipartError| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            Error::TooLarge { limit }
+        } else {
+            Error::bad_request("invalid_multipart", "", e.body_text())
+        }
+    };
+    while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
+        let name = field.name().unwrap_or("file").to_string();
+        let filename = field.file_name().unwrap_or("").to_string();
+        let lower = filename.to_ascii_lowercase();
+        let ext = EXTENSIONS
+            .into_iter()
+            .find(|e| lower.ends_with(&format!(".{e}")))
+            .ok_or_else(|| {
+                Error::bad_request(
+                    "unsupported_file",
+                    &name,
+                    format!(
+                        "a part needs a file name ending in .csv, .npy, .cih, .cihx or .mraw; got '{}'",
+                        super::extract::truncate(&filename, 80)
+                    ),
+                )
+            })?;
+        if parts.iter().any(|p| p.ext == ext) {
+            return Err(Error::bad_request(
+                "unsupported_file",
+                &name,
+                format!("more than one .{ext} file in one upload"),
+            ));
+        }
+        let path = dir.join(format!("data.{ext}"));
+        let mut file = tokio::fs::File::create(&path)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
+        let mut bytes = 0i64;
+        while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
+            bytes += chunk.len() as i64;
+            file.write_all(&chunk)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+        }
+        file.sync_all()
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot sync {}: {e}", path.display()))?;
+        parts.push(Part {
+            ext,
+            filename,
+            path,
+            bytes,
+        });
+    }
+    Ok(parts)
+}
+
+type Checked = (&'static str, String, PathBuf, i64, Value);
+
+/// Decides what the parts are and checks they read as such.
+async fn check(parts: Vec<Part>) -> Result<Checked> {
+    let invalid = |message: String| Error::Invalid(crate::spec::SpecError::new("file", message));
+    let exts: Vec<&str> = parts.iter().map(|p| p.ext).collect();
+    let total: i64 = parts.iter().map(|p| p.bytes).sum();
+    let mut parts = parts;
+    match exts.as_slice() {
+        ["csv"] | ["npy"] => {
+            let part = parts.remove(0);
+            let path = part.path.clone();
+            let filename = part.filename.clone();
+            let details = tokio::task::spawn_blocking(move || {
+                if part.ext == "csv" {
+                    check_csv(&part.path)
+                } else {
+                    check_npy(&part.path)
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("upload check panicked: {e}"))?
+            .map_err(invalid)?;
+            let format = if exts[0] == "csv" { "csv" } else { "npy" };
+            Ok((format, filename, path, total, details))
+        }
+        _ if exts.len() == 2
+            && exts.contains(&"mraw")
+            && (exts.contains(&"cih") || exts.contains(&"cihx")) =>
+        {
+            let header = parts
+                .iter()
+                .find(|p| p.ext != "mraw")
+                .expect("matched above");
+            let raw = parts
+                .iter()
+                .find(|p| p.ext == "mraw")
+                .expect("matched above");
+            if raw.bytes == 0 {
+                return Err(invalid("the .mraw file is empty".into()));
+            }
+            let text = tokio::fs::read(&header.path)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot read the upload: {e}"))?;
+            if text.is_empty() || std::str::from_utf8(&text[..text.len().min(4096)]).is_err() {
+                return Err(invalid(format!(
+                    ".{} must be the camera's text or XML header",
+                    header.ext
+                )));
+            }
+            let details = json!({"header": header.ext, "mraw_bytes": raw.bytes});
+            Ok((
+                "photron",
+                header.filename.clone(),
+                header.path.clone(),
+                total,
+                details,
+            ))
+        }
+        [] => Err(invalid("the upload has no file part".into())),
+        _ => Err(invalid(format!(
+            "upload one .csv, one .npy, or a .cih/.cihx file with its .mraw; got .{}",
+            exts.join(", .")
+        ))),
+    }
+}
+
+/// A flow series (`frame,du,dv`) or a peak curve (`distance_m,peak`), read in full.
+fn check_csv(path: &Path) -> std::result::Result<Value, String> {
+    use crate::measure::csv::{read_flows, read_peaks};
+    let open = || {
+        std::fs::File::open(path)
+            .map(std::io::BufReader::new)
+            .map_err(|e| format!("cannot read the upload: {e}"))
+    };
+    match read_flows(open()?, "the CSV") {
+        Ok(flows) => Ok(json!({"content": "flows", "rows": flows.du.len()})),
+        Err(flow_error) => match read_peaks(open()?, "the CSV") {
+            Ok(peaks) => Ok(json!({"content": "peaks", "rows": peaks.len()})),
+            Err(_) => Err(format!(
+                "not a flow series (frame,du,dv) nor a peak curve (distance_m,peak): {flow_error}"
+            )),
+        },
+    }
+}
+
+/// A NumPy array of uint8 or uint16 frames, shape (T, H, W), C order, complete.
+fn check_npy(path: &Path) -> std::result::Result<Value, String> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path).map_err(|e| format!("cannot read the upload: {e}"))?;
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut head = [0u8; 12];
+    file.read_exact(&mut head[..10])
+        .map_err(|_| "too short for a .npy file".to_string())?;
+    if &head[..6] != b"\x93NUMPY" {
+        return Err("not a .npy file (no \\x93NUMPY magic)".into());
+    }
+    let (header_len, prefix) = match head[6] {
+        1 => (u16::from_le_bytes([head[8], head[9]]) as usize, 10),
+        2 | 3 => {
+            file.read_exact(&mut head[10..12])
+                .map_err(|_| "truncated .npy header".to_string())?;
+            (
+                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize,
+                12,
+            )
+        }
+        v => return Err(format!("unsupported .npy version {v}")),
+    };
+    if header_len > 65_536 {
+        return Err("the .npy header is implausibly long".into());
+    }
+    let mut header = vec![0u8; header_len];
+    file.read_exact(&mut header)
+        .map_err(|_| "truncated .npy header".to_string())?;
+    let header = String::from_utf8_lossy(&header);
+    let item = if header.contains("'|u1'") || header.contains("'u1'") {
+        1
+    } else if header.contains("'<u2'") {
+        2
+    } else {
+        return Err("the .npy dtype must be uint8 ('|u1') or little-endian uint16 ('<u2')".into());
+    };
+    if !header.contains("'fortran_order': False") {
+        return Err("the .npy array must be in C order (fortran_order False)".into());
+    }
+    let shape: Vec<u64> = header
+        .split("'shape':")
+        .nth(1)
+        .and_then(|r| r.split('(').nth(1))
+        .and_then(|r| r.split(')').next())
+        .map(|dims| {
+            dims.split(',')
+                .map(str::trim)
+                .filter(|d| !d.is_empty())
+                .map(|d| d.parse::<u64>().unwrap_or(0))
+                .collect()
+        })
+        .unwrap_or_default();
+    if shape.len() != 3 || shape.contains(&0) {
+        return Err(format!(
+            "the .npy shape must be (frames, height, width); got {shape:?}"
+        ));
+    }
+    let want = shape
+        .iter()
+        .try_fold(item as u64, |acc, d| acc.checked_mul(*d))
+        .and_then(|n| n.checked_add((prefix + header_len) as u64));
+    if want != Some(size) {
+        return Err(format!(
+            "the .npy file has {size} bytes; shape {shape:?} of {item}-byte pixels needs {}",
+            want.map(|w| w.to_string())
+                .unwrap_or_else(|| "too many".into())
+        ));
+    }
+    Ok(json!({"dtype": if item == 1 { "uint8" } else { "uint16" }, "shape": shape}))
+}
+
+/// A dataset's metadata.
+#[utoipa::path(get, path = "/v1/datasets/{id}", tag = "datasets",
+    params(("id" = String, Path, description = "Dataset id")),
+    responses((status = 200, body = Dataset), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
+pub async fn get_dataset(
+    State(state): State<AppState>,
+    ResourceId(id): ResourceId,
+) -> Result<Json<Dataset>> {
+    let row = state.queue.store.dataset(&id).await?;
+    row.map(|r| Json(r.into())).ok_or(Error::NotFound {
+        what: "dataset",
+        id,
+    })
+}
+
+/// Delete a dataset no queued or running job reads.
+#[utoipa::path(delete, path = "/v1/datasets/{id}", tag = "datasets",
+    params(("id" = String, Path, description = "Dataset id")),
+    responses(
+        (status = 204, description = "Deleted"),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "Unfinished jobs read it", body = ErrorBody)),
+    security((), ("bearer" = [])))]
+pub async fn delete_dataset(
+    State(state): State<AppState>,
+    ResourceId(id): ResourceId,
+) -> Result<StatusCode> {
+    match state.queue.store.delete_dataset(&id).await? {
+        DeleteOutcome::Deleted { path } => {
+            if let Some(dir) = Path::new(&path).parent() {
+                if let Err(e) = tokio::fs::remove_dir_all(dir).await {
+                    tracing::warn!(dataset_id = %id, error = %e, "cannot remove the dataset's files");
+                }
+            }
+            tracing::info!(dataset_id = %id, "dataset deleted");
+            Ok(StatusCode::NO_CONTENT)
+        }
+        DeleteOutcome::NotFound => Err(Error::NotFound {
+            what: "dataset",
+            id,
+        }),
+        DeleteOutcome::InUse(n) => Err(Error::Conflict(format!(
+            "dataset {id} is read by {n} queued or running job(s); cancel them or wait"
+        ))),
+    }
+}

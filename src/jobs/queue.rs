@@ -1,0 +1,463 @@
+//! The service's side of jobs: admission (validate, refuse client paths, cap the cost, enqueue)
+//! and the workers (claim with a lease, compute on the rayon pool, finish fenced by attempt).
+//!
+//! The database is the queue: a job is durable from its 202 on, and whatever dies mid-run is
+//! found again by its expired lease. Workers are tokio tasks that only wait; the computing
+//! happens on a rayon pool of their own, so the API stays responsive while every core works.
+
+use std::collections::HashMap;
+use std::panic::AssertUnwindSafe;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde_json::Value;
+use tokio::sync::{oneshot, watch, Notify};
+use tracing::{info, warn, Instrument};
+
+use super::{execute, DataSources, JobContext, JobError};
+use crate::config::Config;
+use crate::progress::Progress;
+use crate::spec::{join, parse_job, JobSpec, Source, SpecError};
+use crate::store::jobs::{Claimed, KeyFigures, NewJob, Outcome};
+use crate::store::{new_id, Store};
+
+/// What the workers are told to do; `watch` so every worker sees the latest phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    Running,
+    /// SIGTERM: claim nothing more, let running jobs finish.
+    Draining,
+    /// The grace period is over: stop running jobs and put them back in the queue.
+    Stop,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SubmitError {
+    #[error(transparent)]
+    Invalid(SpecError),
+    #[error("the queue is full ({0} jobs queued)")]
+    QueueFull(i64),
+    #[error(transparent)]
+    Store(#[from] sqlx::Error),
+}
+
+/// Admission and the worker loop share this; cheap to clone.
+#[derive(Clone)]
+pub struct Queue {
+    pub store: Store,
+    pub config: Arc<Config>,
+    /// Wakes one idle worker when a job is queued, so none waits out its poll interval.
+    wake: Arc<Notify>,
+    /// Separate from tokio's threads: models never block the runtime.
+    pool: Arc<rayon::ThreadPool>,
+}
+
+impl Queue {
+    pub fn new(store: Store, config: Arc<Config>) -> anyhow::Result<Self> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(config.workers)
+            .thread_name(|i| format!("occsim-worker-{i}"))
+            .build()?;
+        Ok(Self {
+            store,
+            config,
+            wake: Arc::new(Notify::new()),
+            pool: Arc::new(pool),
+        })
+    }
+
+    /// Validates and enqueues a job spec; returns its id.
+    pub async fn submit(&self, spec: &Value) -> Result<(String, &'static str), SubmitError> {
+        let sources = sources_in(spec);
+        if let Some((field, _)) = sources.iter().find(|(_, s)| matches!(s, Source::File(_))) {
+            return Err(SubmitError::Invalid(SpecError::new(
+                field.clone(),
+                "the server never reads a client's file path; upload the data with \
+                 POST /v1/datasets and name it as {\"dataset\": \"<id>\"}",
+            )));
+        }
+        let parsed = parse_job(spec).map_err(SubmitError::Invalid)?;
+        let (field, frames) = cost_frames(&parsed);
+        if frames > self.config.max_job_frames {
+            return Err(SubmitError::Invalid(SpecError::new(
+                field,
+                format!(
+                    "this job would simulate {frames} frames; this server allows at most {} \
+                     per job (split it into smaller jobs)",
+                    self.config.max_job_frames
+                ),
+            )));
+        }
+        let mut datasets = Vec::new();
+        for (field, source) in &sources {
+            if let Source::Dataset(id) = source {
+                if self.store.dataset(id).await?.is_none() {
+                    return Err(SubmitError::Invalid(unknown_dataset(field, id)));
+                }
+                datasets.push(id.clone());
+            }
+        }
+        let id = new_id();
+        let job = NewJob {
+            id: &id,
+            kind: parsed.kind(),
+            spec: &spec.to_string(),
+            datasets: &datasets,
+        };
+        match self.store.insert_job(&job, self.config.max_queued).await {
+            Ok(true) => {}
+            Ok(false) => return Err(SubmitError::QueueFull(self.config.max_queued)),
+            // A dataset deleted between the check above and the insert.
+            Err(sqlx::Error::Database(e)) if e.is_foreign_key_violation() => {
+                return Err(SubmitError::Invalid(SpecError::new(
+                    sources.first().map(|(f, _)| f.clone()).unwrap_or_default(),
+                    "a dataset this job names was deleted meanwhile",
+                )))
+            }
+            Err(e) => return Err(e.into()),
+        }
+        self.wake.notify_one();
+        Ok((id, parsed.kind()))
+    }
+
+    /// Runs the worker loops until `phase` says stop and every running job is done or
+    /// released. Re-queues expired leases before it starts and while it runs.
+    pub async fn run_workers(&self, phase: watch::Receiver<Phase>) {
+        self.requeue_expired().await;
+        let mut tasks = tokio::task::JoinSet::new();
+        for n in 0..self.config.workers {
+            let queue = self.clone();
+            let phase = phase.clone();
+            tasks.spawn(async move { queue.worker(n, phase).await });
+        }
+        let reaper = {
+            let queue = self.clone();
+            let mut phase = phase.clone();
+            tokio::spawn(async move {
+                while *phase.borrow() == Phase::Running {
+                    tokio::select! {
+                        _ = tokio::time::sleep(queue.config.lease / 2) => queue.requeue_expired().await,
+                        _ = phase.changed() => {}
+                    }
+                }
+            })
+        };
+        while tasks.join_next().await.is_some() {}
+        reaper.abort();
+    }
+
+    async fn requeue_expired(&self) {
+        match self.store.requeue_expired(self.config.max_attempts).await {
+            Ok((0, 0)) => {}
+            Ok((requeued, failed)) => {
+                info!(requeued, failed, "recovered jobs whose lease expired");
+                if requeued > 0 {
+                    self.wake.notify_waiters();
+                }
+            }
+            Err(e) => warn!(error = %e, "cannot re-queue expired jobs"),
+        }
+    }
+
+    async fn worker(&self, n: usize, mut phase: watch::Receiver<Phase>) {
+        while *phase.borrow() == Phase::Running {
+            match self.store.claim(self.config.lease.as_millis() as i64).await {
+                Ok(Some(job)) => {
+                    let span = tracing::info_span!("job", job_id = %job.id, attempt = job.attempt);
+                    self.run_claimed(job, phase.clone()).instrument(span).await;
+                }
+                Ok(None) => {
+                    tokio::select! {
+                        _ = self.wake.notified() => {}
+                        _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                        _ = phase.changed() => {}
+                    }
+                }
+                Err(e) => {
+                    warn!(worker = n, error = %e, "cannot claim a job; retrying");
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                }
+            }
+        }
+    }
+
+    /// One run of a claimed job: compute, heartbeat meanwhile, finish fenced by attempt.
+    async fn run_claimed(&self, job: Claimed, mut phase: watch::Receiver<Phase>) {
+        let spec = match serde_json::from_str::<Value>(&job.spec)
+            .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))
+            .and_then(|v| parse_job(&v))
+        {
+            Ok(spec) => spec,
+            Err(e) => {
+                self.finish(&job, failed(&JobError::Invalid(e))).await;
+                return;
+            }
+        };
+        let sources = match self.server_sources(&job.spec).await {
+            Ok(s) => s,
+            Err(e) => {
+                warn!(error = %e, "cannot look up the job's datasets; leaving it to its lease");
+                return;
+            }
+        };
+        info!(kind = spec.kind(), "job started");
+        let started = std::time::Instant::now();
+        let progress = Progress::new();
+        let (tx, mut rx) = oneshot::channel();
+        {
+            let progress = progress.clone();
+            self.pool.spawn(move || {
+                let ctx = JobContext {
+                    sources: &sources,
+                    progress: &progress,
+                };
+                // A panic is a bug in a model: fail this job, keep the worker.
+                let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| execute(&spec, &ctx)));
+                let _ = tx.send(outcome);
+            });
+        }
+        let lease_ms = self.config.lease.as_millis() as i64;
+        let mut tick = tokio::time::interval(self.config.progress_interval);
+        let mut released = false;
+        let mut lost = false;
+        let outcome = loop {
+            tokio::select! {
+                outcome = &mut rx => break outcome,
+                _ = tick.tick() => {
+                    match self.store.heartbeat(&job.id, job.attempt, progress.fraction(), lease_ms).await {
+                        Ok(Some(true)) => progress.cancel(),
+                        Ok(Some(false)) => {}
+                        Ok(None) => {
+                            warn!("lost the job's lease (it was re-queued); stopping this run");
+                            lost = true;
+                            progress.cancel();
+                        }
+                        Err(e) => warn!(error = %e, "cannot write progress"),
+                    }
+                }
+                Ok(()) = phase.changed(), if !released => {
+                    if *phase.borrow() == Phase::Stop {
+                        released = true;
+                        progress.cancel();
+                    }
+                }
+            }
+        };
+        let elapsed_s = started.elapsed().as_secs_f64();
+        if lost {
+            return;
+        }
+        // Outer: the pool dropped the sender (cannot happen unless it panicked); inner: a
+        // panic in the model. Both are bugs: fail the job, keep the worker.
+        let Ok(Ok(result)) = outcome else {
+            tracing::error!("the job panicked");
+            let outcome = Outcome::Failed {
+                code: "internal".into(),
+                message:
+                    "the computation failed unexpectedly (a bug in occsim; please report the spec)"
+                        .into(),
+                field: None,
+            };
+            self.finish(&job, outcome).await;
+            return;
+        };
+        let outcome = match result {
+            Ok(value) => Outcome::Succeeded {
+                result: value.to_string(),
+                figures: KeyFigures::of(&value),
+            },
+            Err(JobError::Cancelled) if released => {
+                match self.store.release(&job.id, job.attempt).await {
+                    Ok(_) => info!("shutting down: job put back in the queue"),
+                    Err(e) => warn!(error = %e, "cannot release the job; its lease will expire"),
+                }
+                return;
+            }
+            Err(JobError::Cancelled) => Outcome::Cancelled,
+            Err(e) => failed(&e),
+        };
+        let status = match &outcome {
+            Outcome::Succeeded { .. } => "succeeded",
+            Outcome::Failed { .. } => "failed",
+            Outcome::Cancelled => "cancelled",
+        };
+        self.finish(&job, outcome).await;
+        info!(status, elapsed_s, "job finished");
+    }
+
+    /// Writes the outcome, retrying a busy database a few times; if it still fails the lease
+    /// expires and the job runs again (its result is deterministic).
+    async fn finish(&self, job: &Claimed, outcome: Outcome) {
+        for delay_ms in [50, 200, 1000, 3000] {
+            match self.store.finish(&job.id, job.attempt, &outcome).await {
+                Ok(true) => return,
+                Ok(false) => {
+                    warn!("the job was taken over by another run; dropping this outcome");
+                    return;
+                }
+                Err(e) => {
+                    warn!(error = %e, "cannot record the job's outcome; retrying");
+                    tokio::time::sleep(Duration::from_millis(delay_ms)).await;
+                }
+            }
+        }
+        tracing::error!("gave up recording the job's outcome; its lease will expire");
+    }
+
+    async fn server_sources(&self, spec: &str) -> sqlx::Result<ServerSources> {
+        let value: Value = serde_json::from_str(spec).unwrap_or(Value::Null);
+        let ids: Vec<String> = sources_in(&value)
+            .into_iter()
+            .filter_map(|(_, s)| match s {
+                Source::Dataset(id) => Some(id),
+                Source::File(_) => None,
+            })
+            .collect();
+        let paths = self.store.dataset_paths(&ids).await?;
+        Ok(ServerSources {
+            datasets: paths
+                .into_iter()
+                .map(|(id, p)| (id, PathBuf::from(p)))
+                .collect(),
+        })
+    }
+}
+
+fn failed(e: &JobError) -> Outcome {
+    match e {
+        JobError::Invalid(s) => Outcome::Failed {
+            code: "invalid_spec".into(),
+            message: s.message.clone(),
+            field: Some(s.field.clone()).filter(|f| !f.is_empty()),
+        },
+        other => Outcome::Failed {
+            code: "job_failed".into(),
+            message: other.to_string(),
+            field: None,
+        },
+    }
+}
+
+fn unknown_dataset(field: &str, id: &str) -> SpecError {
+    SpecError::new(
+        field,
+        format!("no dataset '{id}' on this server; upload one with POST /v1/datasets"),
+    )
+}
+
+/// The service's data sources: datasets it stored itself; never a client-supplied path.
+pub struct ServerSources {
+    datasets: HashMap<String, PathBuf>,
+}
+
+impl DataSources for ServerSources {
+    fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError> {
+        match source {
+            Source::Dataset(id) => self
+                .datasets
+                .get(id)
+                .cloned()
+                .ok_or_else(|| unknown_dataset(field, id).into()),
+            Source::File(_) => Err(SpecError::new(
+                field,
+                "the server never reads a client's file path; name a dataset",
+            )
+            .into()),
+        }
+    }
+}
+
+/// Every data source a spec names, with its field path: any object with a `file` key, and
+/// objects of the form `{"dataset": "<id>"}`. Walks the raw JSON so kinds added later are
+/// covered without knowing their fields.
+pub fn sources_in(spec: &Value) -> Vec<(String, Source)> {
+    fn walk(v: &Value, path: &str, out: &mut Vec<(String, Source)>) {
+        match v {
+            Value::Object(map) => {
+                if let Some(file) = map.get("file") {
+                    let text = file.as_str().unwrap_or_default();
+                    out.push((path.to_string(), Source::File(PathBuf::from(text))));
+                } else if let (1, Some(Value::String(id))) = (map.len(), map.get("dataset")) {
+                    out.push((path.to_string(), Source::Dataset(id.clone())));
+                }
+                for (k, child) in map {
+                    walk(child, &join(path, k), out);
+                }
+            }
+            Value::Array(items) => {
+                for (i, child) in items.iter().enumerate() {
+                    walk(child, &format!("{path}[{i}]"), out);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut out = Vec::new();
+    walk(spec, "", &mut out);
+    out
+}
+
+/// Simulated frames a job would compute, and the field to name when that is too many. Kinds
+/// without a frame count (or added later) cost 0 here: their own validation bounds them.
+pub fn cost_frames(spec: &JobSpec) -> (&'static str, u64) {
+    // The calibration fit simulates at most this many times.
+    const CALIBRATE_RUNS: u64 = 24;
+    #[allow(unreachable_patterns)]
+    match spec {
+        JobSpec::Simulate(s) => ("scenario.frames", u64::from(s.scenario.frames)),
+        JobSpec::Sweep(s) => (
+            "axes",
+            s.points.iter().map(|p| u64::from(p.scenario.frames)).sum(),
+        ),
+        JobSpec::Calibrate(s) => (
+            "scenario.frames",
+            u64::from(s.scenario.frames) * CALIBRATE_RUNS,
+        ),
+        JobSpec::Illumination(s) => ("distances_m", s.distances_m.len() as u64),
+        _ => ("", 0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn sources_are_found_with_their_paths() {
+        let spec = json!({
+            "kind": "simulate",
+            "measured": {"dataset": "abc"},
+            "x": [{"file": "/etc/passwd"}],
+        });
+        let found = sources_in(&spec);
+        assert_eq!(
+            found,
+            vec![
+                ("measured".to_string(), Source::Dataset("abc".into())),
+                ("x[0]".to_string(), Source::File("/etc/passwd".into())),
+            ]
+        );
+    }
+
+    #[test]
+    fn server_sources_refuse_paths_and_unknown_ids() {
+        let s = ServerSources {
+            datasets: HashMap::from([("a".to_string(), PathBuf::from("/srv/a.csv"))]),
+        };
+        assert_eq!(
+            s.resolve(&Source::Dataset("a".into()), "measured").unwrap(),
+            PathBuf::from("/srv/a.csv")
+        );
+        for source in [
+            Source::Dataset("b".into()),
+            Source::File("/etc/passwd".into()),
+        ] {
+            match s.resolve(&source, "measured") {
+                Err(JobError::Invalid(e)) => assert_eq!(e.field, "measured"),
+                other => panic!("want an invalid-spec error, got {other:?}"),
+            }
+        }
+    }
+}

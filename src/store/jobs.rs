@@ -1,0 +1,499 @@
+//! Jobs: submission, the claim/heartbeat/finish cycle of the workers, lists and metrics.
+//!
+//! Every write of a running job is fenced by `(id, attempts)`: the claim increments `attempts`
+//! in the same statement that takes the lease, so a worker that lost its lease (it stalled and
+//! the job was re-queued and claimed again) can never overwrite the newer run's state.
+
+use serde::{Deserialize, Serialize};
+use sqlx::{QueryBuilder, Sqlite};
+
+use super::{now_ms, Store};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl JobStatus {
+    pub const ALL: [JobStatus; 5] = [
+        JobStatus::Queued,
+        JobStatus::Running,
+        JobStatus::Succeeded,
+        JobStatus::Failed,
+        JobStatus::Cancelled,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Succeeded => "succeeded",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.as_str() == text)
+    }
+
+    pub fn is_terminal(self) -> bool {
+        matches!(
+            self,
+            JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled
+        )
+    }
+}
+
+/// Result numbers copied into columns, so lists can filter and sort by them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct KeyFigures {
+    pub kl_nats: Option<f64>,
+    pub du_variance_px2: Option<f64>,
+    pub dv_variance_px2: Option<f64>,
+    pub p_exceed_1px: Option<f64>,
+}
+
+/// The key-figure columns, by their public names (the same as the columns).
+pub const FIGURES: [&str; 4] = [
+    "kl_nats",
+    "du_variance_px2",
+    "dv_variance_px2",
+    "p_exceed_1px",
+];
+
+impl KeyFigures {
+    /// Picks the figures out of a result by the contract's field names; absent ones stay NULL.
+    pub fn of(result: &serde_json::Value) -> Self {
+        let num = |pointer: &str| result.pointer(pointer).and_then(|v| v.as_f64());
+        Self {
+            kl_nats: num("/kl/kl_nats"),
+            du_variance_px2: num("/stats/du/variance_px2"),
+            dv_variance_px2: num("/stats/dv/variance_px2"),
+            p_exceed_1px: num("/p_exceed_1px"),
+        }
+    }
+}
+
+/// A job as lists and status requests see it (everything but the spec and the result).
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct JobRow {
+    pub seq: i64,
+    pub id: String,
+    pub kind: String,
+    pub status: String,
+    pub progress: f64,
+    pub attempts: i64,
+    pub cancel_requested: bool,
+    pub error_code: Option<String>,
+    pub error_message: Option<String>,
+    pub error_field: Option<String>,
+    pub created_at: i64,
+    pub started_at: Option<i64>,
+    pub finished_at: Option<i64>,
+    pub kl_nats: Option<f64>,
+    pub du_variance_px2: Option<f64>,
+    pub dv_variance_px2: Option<f64>,
+    pub p_exceed_1px: Option<f64>,
+}
+
+const ROW_COLUMNS: &str = "seq, id, kind, status, progress, attempts, cancel_requested, \
+    error_code, error_message, error_field, created_at, started_at, finished_at, \
+    kl_nats, du_variance_px2, dv_variance_px2, p_exceed_1px";
+
+impl JobRow {
+    pub fn status(&self) -> JobStatus {
+        // The CHECK constraint admits only these five.
+        JobStatus::parse(&self.status).unwrap_or(JobStatus::Failed)
+    }
+
+    pub fn figure(&self, name: &str) -> Option<f64> {
+        match name {
+            "kl_nats" => self.kl_nats,
+            "du_variance_px2" => self.du_variance_px2,
+            "dv_variance_px2" => self.dv_variance_px2,
+            "p_exceed_1px" => self.p_exceed_1px,
+            _ => None,
+        }
+    }
+}
+
+pub struct NewJob<'a> {
+    pub id: &'a str,
+    pub kind: &'a str,
+    pub spec: &'a str,
+    pub datasets: &'a [String],
+}
+
+/// A job a worker has claimed: run it, then finish it fenced by `(id, attempt)`.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct Claimed {
+    pub id: String,
+    pub spec: String,
+    #[sqlx(rename = "attempts")]
+    pub attempt: i64,
+}
+
+pub enum Outcome {
+    Succeeded {
+        result: String,
+        figures: KeyFigures,
+    },
+    Failed {
+        code: String,
+        message: String,
+        field: Option<String>,
+    },
+    Cancelled,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SortKey {
+    /// Submission order (the default, newest first).
+    Created,
+    /// One of [`FIGURES`]; jobs without that figure are left out.
+    Figure(&'static str),
+}
+
+/// Where the previous page ended: the sort value of its last job and that job's `seq`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cursor {
+    Created { seq: i64 },
+    Figure { value: f64, seq: i64 },
+}
+
+#[derive(Debug, Clone)]
+pub struct ListFilter {
+    pub status: Option<JobStatus>,
+    pub kind: Option<String>,
+    pub created_after_ms: Option<i64>,
+    pub created_before_ms: Option<i64>,
+    /// (figure column, lower bound, upper bound), both inclusive.
+    pub figure_ranges: Vec<(&'static str, Option<f64>, Option<f64>)>,
+    pub sort: SortKey,
+    pub descending: bool,
+    pub after: Option<Cursor>,
+    pub limit: i64,
+}
+
+/// Per status counts and finished-job durations, for `/metrics`.
+#[derive(Debug, Clone, Default)]
+pub struct JobMetrics {
+    pub by_status: Vec<(String, i64)>,
+    /// (upper bound in seconds, jobs that took at most that long), cumulative.
+    pub duration_buckets: Vec<(f64, i64)>,
+    pub duration_count: i64,
+    pub duration_sum_s: f64,
+}
+
+pub const DURATION_BUCKETS_S: [f64; 8] = [0.1, 0.5, 1.0, 5.0, 10.0, 60.0, 300.0, 1800.0];
+
+impl Store {
+    /// Inserts a queued job unless `max_queued` jobs are already queued (then `false`). The
+    /// bound is checked in the insert statement itself, so concurrent submissions cannot
+    /// overshoot it.
+    pub async fn insert_job(&self, job: &NewJob<'_>, max_queued: i64) -> sqlx::Result<bool> {
+        let mut tx = self.pool.begin().await?;
+        let inserted = sqlx::query(
+            "INSERT INTO jobs (id, kind, spec, created_at) \
+             SELECT ?1, ?2, ?3, ?4 \
+             WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < ?5",
+        )
+        .bind(job.id)
+        .bind(job.kind)
+        .bind(job.spec)
+        .bind(now_ms())
+        .bind(max_queued)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
+        if inserted {
+            for dataset in job.datasets {
+                sqlx::query(
+                    "INSERT OR IGNORE INTO job_datasets (job_id, dataset_id) VALUES (?1, ?2)",
+                )
+                .bind(job.id)
+                .bind(dataset)
+                .execute(&mut *tx)
+                .await?;
+            }
+        }
+        tx.commit().await?;
+        Ok(inserted)
+    }
+
+    pub async fn job(&self, id: &str) -> sqlx::Result<Option<JobRow>> {
+        sqlx::query_as(&format!("SELECT {ROW_COLUMNS} FROM jobs WHERE id = ?1"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// The job's status and its result JSON (present once it succeeded).
+    pub async fn job_result(&self, id: &str) -> sqlx::Result<Option<(String, Option<String>)>> {
+        sqlx::query_as("SELECT status, result FROM jobs WHERE id = ?1")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// The job's spec as submitted.
+    pub async fn job_spec(&self, id: &str) -> sqlx::Result<Option<String>> {
+        sqlx::query_scalar("SELECT spec FROM jobs WHERE id = ?1")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// Up to `filter.limit` jobs in the filter's order, starting after its cursor.
+    pub async fn list_jobs(&self, filter: &ListFilter) -> sqlx::Result<Vec<JobRow>> {
+        let mut q: QueryBuilder<Sqlite> =
+            QueryBuilder::new(format!("SELECT {ROW_COLUMNS} FROM jobs WHERE 1 = 1"));
+        if let Some(status) = filter.status {
+            q.push(" AND status = ").push_bind(status.as_str());
+        }
+        if let Some(kind) = &filter.kind {
+            q.push(" AND kind = ").push_bind(kind.clone());
+        }
+        if let Some(t) = filter.created_after_ms {
+            q.push(" AND created_at >= ").push_bind(t);
+        }
+        if let Some(t) = filter.created_before_ms {
+            q.push(" AND created_at < ").push_bind(t);
+        }
+        // Column names come from the FIGURES constant, never from the request.
+        for (column, lo, hi) in &filter.figure_ranges {
+            if let Some(lo) = lo {
+                q.push(format!(" AND {column} >= ")).push_bind(*lo);
+            }
+            if let Some(hi) = hi {
+                q.push(format!(" AND {column} <= ")).push_bind(*hi);
+            }
+        }
+        let (cmp, dir) = if filter.descending {
+            ("<", "DESC")
+        } else {
+            (">", "ASC")
+        };
+        match filter.sort {
+            SortKey::Created => {
+                if let Some(Cursor::Created { seq }) = filter.after {
+                    q.push(format!(" AND seq {cmp} ")).push_bind(seq);
+                }
+                q.push(format!(" ORDER BY seq {dir}"));
+            }
+            SortKey::Figure(column) => {
+                q.push(format!(" AND {column} IS NOT NULL"));
+                if let Some(Cursor::Figure { value, seq }) = filter.after {
+                    q.push(format!(" AND ({column} {cmp} "))
+                        .push_bind(value)
+                        .push(format!(" OR ({column} = "))
+                        .push_bind(value)
+                        .push(format!(" AND seq {cmp} "))
+                        .push_bind(seq)
+                        .push("))");
+                }
+                q.push(format!(" ORDER BY {column} {dir}, seq {dir}"));
+            }
+        }
+        q.push(" LIMIT ").push_bind(filter.limit);
+        q.build_query_as().fetch_all(&self.pool).await
+    }
+
+    /// Cancels a queued job at once; marks a running one so its worker stops it. Returns the
+    /// job afterwards, or `None` when there is no such job.
+    pub async fn request_cancel(&self, id: &str) -> sqlx::Result<Option<JobRow>> {
+        // SET expressions all see the row as it was before the update.
+        sqlx::query_as(&format!(
+            "UPDATE jobs SET \
+               status = CASE WHEN status = 'queued' THEN 'cancelled' ELSE status END, \
+               finished_at = CASE WHEN status = 'queued' THEN ?2 ELSE finished_at END, \
+               cancel_requested = CASE WHEN status IN ('queued', 'running') THEN 1 \
+                                  ELSE cancel_requested END \
+             WHERE id = ?1 RETURNING {ROW_COLUMNS}"
+        ))
+        .bind(id)
+        .bind(now_ms())
+        .fetch_optional(&self.pool)
+        .await
+    }
+
+    /// Claims the oldest queued job in one statement: status, lease and attempt counter change
+    /// together, so two workers can never claim the same run.
+    pub async fn claim(&self, lease_ms: i64) -> sqlx::Result<Option<Claimed>> {
+        let now = now_ms();
+        sqlx::query_as(
+            "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_until = ?1, \
+               started_at = ?2, progress = 0 \
+             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) \
+               AND status = 'queued' \
+             RETURNING id, spec, attempts",
+        )
+        .bind(now + lease_ms)
+        .bind(now)
+        .fetch_optional(&self.pool)
+        .await
+    }
+
+    /// Writes progress and extends the lease. `Some(cancel_requested)` while this run still
+    /// holds the job; `None` once it lost it (the worker should stop).
+    pub async fn heartbeat(
+        &self,
+        id: &str,
+        attempt: i64,
+        progress: f64,
+        lease_ms: i64,
+    ) -> sqlx::Result<Option<bool>> {
+        sqlx::query_scalar(
+            "UPDATE jobs SET progress = ?3, lease_until = ?4 \
+             WHERE id = ?1 AND attempts = ?2 AND status = 'running' \
+             RETURNING cancel_requested",
+        )
+        .bind(id)
+        .bind(attempt)
+        .bind(progress)
+        .bind(now_ms() + lease_ms)
+        .fetch_optional(&self.pool)
+        .await
+    }
+
+    /// Records how a run ended, in one statement (a result is never half written). `false`
+    /// when this run no longer holds the job.
+    pub async fn finish(&self, id: &str, attempt: i64, outcome: &Outcome) -> sqlx::Result<bool> {
+        let (status, result, figures, code, message, field) = match outcome {
+            Outcome::Succeeded { result, figures } => (
+                "succeeded",
+                Some(result.as_str()),
+                *figures,
+                None,
+                None,
+                None,
+            ),
+            Outcome::Failed {
+                code,
+                message,
+                field,
+            } => (
+                "failed",
+                None,
+                KeyFigures::default(),
+                Some(code.as_str()),
+                Some(message.as_str()),
+                field.as_deref(),
+            ),
+            Outcome::Cancelled => (
+                "cancelled",
+                None,
+                KeyFigures::default(),
+                Some("cancelled"),
+                Some("cancelled on request"),
+                None,
+            ),
+        };
+        let done = sqlx::query(
+            "UPDATE jobs SET status = ?3, result = ?4, kl_nats = ?5, du_variance_px2 = ?6, \
+               dv_variance_px2 = ?7, p_exceed_1px = ?8, error_code = ?9, error_message = ?10, \
+               error_field = ?11, finished_at = ?12, lease_until = NULL, \
+               progress = CASE WHEN ?3 = 'succeeded' THEN 1 ELSE progress END \
+             WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
+        )
+        .bind(id)
+        .bind(attempt)
+        .bind(status)
+        .bind(result)
+        .bind(figures.kl_nats)
+        .bind(figures.du_variance_px2)
+        .bind(figures.dv_variance_px2)
+        .bind(figures.p_exceed_1px)
+        .bind(code)
+        .bind(message)
+        .bind(field)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Puts a run the server is shutting down on back in the queue without counting it as an
+    /// attempt (an orderly stop is not the job's fault).
+    pub async fn release(&self, id: &str, attempt: i64) -> sqlx::Result<bool> {
+        let done = sqlx::query(
+            "UPDATE jobs SET status = 'queued', attempts = attempts - 1, lease_until = NULL, \
+               started_at = NULL, progress = 0 \
+             WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
+        )
+        .bind(id)
+        .bind(attempt)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Re-queues running jobs whose lease expired (their worker died or stalled); those that
+    /// already had `max_attempts` runs fail with the reason. Returns (re-queued, failed).
+    pub async fn requeue_expired(&self, max_attempts: i64) -> sqlx::Result<(u64, u64)> {
+        let now = now_ms();
+        let failed = sqlx::query(
+            "UPDATE jobs SET status = 'failed', lease_until = NULL, finished_at = ?1, \
+               error_code = 'attempts_exhausted', \
+               error_message = 'the job was interrupted ' || attempts || \
+                 ' times (the server stopped or its worker stalled while it ran); giving up' \
+             WHERE status = 'running' AND lease_until < ?1 AND attempts >= ?2",
+        )
+        .bind(now)
+        .bind(max_attempts)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        let requeued = sqlx::query(
+            "UPDATE jobs SET status = 'queued', lease_until = NULL, progress = 0 \
+             WHERE status = 'running' AND lease_until < ?1",
+        )
+        .bind(now)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok((requeued, failed))
+    }
+
+    pub async fn queued_count(&self) -> sqlx::Result<i64> {
+        sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = 'queued'")
+            .fetch_one(&self.pool)
+            .await
+    }
+
+    pub async fn job_metrics(&self) -> sqlx::Result<JobMetrics> {
+        let by_status: Vec<(String, i64)> =
+            sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+                .fetch_all(&self.pool)
+                .await?;
+        let mut sql = String::from("SELECT COUNT(*), COALESCE(SUM(d), 0.0)");
+        for b in DURATION_BUCKETS_S {
+            sql.push_str(&format!(", COALESCE(SUM(d <= {b}), 0)"));
+        }
+        sql.push_str(
+            " FROM (SELECT (finished_at - started_at) / 1000.0 AS d FROM jobs \
+               WHERE status = 'succeeded' AND started_at IS NOT NULL)",
+        );
+        let row = sqlx::query(&sql).fetch_one(&self.pool).await?;
+        use sqlx::Row;
+        let duration_count: i64 = row.try_get(0)?;
+        let duration_sum_s: f64 = row.try_get(1)?;
+        let mut duration_buckets = Vec::new();
+        for (i, b) in DURATION_BUCKETS_S.iter().enumerate() {
+            duration_buckets.push((*b, row.try_get::<i64, _>(i + 2)?));
+        }
+        Ok(JobMetrics {
+            by_status,
+            duration_buckets,
+            duration_count,
+            duration_sum_s,
+        })
+    }
+}

@@ -1,0 +1,156 @@
+//! kill -9 of a real `occsim serve` process with jobs running, then a restart on the same
+//! database: every job completes exactly once, with the result of an uninterrupted run.
+
+use std::net::TcpListener;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use occsim::jobs::{execute, JobContext, LocalFiles};
+use occsim::progress::Progress;
+use serde_json::{json, Value};
+
+struct Server {
+    child: Child,
+    base: String,
+}
+
+fn start(dir: &Path, run: u32) -> Server {
+    // Ask the OS for a free port, then hand it to the server.
+    let port = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let log = std::fs::File::create(dir.join(format!("server-{run}.log"))).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_occsim"))
+        .args([
+            "serve",
+            "--addr",
+            &format!("127.0.0.1:{port}"),
+            "--workers",
+            "2",
+            "--lease-s",
+            "2",
+        ])
+        .arg("--db")
+        .arg(dir.join("crash.db"))
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    Server {
+        child,
+        base: format!("http://127.0.0.1:{port}"),
+    }
+}
+
+async fn get(client: &reqwest::Client, url: String) -> Option<Value> {
+    let resp = client.get(url).send().await.ok()?;
+    resp.json().await.ok()
+}
+
+async fn wait_healthy(client: &reqwest::Client, base: &str) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while get(client, format!("{base}/healthz")).await.is_none() {
+        assert!(Instant::now() < deadline, "server did not come up");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+fn spec(seed_offset: u64) -> Value {
+    let seeds: Vec<u64> = (seed_offset..seed_offset + 600).collect();
+    json!({"kind": "sweep", "base": {"link": "v2v", "frames": 1000}, "axes": {"seed": seeds}})
+}
+
+#[tokio::test]
+async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let client = reqwest::Client::new();
+    let mut server = start(dir.path(), 1);
+    wait_healthy(&client, &server.base).await;
+
+    let specs: Vec<Value> = (0..5).map(|i| spec(i * 1000)).collect();
+    let mut ids = Vec::new();
+    for s in &specs {
+        let resp = client
+            .post(format!("{}/v1/jobs", server.base))
+            .json(s)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), 202);
+        let body: Value = resp.json().await.unwrap();
+        ids.push(body["id"].as_str().unwrap().to_string());
+    }
+    // Kill it once two jobs run and have made progress.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let running = loop {
+        let page = get(&client, format!("{}/v1/jobs?status=running", server.base))
+            .await
+            .unwrap();
+        let items = page["items"].as_array().unwrap().clone();
+        if items.len() == 2 && items.iter().all(|j| j["progress"].as_f64() > Some(0.0)) {
+            break items
+                .iter()
+                .map(|j| j["id"].as_str().unwrap().to_string())
+                .collect::<Vec<_>>();
+        }
+        assert!(Instant::now() < deadline, "jobs never ran: {page}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    server.child.kill().unwrap(); // SIGKILL
+    server.child.wait().unwrap();
+
+    let mut server = start(dir.path(), 2);
+    wait_healthy(&client, &server.base).await;
+    let deadline = Instant::now() + Duration::from_secs(90);
+    for (id, s) in ids.iter().zip(&specs) {
+        let job = loop {
+            let job = get(&client, format!("{}/v1/jobs/{id}", server.base))
+                .await
+                .unwrap();
+            if matches!(
+                job["status"].as_str(),
+                Some("succeeded" | "failed" | "cancelled")
+            ) {
+                break job;
+            }
+            assert!(Instant::now() < deadline, "job {id} did not finish: {job}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        assert_eq!(job["status"], "succeeded", "{job}");
+        let attempts = job["attempts"].as_i64().unwrap();
+        if running.contains(id) {
+            assert!(attempts >= 2, "a killed run is re-run: {job}");
+        } else {
+            assert_eq!(attempts, 1, "{job}");
+        }
+        let result = get(&client, format!("{}/v1/jobs/{id}/result", server.base))
+            .await
+            .unwrap();
+        let parsed = occsim::spec::parse_job(s).unwrap();
+        let uninterrupted = execute(
+            &parsed,
+            &JobContext {
+                sources: &LocalFiles,
+                progress: &Progress::new(),
+            },
+        )
+        .unwrap();
+        assert!(
+            result == uninterrupted,
+            "job {id}: the result differs from an uninterrupted run"
+        );
+    }
+    let all = get(&client, format!("{}/v1/jobs?limit=1000", server.base))
+        .await
+        .unwrap();
+    assert_eq!(
+        all["items"].as_array().unwrap().len(),
+        ids.len(),
+        "no job lost or duplicated"
+    );
+    server.child.kill().unwrap();
+    server.child.wait().unwrap();
+}

@@ -1,0 +1,472 @@
+//! The job service over a real socket: every built kind end to end, datasets, lists, cancel,
+//! concurrency, back-pressure, auth, shutdown, metrics, docs and the OpenAPI document.
+
+mod common;
+
+use std::collections::HashSet;
+use std::time::{Duration, Instant};
+
+use common::{flows_csv, simulate_spec, TestApp};
+use occsim::jobs::{execute, JobContext, LocalFiles};
+use occsim::progress::Progress;
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+
+/// What `occsim run` computes for the same spec: the service must give the same result.
+fn computed_in_process(spec: &Value) -> Value {
+    let parsed = occsim::spec::parse_job(spec).unwrap();
+    execute(
+        &parsed,
+        &JobContext {
+            sources: &LocalFiles,
+            progress: &Progress::new(),
+        },
+    )
+    .unwrap()
+}
+
+/// A sweep long enough to be caught running (it checks for cancel between points).
+fn slow_sweep() -> Value {
+    let seeds: Vec<u64> = (1..=4000).collect();
+    json!({"kind": "sweep", "base": {"link": "v2v", "frames": 1000}, "axes": {"seed": seeds}})
+}
+
+async fn wait_status(app: &TestApp, id: &str, status: &str) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while app.job(id).await.body["status"] != status {
+        assert!(Instant::now() < deadline, "job {id} never became {status}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+#[tokio::test]
+async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
+    let app = TestApp::spawn().await;
+    let cam = json!({"focal_length_mm": 35, "pixel_pitch_um": 10, "width_px": 1024, "height_px": 512, "f_number": 16});
+    let specs = [
+        simulate_spec(1),
+        json!({"kind": "sweep", "base": {"link": "v2v", "frames": 500, "seed": 1},
+               "axes": {"speed_kmh": [20, 40], "link": ["i2v", "v2v"]}}),
+        json!({"kind": "illumination", "camera": cam, "led": {"diameter_mm": 5, "half_angle_deg": 26},
+               "distances_m": [10, 20]}),
+        json!({"kind": "calibrate", "scenario": {"link": "v2v", "frames": 500},
+               "target": {"du_variance_px2": 0.02, "dv_variance_px2": 0.05}}),
+    ];
+    let mut ids = Vec::new();
+    for spec in &specs {
+        ids.push(app.submit_ok(spec).await);
+    }
+    for (spec, id) in specs.iter().zip(&ids) {
+        let job = app.wait_done(id).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        assert_eq!(job["kind"], spec["kind"]);
+        assert_eq!(job["progress"], 1.0);
+        assert_eq!(job["attempts"], 1);
+        for t in ["created_at", "started_at", "finished_at"] {
+            assert!(job[t].as_str().unwrap().ends_with('Z'), "{t}: {job}");
+        }
+        let result = app.result(id).await;
+        assert_eq!(result.status, StatusCode::OK);
+        assert_eq!(
+            result.body,
+            computed_in_process(spec),
+            "kind {}",
+            spec["kind"]
+        );
+    }
+    // Key figures of a simulate are copied out of its result.
+    let job = app.job(&ids[0]).await.body;
+    let result = app.result(&ids[0]).await.body;
+    assert_eq!(
+        job["figures"]["du_variance_px2"],
+        result["stats"]["du"]["variance_px2"]
+    );
+    assert_eq!(job["figures"]["p_exceed_1px"], result["p_exceed_1px"]);
+    assert_eq!(job["figures"]["kl_nats"], Value::Null);
+}
+
+#[tokio::test]
+async fn measured_flows_come_from_an_uploaded_dataset() {
+    let app = TestApp::spawn().await;
+    let up = app.upload(&[("file", "flows.csv", flows_csv(499))]).await;
+    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
+    let id = up.body["id"].as_str().unwrap().to_string();
+    assert_eq!(up.body["format"], "csv");
+    assert_eq!(up.body["details"]["rows"], 499);
+    let meta = app.dataset(&id).await;
+    assert_eq!(meta.status, StatusCode::OK);
+    assert_eq!(meta.body["filename"], "flows.csv");
+
+    let spec = json!({"kind": "simulate", "scenario": {"link": "v2v", "frames": 500, "seed": 2},
+                      "measured": {"dataset": id}});
+    let job_id = app.submit_ok(&spec).await;
+    let job = app.wait_done(&job_id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let result = app.result(&job_id).await.body;
+    let kl = result["kl"]["kl_nats"].as_f64().unwrap();
+    assert_eq!(job["figures"]["kl_nats"].as_f64(), Some(kl));
+
+    // The same spec with the file given directly, as `occsim run` takes it.
+    let file = app.dir.path().join("same.csv");
+    std::fs::write(&file, flows_csv(499)).unwrap();
+    let mut local = spec.clone();
+    local["measured"] = json!({"file": file});
+    assert_eq!(result, computed_in_process(&local));
+
+    // Photron pairs and .npy stacks are stored too; bad files are refused naming the part.
+    let npy = npy_u8(2, 4, 4);
+    let up = app.upload(&[("file", "frames.npy", npy)]).await;
+    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
+    assert_eq!(up.body["details"]["shape"], json!([2, 4, 4]));
+    let up = app
+        .upload(&[
+            ("header", "run.cihx", b"<cih></cih>".to_vec()),
+            ("raw", "run.mraw", vec![0; 64]),
+        ])
+        .await;
+    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
+    assert_eq!(up.body["format"], "photron");
+    let bad = app
+        .upload(&[("file", "flows.csv", b"a,b\n1,2\n".to_vec())])
+        .await;
+    assert_eq!(bad.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", bad.text);
+    assert_eq!(bad.field(), "file");
+
+    assert_eq!(app.delete_dataset(&id).await.status, StatusCode::NO_CONTENT);
+    assert_eq!(app.dataset(&id).await.status, StatusCode::NOT_FOUND);
+    let gone = app.submit(&spec).await;
+    assert_eq!(gone.status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(gone.field(), "measured");
+}
+
+fn npy_u8(t: usize, h: usize, w: usize) -> Vec<u8> {
+    let mut header =
+        format!("{{'descr': '|u1', 'fortran_order': False, 'shape': ({t}, {h}, {w}), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend((header.len() as u16).to_le_bytes());
+    out.extend(header.as_bytes());
+    out.extend(std::iter::repeat_n(7u8, t * h * w));
+    out
+}
+
+#[tokio::test]
+async fn lists_filter_sort_and_page() {
+    let app = TestApp::spawn().await;
+    let mut simulate_ids = HashSet::new();
+    for seed in 0..5 {
+        simulate_ids.insert(app.submit_ok(&simulate_spec(seed)).await);
+    }
+    let illum = app
+        .submit_ok(&json!({"kind": "illumination", "distances_m": [5, 10]}))
+        .await;
+    for id in simulate_ids.iter().chain([&illum]) {
+        assert_eq!(app.wait_done(id).await["status"], "succeeded");
+    }
+
+    let page = app.list("kind=simulate&status=succeeded").await;
+    assert_eq!(page.status, StatusCode::OK, "{}", page.text);
+    let got: HashSet<String> = ids_of(&page.body);
+    assert_eq!(got, simulate_ids);
+    assert_eq!(
+        ids_of(&app.list("kind=illumination").await.body),
+        HashSet::from([illum.clone()])
+    );
+    assert!(ids_of(&app.list("status=queued").await.body).is_empty());
+
+    // Pages of two, newest first, cover every job exactly once.
+    let mut seen = Vec::new();
+    let mut query = "limit=2".to_string();
+    loop {
+        let page = app.list(&query).await.body;
+        seen.extend(
+            page["items"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|j| j["id"].as_str().unwrap().to_string()),
+        );
+        match page["next_cursor"].as_str() {
+            Some(c) => query = format!("limit=2&cursor={c}"),
+            None => break,
+        }
+    }
+    assert_eq!(seen.len(), 6);
+    assert_eq!(seen.iter().collect::<HashSet<_>>().len(), 6);
+    assert_eq!(seen[0], illum, "newest first");
+
+    // Sorted by a key figure, ascending, paged; jobs without the figure are left out.
+    let mut values = Vec::new();
+    let mut query = "sort=du_variance_px2&limit=2".to_string();
+    loop {
+        let page = app.list(&query).await.body;
+        values.extend(
+            page["items"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|j| j["figures"]["du_variance_px2"].as_f64().unwrap()),
+        );
+        match page["next_cursor"].as_str() {
+            Some(c) => query = format!("sort=du_variance_px2&limit=2&cursor={c}"),
+            None => break,
+        }
+    }
+    assert_eq!(values.len(), 5);
+    assert!(values.windows(2).all(|w| w[0] <= w[1]), "{values:?}");
+    let median = values[2];
+    let low = app
+        .list(&format!("du_variance_px2_max={median}"))
+        .await
+        .body;
+    assert_eq!(low["items"].as_array().unwrap().len(), 3);
+
+    // Created-time window.
+    assert!(ids_of(&app.list("created_after=2999-01-01T00:00:00Z").await.body).is_empty());
+    assert_eq!(
+        ids_of(
+            &app.list("created_after=2000-01-01T00:00:00Z&created_before=2999-01-01T00:00:00Z")
+                .await
+                .body
+        )
+        .len(),
+        6
+    );
+}
+
+fn ids_of(page: &Value) -> HashSet<String> {
+    page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap().to_string())
+        .collect()
+}
+
+#[tokio::test]
+async fn cancel_stops_running_and_queued_jobs() {
+    let app = TestApp::spawn_with(|a| a.workers = Some(1), None).await;
+    let running = app.submit_ok(&slow_sweep()).await;
+    let queued = app.submit_ok(&simulate_spec(1)).await;
+    wait_status(&app, &running, "running").await;
+
+    let r = app.cancel(&queued).await;
+    assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
+    assert_eq!(r.body["status"], "cancelled");
+
+    let asked = Instant::now();
+    let r = app.cancel(&running).await;
+    assert_eq!(r.status, StatusCode::ACCEPTED);
+    assert_eq!(r.body["cancel_requested"], true);
+    let job = app.wait_done(&running).await;
+    assert_eq!(job["status"], "cancelled", "{job}");
+    assert!(
+        asked.elapsed() < Duration::from_secs(3),
+        "cancel took {:?}",
+        asked.elapsed()
+    );
+    assert_eq!(app.result(&running).await.status, StatusCode::CONFLICT);
+
+    // A finished job cannot be cancelled; an unknown one is not found.
+    let done = app.submit_ok(&simulate_spec(2)).await;
+    assert_eq!(app.wait_done(&done).await["status"], "succeeded");
+    assert_eq!(app.cancel(&done).await.status, StatusCode::CONFLICT);
+    let unknown = app.cancel(&"0".repeat(32)).await;
+    assert_eq!(unknown.status, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn concurrent_submissions_are_neither_lost_nor_duplicated() {
+    let app = std::sync::Arc::new(TestApp::spawn().await);
+    let mut tasks = tokio::task::JoinSet::new();
+    for seed in 0..200 {
+        let app = app.clone();
+        tasks.spawn(async move { app.submit_ok(&simulate_spec(seed)).await });
+    }
+    let mut ids = HashSet::new();
+    while let Some(id) = tasks.join_next().await {
+        assert!(ids.insert(id.unwrap()), "duplicate id");
+    }
+    assert_eq!(ids.len(), 200);
+    let listed = ids_of(&app.list("limit=1000").await.body);
+    assert_eq!(listed, ids);
+    for id in &ids {
+        let job = app.wait_done(id).await;
+        assert_eq!(job["status"], "succeeded");
+        assert_eq!(job["attempts"], 1, "each job ran exactly once: {job}");
+    }
+}
+
+#[tokio::test]
+async fn a_full_queue_answers_429_with_retry_after() {
+    let app = TestApp::spawn_with(
+        |a| {
+            a.workers = Some(1);
+            a.max_queued = 2;
+        },
+        None,
+    )
+    .await;
+    let running = app.submit_ok(&slow_sweep()).await;
+    wait_status(&app, &running, "running").await;
+    app.submit_ok(&simulate_spec(1)).await;
+    app.submit_ok(&simulate_spec(2)).await;
+    let full = app.submit(&simulate_spec(3)).await;
+    assert_eq!(full.status, StatusCode::TOO_MANY_REQUESTS, "{}", full.text);
+    assert!(full.headers.contains_key("retry-after"));
+    assert_eq!(full.body["error"]["code"], "queue_full");
+    app.cancel(&running).await;
+}
+
+#[tokio::test]
+async fn a_token_guards_every_mutating_endpoint() {
+    let app = TestApp::spawn_with(|_| {}, Some("s3cret")).await;
+    let id = app.submit_ok(&simulate_spec(1)).await; // the helper sends the token
+    let anonymous = reqwest::Client::new();
+    let wrong = [
+        anonymous
+            .post(format!("{}/v1/jobs", app.base))
+            .json(&simulate_spec(1)),
+        anonymous.post(format!("{}/v1/jobs/{id}/cancel", app.base)),
+        anonymous.delete(format!("{}/v1/datasets/{id}", app.base)),
+        anonymous
+            .post(format!("{}/v1/datasets", app.base))
+            .bearer_auth("s3cret!"),
+        anonymous
+            .post(format!("{}/v1/jobs", app.base))
+            .bearer_auth("s3cre")
+            .json(&simulate_spec(1)),
+    ];
+    for req in wrong {
+        let resp = req.send().await.unwrap();
+        assert_eq!(resp.status(), StatusCode::UNAUTHORIZED);
+        let body: Value = resp.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "unauthorized");
+    }
+    // Reading needs no token.
+    let read = anonymous
+        .get(format!("{}/v1/jobs/{id}", app.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(read.status(), StatusCode::OK);
+}
+
+#[tokio::test]
+async fn shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
+    let app = TestApp::spawn_with(
+        |a| {
+            a.workers = Some(1);
+            a.shutdown_grace_s = 0.0;
+        },
+        None,
+    )
+    .await;
+    let spec = json!({"kind": "sweep", "base": {"link": "v2v", "frames": 500}, "axes": {"seed": (1..=1500).collect::<Vec<u64>>()}});
+    let id = app.submit_ok(&spec).await;
+    wait_status(&app, &id, "running").await;
+    let dir = app.shutdown().await;
+
+    let app = TestApp::spawn_in(dir, |a| a.workers = Some(2), None).await;
+    let job = app.wait_done(&id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(
+        job["attempts"], 1,
+        "an orderly stop does not count as an attempt"
+    );
+    assert_eq!(app.result(&id).await.body, computed_in_process(&spec));
+}
+
+#[tokio::test]
+async fn metrics_count_jobs_by_status() {
+    let app = TestApp::spawn().await;
+    let id = app.submit_ok(&simulate_spec(1)).await;
+    app.wait_done(&id).await;
+    let m = app.get("/metrics").await;
+    assert_eq!(m.status, StatusCode::OK);
+    assert!(
+        m.text.contains("occsim_jobs{status=\"succeeded\"} 1"),
+        "{}",
+        m.text
+    );
+    assert!(m.text.contains("occsim_queue_depth 0"));
+    assert!(m.text.contains("occsim_job_duration_seconds_count 1"));
+    let h = app.get("/healthz").await;
+    assert_eq!(h.body["status"], "ok");
+}
+
+#[tokio::test]
+async fn docs_render_from_local_assets_only() {
+    let app = TestApp::spawn().await;
+    let page = app.get("/docs/").await;
+    assert_eq!(page.status, StatusCode::OK);
+    assert!(page.text.contains("swagger-ui"), "{}", page.text);
+    let init = app.get("/docs/swagger-initializer.js").await;
+    assert_eq!(init.status, StatusCode::OK);
+    assert!(init.text.contains("/openapi.json"), "{}", init.text);
+    for (name, text) in [("index", &page.text), ("initializer", &init.text)] {
+        for attr in ["src=\"", "href=\"", "url: \"", "url: '"] {
+            for link in text.split(attr).skip(1) {
+                let target = link.split(['"', '\'']).next().unwrap_or("");
+                assert!(
+                    !target.contains("//"),
+                    "{name} references an external host: {target}"
+                );
+            }
+        }
+    }
+    // Every asset the page names is served by the binary itself.
+    for asset in [
+        "swagger-ui.css",
+        "swagger-ui-bundle.js",
+        "swagger-ui-standalone-preset.js",
+    ] {
+        assert_eq!(
+            app.get(&format!("/docs/{asset}")).await.status,
+            StatusCode::OK,
+            "{asset}"
+        );
+    }
+    assert_eq!(
+        app.get("/docs").await.status,
+        StatusCode::OK,
+        "redirect to /docs/ followed"
+    );
+}
+
+#[tokio::test]
+async fn served_openapi_matches_the_code_and_the_repo_copy() {
+    let app = TestApp::spawn().await;
+    let served = app.get("/openapi.json").await;
+    assert_eq!(served.status, StatusCode::OK);
+    let generated = occsim::http::openapi::document_json();
+    let generated_value: Value = serde_json::from_str(&generated).unwrap();
+    assert_eq!(served.body, generated_value);
+    assert!(served.body["openapi"].as_str().unwrap().starts_with("3.1"));
+    for path in [
+        "/v1/jobs",
+        "/v1/jobs/{id}",
+        "/v1/jobs/{id}/result",
+        "/v1/jobs/{id}/cancel",
+        "/v1/datasets",
+        "/v1/datasets/{id}",
+        "/healthz",
+        "/metrics",
+    ] {
+        assert!(
+            served.body["paths"].get(path).is_some(),
+            "{path} undocumented"
+        );
+    }
+    let repo =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
+            .unwrap_or_default();
+    assert!(
+        repo == generated,
+        "openapi/openapi.json differs from the document the code generates; regenerate it with\n    \
+         cargo run -- openapi > openapi/openapi.json"
+    );
+}
