@@ -596,25 +596,33 @@ async fn random_specs_never_get_a_5xx() {
     }
     let mut tasks = tokio::task::JoinSet::new();
     let mut failures = Vec::new();
+    let mut statuses = std::collections::BTreeMap::<u16, usize>::new();
     for chunk in requests.chunks(16) {
         for (method, path, body) in chunk.iter().cloned() {
             let app = app.clone();
             tasks.spawn(async move {
                 let r = app.request(method.clone(), &path, body.clone()).await;
                 let shaped = r.status.is_success() || r.body["error"]["code"].is_string();
-                (r.status.is_server_error() || !shaped).then(|| {
+                let failure = (r.status.is_server_error() || !shaped).then(|| {
                     format!(
                         "{method} {path} {}: {} {}",
                         body.unwrap_or_default(),
                         r.status,
                         r.text
                     )
-                })
+                });
+                (r.status.as_u16(), failure)
             });
         }
         while let Some(outcome) = tasks.join_next().await {
-            failures.extend(outcome.unwrap());
+            let (status, failure) = outcome.unwrap();
+            *statuses.entry(status).or_default() += 1;
+            failures.extend(failure);
         }
+    }
+    // The generator must reach both the accepting and the refusing paths to mean anything.
+    for want in [200, 202, 400, 422] {
+        assert!(statuses.contains_key(&want), "no {want} among {statuses:?}");
     }
     assert!(
         failures.is_empty(),

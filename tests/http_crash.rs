@@ -59,7 +59,7 @@ async fn wait_healthy(client: &reqwest::Client, base: &str) {
 }
 
 fn spec(seed_offset: u64) -> Value {
-    let seeds: Vec<u64> = (seed_offset..seed_offset + 600).collect();
+    let seeds: Vec<u64> = (seed_offset..seed_offset + 5000).collect();
     json!({"kind": "sweep", "base": {"link": "v2v", "frames": 1000}, "axes": {"seed": seeds}})
 }
 
@@ -70,7 +70,7 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
     let mut server = start(dir.path(), 1);
     wait_healthy(&client, &server.base).await;
 
-    let specs: Vec<Value> = (0..5).map(|i| spec(i * 1000)).collect();
+    let specs: Vec<Value> = (0..5).map(|i| spec(i * 10_000)).collect();
     let mut ids = Vec::new();
     for s in &specs {
         let resp = client
@@ -83,14 +83,22 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
         let body: Value = resp.json().await.unwrap();
         ids.push(body["id"].as_str().unwrap().to_string());
     }
-    // Kill it once two jobs run and have made progress.
     let deadline = Instant::now() + Duration::from_secs(30);
     let running = loop {
         let page = get(&client, format!("{}/v1/jobs?status=running", server.base))
             .await
             .unwrap();
         let items = page["items"].as_array().unwrap().clone();
-        if items.len() == 2 && items.iter().all(|j| j["progress"].as_f64() > Some(0.0)) {
+        // Both workers hold a job (the rayon pool may give one of them every core first),
+        // and the kill lands mid-run: started, far from done.
+        let progress: Vec<f64> = items
+            .iter()
+            .map(|j| j["progress"].as_f64().unwrap_or(0.0))
+            .collect();
+        if items.len() == 2
+            && progress.iter().any(|p| *p > 0.0)
+            && progress.iter().all(|p| *p < 0.5)
+        {
             break items
                 .iter()
                 .map(|j| j["id"].as_str().unwrap().to_string())
@@ -126,7 +134,13 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
         } else {
             assert_eq!(attempts, 1, "{job}");
         }
-        let result = get(&client, format!("{}/v1/jobs/{id}/result", server.base))
+        // Compared as text: the server sends the bytes it stored.
+        let result = client
+            .get(format!("{}/v1/jobs/{id}/result", server.base))
+            .send()
+            .await
+            .unwrap()
+            .text()
             .await
             .unwrap();
         let parsed = occsim::spec::parse_job(s).unwrap();
@@ -137,10 +151,19 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
                 progress: &Progress::new(),
             },
         )
-        .unwrap();
+        .unwrap()
+        .to_string();
+        let at = result
+            .bytes()
+            .zip(uninterrupted.bytes())
+            .position(|(a, b)| a != b)
+            .unwrap_or(0);
         assert!(
             result == uninterrupted,
-            "job {id}: the result differs from an uninterrupted run"
+            "job {id}: the result differs from an uninterrupted run at byte {at}: {} vs {}",
+            &result[at.saturating_sub(100).min(result.len())..(at + 100).min(result.len())],
+            &uninterrupted[at.saturating_sub(100).min(uninterrupted.len())
+                ..(at + 100).min(uninterrupted.len())],
         );
     }
     let all = get(&client, format!("{}/v1/jobs?limit=1000", server.base))

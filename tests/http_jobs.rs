@@ -12,8 +12,10 @@ use occsim::progress::Progress;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
-/// What `occsim run` computes for the same spec: the service must give the same result.
-fn computed_in_process(spec: &Value) -> Value {
+/// What `occsim run` computes for the same spec, as JSON text: the service must send the
+/// same bytes (compared as text: parsing floats back is not exact without serde_json's
+/// `float_roundtrip`).
+fn computed_in_process(spec: &Value) -> String {
     let parsed = occsim::spec::parse_job(spec).unwrap();
     execute(
         &parsed,
@@ -23,6 +25,7 @@ fn computed_in_process(spec: &Value) -> Value {
         },
     )
     .unwrap()
+    .to_string()
 }
 
 /// A sweep long enough to be caught running (it checks for cancel between points).
@@ -68,7 +71,7 @@ async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
         let result = app.result(id).await;
         assert_eq!(result.status, StatusCode::OK);
         assert_eq!(
-            result.body,
+            result.text,
             computed_in_process(spec),
             "kind {}",
             spec["kind"]
@@ -102,8 +105,8 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
     let job_id = app.submit_ok(&spec).await;
     let job = app.wait_done(&job_id).await;
     assert_eq!(job["status"], "succeeded", "{job}");
-    let result = app.result(&job_id).await.body;
-    let kl = result["kl"]["kl_nats"].as_f64().unwrap();
+    let result = app.result(&job_id).await;
+    let kl = result.body["kl"]["kl_nats"].as_f64().unwrap();
     assert_eq!(job["figures"]["kl_nats"].as_f64(), Some(kl));
 
     // The same spec with the file given directly, as `occsim run` takes it.
@@ -111,7 +114,10 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
     std::fs::write(&file, flows_csv(499)).unwrap();
     let mut local = spec.clone();
     local["measured"] = json!({"file": file});
-    assert_eq!(result, computed_in_process(&local));
+    assert!(
+        result.text == computed_in_process(&local),
+        "differs from occsim run"
+    );
 
     // Photron pairs and .npy stacks are stored too; bad files are refused naming the part.
     let npy = npy_u8(2, 4, 4);
@@ -377,7 +383,7 @@ async fn shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
         job["attempts"], 1,
         "an orderly stop does not count as an attempt"
     );
-    assert_eq!(app.result(&id).await.body, computed_in_process(&spec));
+    assert!(app.result(&id).await.text == computed_in_process(&spec));
 }
 
 #[tokio::test]
