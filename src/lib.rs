@@ -10,11 +10,18 @@
 //! - [`jobs`]: what each job kind computes, on top of the pure modules.
 //! - [`report`]: pure presentation: SVG figures, HTML job and index pages, sweep CSV.
 //! - [`progress`]: the progress-and-cancel handle long computations report through.
+//! - [`store`]: the service's SQLite store (jobs, results, datasets).
+//! - [`http`]: the service's HTTP API, its OpenAPI document and offline docs page.
+//! - [`service`], [`config`]: `occsim serve`: settings, start-up and orderly shutdown.
 
+pub mod config;
+pub mod http;
 pub mod jobs;
 pub mod measure;
 pub mod physics;
 pub mod progress;
 pub mod report;
+pub mod service;
 pub mod spec;
 pub mod stats;
+pub mod store;

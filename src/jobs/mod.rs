@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod design;
 pub mod illumination;
 pub mod shard;
+pub mod queue;
 pub mod simulate;
 pub mod sweep;
 
