@@ -35,7 +35,7 @@ impl Store {
         .bind(&d.path)
         .bind(&d.details)
         .bind(d.created_at)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -60,7 +60,7 @@ impl Store {
              RETURNING path",
         )
         .bind(id)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?;
         if let Some(path) = deleted {
             return Ok(DeleteOutcome::Deleted { path });

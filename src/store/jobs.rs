@@ -198,7 +198,7 @@ impl Store {
     /// bound is checked in the insert statement itself, so concurrent submissions cannot
     /// overshoot it.
     pub async fn insert_job(&self, job: &NewJob<'_>, max_queued: i64) -> sqlx::Result<bool> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let inserted = sqlx::query(
             "INSERT INTO jobs (id, kind, spec, created_at) \
              SELECT ?1, ?2, ?3, ?4 \
@@ -320,7 +320,7 @@ impl Store {
         ))
         .bind(id)
         .bind(now_ms())
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await
     }
 
@@ -337,7 +337,7 @@ impl Store {
         )
         .bind(now + lease_ms)
         .bind(now)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await
     }
 
@@ -359,7 +359,7 @@ impl Store {
         .bind(attempt)
         .bind(progress)
         .bind(now_ms() + lease_ms)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await
     }
 
@@ -415,7 +415,7 @@ impl Store {
         .bind(message)
         .bind(field)
         .bind(now_ms())
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(done.rows_affected() == 1)
     }
@@ -430,7 +430,7 @@ impl Store {
         )
         .bind(id)
         .bind(attempt)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(done.rows_affected() == 1)
     }
@@ -448,7 +448,7 @@ impl Store {
         )
         .bind(now)
         .bind(max_attempts)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?
         .rows_affected();
         let requeued = sqlx::query(
@@ -456,7 +456,7 @@ impl Store {
              WHERE status = 'running' AND lease_until < ?1",
         )
         .bind(now)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?
         .rows_affected();
         Ok((requeued, failed))

@@ -11,10 +11,15 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::SqlitePool;
 
-/// A handle on the database; cheap to clone (the pool is reference counted).
+/// A handle on the database; cheap to clone (the pools are reference counted).
 #[derive(Clone, Debug)]
 pub struct Store {
+    /// Readers: WAL lets them run beside the writer.
     pub pool: SqlitePool,
+    /// The one writing connection. SQLite has one writer at a time; queueing writes here
+    /// (FIFO in the pool) is far faster under load than letting connections race for the
+    /// lock and back off in SQLite's busy handler.
+    writer: SqlitePool,
 }
 
 impl Store {
@@ -31,16 +36,22 @@ impl Store {
             .synchronous(SqliteSynchronous::Full)
             .busy_timeout(Duration::from_secs(10))
             .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options.clone())
+            .await
+            .with_context(|| format!("cannot open the database {}", path.display()))?;
+        sqlx::migrate!("./migrations")
+            .run(&writer)
+            .await
+            .context("cannot migrate the database")?;
         let pool = SqlitePoolOptions::new()
             .max_connections(8)
             .connect_with(options)
             .await
             .with_context(|| format!("cannot open the database {}", path.display()))?;
-        sqlx::migrate!("./migrations")
-            .run(&pool)
-            .await
-            .context("cannot migrate the database")?;
-        Ok(Self { pool })
+        Ok(Self { pool, writer })
     }
 }
 
