@@ -1,4 +1,14 @@
 //! Pure readers and measurement: measured data in, flows and curves out. Readers take
-//! `Read`/`Seek`, never paths, so the service and the CLI feed them the same way.
+//! `Read`/`Seek`, never paths, so the service and the CLI feed them the same way; `open` is
+//! the one thin file-system edge.
+//!
+//! - [`frames`]: the frame-source trait every reader implements.
+//! - [`npy`], [`photron`], [`images`]: `.npy`, Photron `.cih`/`.cihx` + `.mraw`, PNG/PGM.
+//! - [`open`]: opens a record by path.
 
 pub mod csv;
+pub mod frames;
+pub mod images;
+pub mod npy;
+pub mod open;
+pub mod photron;

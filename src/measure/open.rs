@@ -1,0 +1,159 @@
+//! The file-system edge of the readers: opens a record by path. A `.npy` file; a Photron
+//! `.cih`/`.cihx` header (its `.mraw` beside it) or a directory holding exactly one header; a
+//! directory of `.png`/`.pgm` frames in name order.
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use super::frames::{FrameError, FrameInfo, FrameSource};
+use super::images::{decode_pgm, decode_png, Image};
+use super::npy::NpyReader;
+use super::photron::{mraw_path, parse_header, MrawReader};
+
+fn shown(path: &Path) -> String {
+    path.display().to_string()
+}
+
+fn ext_lower(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase()
+}
+
+fn open_file(path: &Path) -> Result<BufReader<File>, FrameError> {
+    File::open(path)
+        .map(|f| BufReader::with_capacity(1 << 20, f))
+        .map_err(|e| FrameError::new(&shown(path), format!("cannot open: {e}")))
+}
+
+/// Opens any supported record.
+pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
+    if path.is_dir() {
+        return open_dir(path);
+    }
+    match ext_lower(path).as_str() {
+        "npy" => Ok(Box::new(NpyReader::new(open_file(path)?, &shown(path))?)),
+        "cih" | "cihx" => open_photron(path),
+        "mraw" => {
+            let header = ["cihx", "cih"]
+                .iter()
+                .map(|e| path.with_extension(e))
+                .find(|p| p.exists())
+                .ok_or_else(|| {
+                    FrameError::new(&shown(path), "no .cih or .cihx header beside this .mraw")
+                })?;
+            open_photron(&header)
+        }
+        e => Err(FrameError::new(
+            &shown(path),
+            format!("unknown frame format '.{e}': give a .npy, a Photron .cih/.cihx, or a directory of .png/.pgm frames"),
+        )),
+    }
+}
+
+fn open_photron(header: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
+    let bytes = std::fs::read(header)
+        .map_err(|e| FrameError::new(&shown(header), format!("cannot read: {e}")))?;
+    let h = parse_header(&bytes, &shown(header))?;
+    let mraw = mraw_path(header);
+    if !mraw.exists() {
+        return Err(FrameError::new(
+            &shown(header),
+            format!("its pixel data {} is missing", shown(&mraw)),
+        ));
+    }
+    Ok(Box::new(MrawReader::new(
+        open_file(&mraw)?,
+        h,
+        &shown(&mraw),
+    )?))
+}
+
+fn open_dir(dir: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| FrameError::new(&shown(dir), format!("cannot list: {e}")))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    let headers: Vec<&PathBuf> = entries
+        .iter()
+        .filter(|p| matches!(ext_lower(p).as_str(), "cih" | "cihx"))
+        .collect();
+    if headers.len() == 1 {
+        return open_photron(headers[0]);
+    }
+    let images: Vec<PathBuf> = entries
+        .iter()
+        .filter(|p| matches!(ext_lower(p).as_str(), "png" | "pgm"))
+        .cloned()
+        .collect();
+    if images.is_empty() {
+        return Err(FrameError::new(
+            &shown(dir),
+            "holds no frames: expected one Photron header or .png/.pgm files",
+        ));
+    }
+    ImageFolder::new(images).map(|f| Box::new(f) as Box<dyn FrameSource + Send>)
+}
+
+/// A directory of single-image frames; the first frame fixes the size and bit depth.
+pub struct ImageFolder {
+    files: Vec<PathBuf>,
+    info: FrameInfo,
+    next: usize,
+}
+
+fn decode(path: &Path) -> Result<Image, FrameError> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| FrameError::new(&shown(path), format!("cannot read: {e}")))?;
+    if ext_lower(path) == "png" {
+        decode_png(&bytes, &shown(path))
+    } else {
+        decode_pgm(&bytes, &shown(path))
+    }
+}
+
+impl ImageFolder {
+    pub fn new(files: Vec<PathBuf>) -> Result<Self, FrameError> {
+        let first = decode(&files[0])?;
+        Ok(Self {
+            info: FrameInfo {
+                width_px: first.width_px,
+                height_px: first.height_px,
+                frames: files.len(),
+                bit_depth: first.bit_depth,
+                record_rate_hz: None,
+            },
+            files,
+            next: 0,
+        })
+    }
+}
+
+impl FrameSource for ImageFolder {
+    fn info(&self) -> FrameInfo {
+        self.info
+    }
+
+    fn next_frame(&mut self, out: &mut Vec<u16>) -> Result<bool, FrameError> {
+        let Some(path) = self.files.get(self.next) else {
+            return Ok(false);
+        };
+        let img = decode(path)?;
+        if (img.width_px, img.height_px) != (self.info.width_px, self.info.height_px) {
+            return Err(FrameError::new(
+                &shown(path),
+                format!(
+                    "frame {} is {} x {} px where the first frame is {} x {} px: frames must share one size",
+                    self.next, img.width_px, img.height_px, self.info.width_px, self.info.height_px
+                ),
+            ));
+        }
+        out.clear();
+        out.extend_from_slice(&img.pixels);
+        self.next += 1;
+        Ok(true)
+    }
+}
