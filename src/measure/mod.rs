@@ -5,6 +5,8 @@
 //! - [`frames`]: the frame-source trait every reader implements.
 //! - [`npy`], [`photron`], [`images`]: `.npy`, Photron `.cih`/`.cihx` + `.mraw`, PNG/PGM.
 //! - [`open`]: opens a record by path.
+//! - [`poc`]: sub-pixel shift between frames (phase-only and cross-correlation).
+//! - [`render`]: frames of a scenario as a camera records them.
 
 pub mod csv;
 pub mod frames;
@@ -12,3 +14,5 @@ pub mod images;
 pub mod npy;
 pub mod open;
 pub mod photron;
+pub mod poc;
+pub mod render;

@@ -243,11 +243,16 @@ mod tests {
     #[test]
     fn refuses_other_dtypes_and_shapes() {
         let good = write_npy(2, 2, 8, &frames(1, 2, 2, 1));
-        let text = String::from_utf8_lossy(&good).to_string();
-        let float = text.replace("|u1", "<f4").into_bytes();
+        let replace = |from: &[u8], to: &[u8]| {
+            let at = good.windows(from.len()).position(|w| w == from).unwrap();
+            let mut b = good.clone();
+            b[at..at + to.len()].copy_from_slice(to);
+            b
+        };
+        let float = replace(b"|u1", b"<f4");
         let e = NpyReader::new(Cursor::new(float), "f.npy").err().unwrap();
         assert!(e.message.contains("uint8 or uint16"), "{e}");
-        let flat = text.replace("(1, 2, 2)", "(4,)     ").into_bytes();
+        let flat = replace(b"(1, 2, 2)", b"(4,)     ");
         let e = NpyReader::new(Cursor::new(flat), "s.npy").err().unwrap();
         assert!(e.message.contains("(T, H, W)"), "{e}");
     }
