@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod illumination;
 pub mod simulate;
 pub mod sweep;
+pub mod track;
 
 use std::path::PathBuf;
 
@@ -64,6 +65,7 @@ pub struct JobContext<'a> {
 pub fn execute(spec: &JobSpec, ctx: &JobContext) -> Result<Value, JobError> {
     let value = match spec {
         JobSpec::Simulate(s) => to_json(&simulate::run(s, ctx)?),
+        JobSpec::Track(s) => to_json(&track::run(s, ctx)?),
         JobSpec::Sweep(s) => to_json(&sweep::run(s, ctx)?),
         JobSpec::Illumination(s) => to_json(&illumination::run(s)),
         JobSpec::Calibrate(s) => to_json(&calibrate::run(s, ctx)?),

@@ -97,7 +97,20 @@ pub fn scenario_flows(s: &Scenario, path: &str) -> Result<Flows, JobError> {
 
 pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobError> {
     ctx.progress.checkpoint(0.0)?;
-    let flows = scenario_flows(&spec.scenario, "scenario")?;
+    let flows = match spec.method {
+        Method::Analytic => scenario_flows(&spec.scenario, "scenario")?,
+        Method::Image => {
+            // Validates the motion (the same errors as analytic), then renders and measures.
+            scenario_flows(&spec.scenario, "scenario")?;
+            crate::measure::render::image_flows(
+                &spec.scenario,
+                &spec.render,
+                crate::measure::poc::PocConfig::default(),
+            )
+            .map_err(|e| JobError::Failed(e.to_string()))?
+            .0
+        }
+    };
     ctx.progress.checkpoint(0.5)?;
     let (measured, kl) = match &spec.measured {
         Some(src) => {

@@ -7,7 +7,9 @@
 //! - [`open`]: opens a record by path.
 //! - [`poc`]: sub-pixel shift between frames (phase-only and cross-correlation).
 //! - [`render`]: frames of a scenario as a camera records them.
+//! - [`binary`], [`track`]: the paper's binary stages and the transmitter tracker.
 
+pub mod binary;
 pub mod csv;
 pub mod frames;
 pub mod images;
@@ -16,3 +18,4 @@ pub mod open;
 pub mod photron;
 pub mod poc;
 pub mod render;
+pub mod track;

@@ -331,6 +331,81 @@ pub fn render_frame(
     }));
 }
 
+/// The `image` method: renders each frame pair of the scenario in one window around the
+/// transmitter and measures its flow with POC (`poc`). The window is placed from the motion
+/// model (the analytic image position of the pair's first frame, rounded) and sized to hold
+/// the transmitter plus the largest modelled step; rendering stays in that window. Pairs with
+/// an unlit frame (blinking) give NaN. Returns the analytic track as well, for comparison.
+pub fn image_flows(
+    s: &Scenario,
+    opts: &RenderOptions,
+    poc: crate::measure::poc::PocConfig,
+) -> Result<
+    (crate::physics::motion::Flows, crate::physics::motion::Flows),
+    crate::physics::motion::MotionError,
+> {
+    use crate::physics::motion::{image_track, poses, Flows};
+    use rayon::prelude::*;
+    let vib = s
+        .vibration
+        .sample(s.seed, s.frames as usize, s.fps, s.speed_mps());
+    let poses = poses(s, &vib);
+    let track = image_track(s, &poses)?;
+    let analytic = track.flows();
+    let max_step = analytic
+        .du
+        .iter()
+        .chain(&analytic.dv)
+        .fold(0.0f64, |m, x| m.max(x.abs()));
+    let extent = |p: &Pose| {
+        let b = footprint_px(s, p, opts.blur_sigma_px);
+        (b[2] - b[0]).max(b[3] - b[1])
+    };
+    let span = poses.iter().map(extent).fold(0.0f64, f64::max);
+    let (fw, fh) = (s.camera.width_px as usize, s.camera.height_px as usize);
+    let size = |limit: usize| -> usize {
+        let want = (span + 2.0 * (max_step + 3.0)).ceil() as usize;
+        (want.max(16).next_multiple_of(8)).min(limit)
+    };
+    let (rw, rh) = (size(fw), size(fh));
+    let config = crate::measure::poc::PocConfig {
+        max_shift_px: Some(max_step + 1.0),
+        ..poc
+    };
+    let pairs: Vec<(f64, f64)> = (0..poses.len().saturating_sub(1))
+        .into_par_iter()
+        .map_init(
+            || (crate::measure::poc::Poc::new(rw, rh, config), Vec::new()),
+            |(poc, buf), k| {
+                if !opts.lit(k) || !opts.lit(k + 1) {
+                    return (f64::NAN, f64::NAN);
+                }
+                let place = |c: f64, size: usize, n: usize| {
+                    (c.round() - (size / 2) as f64).clamp(0.0, (n - size) as f64) as usize
+                };
+                let roi = Roi {
+                    x_px: place(track.u_px[k], rw, fw),
+                    y_px: place(track.v_px[k], rh, fh),
+                    width_px: rw,
+                    height_px: rh,
+                };
+                poc.reset();
+                let mut shift = None;
+                for j in [k, k + 1] {
+                    render_frame(s, opts, &poses[j], j, roi, buf);
+                    shift = poc.push_roi(buf, rw, 0, 0);
+                }
+                shift.map_or((f64::NAN, f64::NAN), |s| (s.du_px, s.dv_px))
+            },
+        )
+        .collect();
+    let measured = Flows {
+        du: pairs.iter().map(|p| p.0).collect(),
+        dv: pairs.iter().map(|p| p.1).collect(),
+    };
+    Ok((measured, analytic))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -63,13 +63,15 @@ fn parse_source(value: &Value, path: &str) -> Result<Source, SpecError> {
 pub enum Method {
     /// Flows from the exact projection of the transmitter's reference point.
     Analytic,
-    /// Render frames and measure them (not built yet: refused with a clear error).
+    /// Render the frames (`measure::render`) and measure them with POC.
     Image,
 }
 
 #[derive(Debug, Clone)]
 pub struct SimulateSpec {
     pub scenario: Scenario,
+    /// How `method: image` renders frames (defaults when not given).
+    pub render: crate::measure::render::RenderOptions,
     pub method: Method,
     pub measured: Option<Source>,
     pub include_flows: bool,
@@ -119,8 +121,23 @@ pub struct CalibrateSpec {
     pub fit_axes: Vec<(Vehicle, Dof)>,
 }
 
+/// `track`: frames in, flows out (see `measure::track`).
+#[derive(Debug, Clone)]
+pub struct TrackSpec {
+    pub frames: Source,
+    pub fps: f64,
+    pub roi: Option<crate::measure::render::Roi>,
+    /// A scenario to compare the measured flows with (KL).
+    pub scenario: Option<Scenario>,
+    pub threshold: Option<u16>,
+    pub subpixel: crate::measure::poc::Subpixel,
+    /// The transmitter's on/off chips, one per frame ("11100010010" for the Barker header).
+    pub blink: Option<Vec<bool>>,
+}
+
 #[derive(Debug, Clone)]
 pub enum JobSpec {
+    Track(TrackSpec),
     Simulate(SimulateSpec),
     Sweep(SweepSpec),
     Illumination(IlluminationSpec),
@@ -130,6 +147,7 @@ pub enum JobSpec {
 impl JobSpec {
     pub fn kind(&self) -> &'static str {
         match self {
+            JobSpec::Track(_) => "track",
             JobSpec::Simulate(_) => "simulate",
             JobSpec::Sweep(_) => "sweep",
             JobSpec::Illumination(_) => "illumination",
@@ -178,6 +196,7 @@ pub fn parse_job(value: &Value) -> Result<JobSpec, SpecError> {
         "sweep" => parse_sweep(value).map(JobSpec::Sweep),
         "illumination" => parse_illumination(value).map(JobSpec::Illumination),
         "calibrate" => parse_calibrate(value).map(JobSpec::Calibrate),
+        "track" => parse_track(value).map(JobSpec::Track),
         k if JOB_KINDS.contains(&k) => Err(SpecError::new(
             "kind",
             format!("job kind '{k}' is not built in this version of occsim"),
@@ -198,18 +217,120 @@ struct SimulateDto {
     method: Option<Method>,
     measured: Option<Value>,
     include_flows: Option<bool>,
+    render: Option<Value>,
+}
+
+fn parse_render(
+    value: &Value,
+    path: &str,
+) -> Result<crate::measure::render::RenderOptions, SpecError> {
+    let r: crate::measure::render::RenderOptions = from_value(value, path)?;
+    if !matches!(r.bit_depth, 8 | 12 | 16) {
+        return Err(SpecError::new(
+            join(path, "bit_depth"),
+            format!("unsupported bit depth {}: one of 8, 12, 16", r.bit_depth),
+        ));
+    }
+    Range::open_closed(0.0, 1.0).check(&join(path, "fill_factor"), r.fill_factor)?;
+    Range::closed(0.0, 10.0).check(&join(path, "plateau_fraction"), r.plateau_fraction)?;
+    Range::closed(0.0, 1.0).check(&join(path, "sky_fraction"), r.sky_fraction)?;
+    Range::closed(0.0, 20.0).check(&join(path, "blur_sigma_px"), r.blur_sigma_px)?;
+    Range::closed(0.0, 100.0).check(&join(path, "shot_noise_dn_per_e"), r.shot_noise_dn_per_e)?;
+    Range::closed(0.0, 1000.0).check(&join(path, "read_noise_dn"), r.read_noise_dn)?;
+    Ok(r)
+}
+
+/// Parses an on/off chip string such as "11100010010".
+fn parse_chips(text: &str, path: &str) -> Result<Vec<bool>, SpecError> {
+    if text.is_empty() || text.len() > 4096 || !text.chars().all(|c| c == '0' || c == '1') {
+        return Err(SpecError::new(
+            path,
+            "must be a string of 1 to 4096 chips '0' (off) and '1' (on), e.g. \"11100010010\"",
+        ));
+    }
+    Ok(text.chars().map(|c| c == '1').collect())
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RoiDto {
+    x_px: u32,
+    y_px: u32,
+    width_px: u32,
+    height_px: u32,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrackDto {
+    #[allow(dead_code)]
+    kind: String,
+    frames: Option<Value>,
+    fps: Option<f64>,
+    roi: Option<RoiDto>,
+    scenario: Option<Value>,
+    threshold: Option<u16>,
+    subpixel: Option<crate::measure::poc::Subpixel>,
+    blink: Option<String>,
+}
+
+fn parse_track(value: &Value) -> Result<TrackSpec, SpecError> {
+    let dto: TrackDto = from_value(value, "")?;
+    let frames = dto.frames.as_ref().ok_or_else(|| {
+        SpecError::new(
+            "frames",
+            "missing; a frame source {\"file\": ...} or {\"dataset\": ...}",
+        )
+    })?;
+    let fps = Range::open_closed(0.0, 1e7).check("fps", dto.fps.unwrap_or(1000.0))?;
+    let roi = dto.roi.map(|r| crate::measure::render::Roi {
+        x_px: r.x_px as usize,
+        y_px: r.y_px as usize,
+        width_px: r.width_px as usize,
+        height_px: r.height_px as usize,
+    });
+    if let Some(r) = roi {
+        if r.width_px < 4 || r.height_px < 4 {
+            return Err(SpecError::new(
+                "roi",
+                "width_px and height_px must be at least 4",
+            ));
+        }
+    }
+    Ok(TrackSpec {
+        frames: parse_source(frames, "frames")?,
+        fps,
+        roi,
+        scenario: dto
+            .scenario
+            .as_ref()
+            .map(|s| parse_scenario(s, "scenario"))
+            .transpose()?,
+        threshold: dto.threshold,
+        subpixel: dto.subpixel.unwrap_or_default(),
+        blink: dto
+            .blink
+            .as_deref()
+            .map(|b| parse_chips(b, "blink"))
+            .transpose()?,
+    })
 }
 
 fn parse_simulate(value: &Value) -> Result<SimulateSpec, SpecError> {
     let dto: SimulateDto = from_value(value, "")?;
     let method = dto.method.unwrap_or(Method::Analytic);
-    if method == Method::Image {
-        return Err(SpecError::new(
-            "method",
-            "method 'image' (rendered frames) is not built in this version; use 'analytic'",
-        ));
-    }
+    let render = match (&dto.render, method) {
+        (Some(_), Method::Analytic) => {
+            return Err(SpecError::new(
+                "render",
+                "render options need method 'image'",
+            ))
+        }
+        (Some(r), Method::Image) => parse_render(r, "render")?,
+        (None, _) => Default::default(),
+    };
     Ok(SimulateSpec {
+        render,
         scenario: parse_scenario(&dto.scenario, "scenario")?,
         method,
         measured: dto

@@ -1,0 +1,116 @@
+//! `track`: frames from a file or dataset -> flows by POC, their statistics and histograms as in
+//! `simulate`, and KL against a simulated scenario when one is given.
+
+use serde::Serialize;
+
+use super::simulate::{scenario_flows, FlowSeries, FlowSummary, MeasuredSummary};
+use super::{JobContext, JobError};
+use crate::measure::open::open_frames;
+use crate::measure::poc::{PocConfig, Subpixel};
+use crate::measure::render::Roi;
+use crate::measure::track::{track, TrackError, TrackOptions};
+use crate::spec::{SpecError, TrackSpec};
+use crate::stats::{flow_stats, kl_flows, Kl};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackResult {
+    pub kind: &'static str,
+    pub fps: f64,
+    pub frames: usize,
+    pub width_px: usize,
+    pub height_px: usize,
+    pub bit_depth: u32,
+    /// The window of the first pair (given, or found by detection).
+    pub roi: Roi,
+    pub subpixel: Subpixel,
+    /// One entry per frame pair; null where no estimate is possible.
+    pub flows: FlowSeries,
+    #[serde(flatten)]
+    pub summary: FlowSummary,
+    /// The scenario's simulated flows, when one was given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub simulated: Option<MeasuredSummary>,
+    /// D(measured || simulated), when a scenario was given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kl: Option<Kl>,
+    pub warnings: Vec<String>,
+}
+
+pub fn run(spec: &TrackSpec, ctx: &JobContext) -> Result<TrackResult, JobError> {
+    ctx.progress.checkpoint(0.0)?;
+    let path = ctx.sources.resolve(&spec.frames, "frames")?;
+    let mut src = open_frames(&path).map_err(|e| SpecError::new("frames", e.to_string()))?;
+    let info = src.info();
+    let simulated = spec
+        .scenario
+        .as_ref()
+        .map(|s| scenario_flows(s, "scenario"))
+        .transpose()?;
+    // The motion model bounds the search: the largest simulated step plus a safety pixel.
+    let max_flow_px = simulated
+        .as_ref()
+        .map(|f| f.du.iter().chain(&f.dv).fold(0.0f64, |m, x| m.max(x.abs())) + 1.0)
+        .unwrap_or(3.0);
+    let opts = TrackOptions {
+        roi: spec.roi,
+        threshold: spec.threshold,
+        max_flow_px,
+        blink: spec.blink.clone(),
+        poc: match spec.subpixel {
+            Subpixel::Continuous => PocConfig::default(),
+            Subpixel::PaperGrid => PocConfig::paper(),
+        },
+        ..Default::default()
+    };
+    let progress = ctx.progress;
+    let result = track(src.as_mut(), &opts, |f| {
+        progress.set(0.95 * f);
+        !progress.is_cancelled()
+    })
+    .map_err(|e| match e {
+        _ if ctx.progress.is_cancelled() => JobError::Cancelled,
+        TrackError::Read(e) => SpecError::new("frames", e.to_string()).into(),
+        TrackError::Input { field, message } => SpecError::new(field, message).into(),
+    })?;
+    let flows = result.flows;
+    let (simulated, kl) = match simulated {
+        Some(sim) => {
+            let (stats, p) = flow_stats(&sim.du, &sim.dv);
+            // KL on the pairs that have an estimate.
+            let (du, dv): (Vec<f64>, Vec<f64>) = flows
+                .du
+                .iter()
+                .zip(&flows.dv)
+                .filter(|(a, b)| a.is_finite() && b.is_finite())
+                .map(|(&a, &b)| (a, b))
+                .unzip();
+            (
+                Some(MeasuredSummary {
+                    pairs: sim.du.len(),
+                    stats,
+                    p_exceed_1px: p,
+                }),
+                (!du.is_empty()).then(|| kl_flows((&du, &dv), (&sim.du, &sim.dv))),
+            )
+        }
+        None => (None, None),
+    };
+    Ok(TrackResult {
+        kind: "track",
+        fps: spec.fps,
+        frames: info.frames,
+        width_px: info.width_px,
+        height_px: info.height_px,
+        bit_depth: info.bit_depth,
+        roi: result.roi,
+        subpixel: spec.subpixel,
+        summary: FlowSummary::of(&flows),
+        flows: FlowSeries {
+            du: flows.du,
+            dv: flows.dv,
+        },
+        simulated,
+        kl,
+        warnings: result.warnings,
+    })
+}

@@ -1,0 +1,427 @@
+//! Frames in, flows out: find the transmitter, then follow it with POC inside a window (ROI)
+//! sized from the motion model.
+//!
+//! Detection (when no ROI is given) runs the paper's binary stages on the first frames:
+//! threshold, opening then closing, connected components; regions that touch the border or
+//! are larger than a quarter of the frame (a sun disk, the sky) are discarded; with a known
+//! blink sequence the region whose luminance best correlates with it is the transmitter,
+//! otherwise the brightest (largest summed luminance) region is. The window is the region's
+//! bounding box grown by the motion margin on each side.
+//!
+//! Tracking: POC between the same window of consecutive frames; the window follows the
+//! transmitter by whole pixels when it has drifted by more than half the margin (the new
+//! window's frame is transformed again, so each pair is measured in one window). A frame
+//! whose window holds no pixel at the threshold is "off" (blinking): both its pairs get no
+//! estimate (NaN).
+
+use super::binary::{
+    blink_correlation, components, default_threshold, open_close, threshold, Square,
+};
+use super::frames::{FrameError, FrameSource};
+use super::poc::{Poc, PocConfig};
+use super::render::Roi;
+use crate::physics::motion::Flows;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackOptions {
+    /// A fixed window; `None`: detect the transmitter.
+    pub roi: Option<Roi>,
+    /// Detection threshold; `None`: 200 of 255 scaled to the bit depth.
+    pub threshold: Option<u16>,
+    pub structuring_element: Square,
+    /// Largest per-frame displacement the motion model expects, px.
+    pub max_flow_px: f64,
+    /// The transmitter's known on/off sequence, one chip per frame.
+    pub blink: Option<Vec<bool>>,
+    pub poc: PocConfig,
+}
+
+impl Default for TrackOptions {
+    fn default() -> Self {
+        Self {
+            roi: None,
+            threshold: None,
+            structuring_element: Square { radius_px: 1 },
+            max_flow_px: 3.0,
+            blink: None,
+            poc: PocConfig::default(),
+        }
+    }
+}
+
+/// Why a record cannot be tracked; `field` says which input is at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrackError {
+    #[error(transparent)]
+    Read(#[from] FrameError),
+    #[error("{message}")]
+    Input {
+        field: &'static str,
+        message: String,
+    },
+}
+
+fn input(field: &'static str, message: String) -> TrackError {
+    TrackError::Input { field, message }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackResult {
+    pub flows: Flows,
+    /// The window of the first pair.
+    pub roi: Roi,
+    pub warnings: Vec<String>,
+}
+
+/// Grows an inclusive box by `margin` px, clipped to the frame.
+fn window_around(
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+    margin: usize,
+    w: usize,
+    h: usize,
+) -> Roi {
+    let (a, b) = (x0.saturating_sub(margin), y0.saturating_sub(margin));
+    let (c, d) = ((x1 + margin).min(w - 1), (y1 + margin).min(h - 1));
+    Roi {
+        x_px: a,
+        y_px: b,
+        width_px: (c - a + 1).max(4.min(w)),
+        height_px: (d - b + 1).max(4.min(h)),
+    }
+}
+
+/// Tracks the transmitter through every frame of `src`.
+pub fn track(
+    src: &mut dyn FrameSource,
+    opts: &TrackOptions,
+    mut progress: impl FnMut(f64) -> bool,
+) -> Result<TrackResult, TrackError> {
+    let info = src.info();
+    let (w, h) = (info.width_px, info.height_px);
+    if info.frames < 2 {
+        return Err(input(
+            "frames",
+            format!("{} frame(s): tracking needs at least two", info.frames),
+        ));
+    }
+    if w < 4 || h < 4 {
+        return Err(input(
+            "frames",
+            format!("frames of {w} x {h} px are smaller than 4 x 4"),
+        ));
+    }
+    let level = opts
+        .threshold
+        .unwrap_or_else(|| default_threshold(info.bit_depth));
+    let margin = (opts.max_flow_px.ceil() as usize + 2).max(3);
+    let mut warnings = Vec::new();
+    let mut frame = Vec::with_capacity(info.pixels());
+    let mut next = |frame: &mut Vec<u16>, k: usize| -> Result<(), TrackError> {
+        if !src.next_frame(frame)? {
+            return Err(input(
+                "frames",
+                format!(
+                    "the record ended at frame {k} of the {} its header promises",
+                    info.frames
+                ),
+            ));
+        }
+        if frame.len() != info.pixels() {
+            return Err(input("frames", format!("frame {k} is not {w} x {h} px")));
+        }
+        Ok(())
+    };
+    next(&mut frame, 0)?;
+    // Detection looks at the first frames when a blink sequence must be matched.
+    let detect_frames = opts.blink.as_ref().map_or(1, |c| c.len().min(info.frames));
+    let mut held: Vec<Vec<u16>> = vec![frame.clone()];
+    while held.len() < detect_frames {
+        next(&mut frame, held.len())?;
+        held.push(frame.clone());
+    }
+    let (mut roi, follow) = match opts.roi {
+        Some(r) => {
+            if r.width_px < 4
+                || r.height_px < 4
+                || r.x_px + r.width_px > w
+                || r.y_px + r.height_px > h
+            {
+                return Err(input(
+                    "roi",
+                    format!(
+                        "x_px {} + width_px {} and y_px {} + height_px {} must lie inside the {w} x {h} px frame, at least 4 x 4 px",
+                        r.x_px, r.width_px, r.y_px, r.height_px
+                    ),
+                ));
+            }
+            (r, false)
+        }
+        None => match detect(&held, w, h, level, opts)? {
+            Some(r) => (r, true),
+            None => {
+                warnings.push(format!(
+                    "no pixel of frame 0 reaches the threshold {level}: tracked the whole frame (give roi to choose a region)"
+                ));
+                (
+                    Roi {
+                        x_px: 0,
+                        y_px: 0,
+                        width_px: w,
+                        height_px: h,
+                    },
+                    false,
+                )
+            }
+        },
+    };
+    let first_roi = roi;
+    let mut poc = Poc::new(roi.width_px, roi.height_px, opts.poc);
+    let check_lit = opts.blink.is_some();
+    let lit = |f: &[u16], r: Roi| -> bool {
+        (r.y_px..r.y_px + r.height_px).any(|y| {
+            f[y * w + r.x_px..y * w + r.x_px + r.width_px]
+                .iter()
+                .any(|&p| p >= level)
+        })
+    };
+    let mut flows = Flows {
+        du: Vec::with_capacity(info.frames - 1),
+        dv: Vec::with_capacity(info.frames - 1),
+    };
+    // Sub-pixel drift of the transmitter since the window was last placed.
+    let (mut drift_u, mut drift_v) = (0.0f64, 0.0f64);
+    let mut prev_on = true;
+    for k in 0..info.frames {
+        if k < held.len() {
+            frame.clone_from(&held[k]);
+        } else {
+            next(&mut frame, k)?;
+        }
+        let on = !check_lit || lit(&frame, roi);
+        let shift = if on {
+            poc.push_roi(&frame, w, roi.x_px, roi.y_px)
+        } else {
+            None
+        };
+        if k > 0 {
+            let ok = on && prev_on;
+            let (du, dv) = match (ok, shift) {
+                (true, Some(s)) => (s.du_px, s.dv_px),
+                _ => (f64::NAN, f64::NAN),
+            };
+            flows.du.push(du);
+            flows.dv.push(dv);
+            if du.is_finite() {
+                drift_u += du;
+                drift_v += dv;
+            }
+        }
+        if !on {
+            poc.reset();
+        }
+        prev_on = on;
+        if follow && (drift_u.abs() > margin as f64 / 2.0 || drift_v.abs() > margin as f64 / 2.0) {
+            let move_by = |p: usize, d: f64, size: usize, n: usize| -> usize {
+                (p as f64 + d.round()).clamp(0.0, (n - size) as f64) as usize
+            };
+            let moved = Roi {
+                x_px: move_by(roi.x_px, drift_u, roi.width_px, w),
+                y_px: move_by(roi.y_px, drift_v, roi.height_px, h),
+                ..roi
+            };
+            drift_u -= moved.x_px as f64 - roi.x_px as f64;
+            drift_v -= moved.y_px as f64 - roi.y_px as f64;
+            roi = moved;
+            poc.reset();
+            if on {
+                poc.push_roi(&frame, w, roi.x_px, roi.y_px);
+            }
+        }
+        if k % 64 == 0 && !progress(k as f64 / info.frames as f64) {
+            return Err(input("frames", "cancelled".into()));
+        }
+    }
+    if flows.du.iter().all(|d| d.is_nan()) {
+        warnings.push("no frame pair gave an estimate (flat or unlit frames)".into());
+    }
+    Ok(TrackResult {
+        flows,
+        roi: first_roi,
+        warnings,
+    })
+}
+
+/// The transmitter's window in the first frames, or `None` when no pixel passes the threshold.
+fn detect(
+    frames: &[Vec<u16>],
+    w: usize,
+    h: usize,
+    level: u16,
+    opts: &TrackOptions,
+) -> Result<Option<Roi>, TrackError> {
+    // Under a blink sequence the transmitter may be off in frame 0: detect on the brightest.
+    let union: Vec<u16> = (0..w * h)
+        .map(|i| frames.iter().map(|f| f[i]).max().unwrap_or(0))
+        .collect();
+    let mask = threshold(&union, level);
+    if !mask.iter().any(|&b| b) {
+        return Ok(None);
+    }
+    let cleaned = open_close(&mask, w, h, opts.structuring_element);
+    // Opening may erase a transmitter smaller than the element: keep the raw mask then.
+    let mask = if cleaned.iter().any(|&b| b) {
+        cleaned
+    } else {
+        mask
+    };
+    let candidates: Vec<_> = components(&mask, w, h)
+        .into_iter()
+        .filter(|c| !c.touches_border(w, h) && c.area_px * 4 <= w * h)
+        .collect();
+    if candidates.is_empty() {
+        return Err(input(
+            "frames",
+            format!("no transmitter: every region at the threshold {level} touches the frame border or covers over a quarter of it (a static source such as the sun); give roi"),
+        ));
+    }
+    let luminance = |c: &super::binary::Component, f: &[u16]| -> f64 {
+        c.pixels.iter().map(|&i| f[i] as f64).sum::<f64>()
+    };
+    let best = match &opts.blink {
+        Some(chips) => candidates
+            .iter()
+            .map(|c| {
+                let series: Vec<f64> = frames.iter().map(|f| luminance(c, f)).collect();
+                (blink_correlation(&series, chips), c)
+            })
+            .filter(|(r, _)| r.is_finite())
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, c)| c)
+            .ok_or_else(|| {
+                input(
+                    "frames",
+                    "no region blinks: every bright region is steady over the blink sequence"
+                        .into(),
+                )
+            })?,
+        None => candidates
+            .iter()
+            .max_by(|a, b| luminance(a, &frames[0]).total_cmp(&luminance(b, &frames[0])))
+            .expect("not empty"),
+    };
+    let margin = (opts.max_flow_px.ceil() as usize + 2).max(3) * 2;
+    Ok(Some(window_around(
+        best.x0, best.y0, best.x1, best.y1, margin, w, h,
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measure::frames::MemoryFrames;
+    use crate::measure::render::{spot_image, BARKER_11};
+
+    fn moving_spot(
+        n: usize,
+        w: usize,
+        h: usize,
+        step: (f64, f64),
+        extra: Option<(f64, f64)>,
+    ) -> MemoryFrames {
+        let frames = (0..n)
+            .map(|k| {
+                let (u, v) = (20.0 + step.0 * k as f64, 30.0 + step.1 * k as f64);
+                let mut img = spot_image(w, h, u, v, 4.0, 0.7, 250.0);
+                if let Some((su, sv)) = extra {
+                    let other = spot_image(w, h, su, sv, 4.0, 0.7, 250.0);
+                    img.iter_mut().zip(other).for_each(|(a, b)| *a += b);
+                }
+                img.iter()
+                    .map(|&p| (p + 5.0).round().min(255.0) as u16)
+                    .collect()
+            })
+            .collect();
+        MemoryFrames::new(w, h, 8, frames)
+    }
+
+    #[test]
+    fn detects_and_follows_a_drifting_spot() {
+        let mut src = moving_spot(40, 96, 64, (0.9, -0.35), None);
+        let r = track(&mut src, &TrackOptions::default(), |_| true).unwrap();
+        assert_eq!(r.flows.du.len(), 39);
+        for (du, dv) in r.flows.du.iter().zip(&r.flows.dv) {
+            assert!(
+                (du - 0.9).abs() < 0.02 && (dv + 0.35).abs() < 0.02,
+                "{du} {dv}"
+            );
+        }
+        assert!(r.warnings.is_empty());
+    }
+
+    #[test]
+    fn blinking_transmitter_is_found_and_off_pairs_are_null() {
+        // A steady lamp at (70, 20) and a blinking one drifting from (20, 30).
+        let base = moving_spot(22, 96, 64, (0.2, 0.1), Some((70.0, 20.0)));
+        let mut frames = Vec::new();
+        let mut buf = Vec::new();
+        let mut src = base;
+        let mut k = 0;
+        while src.next_frame(&mut buf).unwrap() {
+            let mut f = buf.clone();
+            if !BARKER_11[k % 11] {
+                // Switch the drifting one off: keep only the steady lamp's half.
+                for (i, p) in f.iter_mut().enumerate() {
+                    if i % 96 < 45 {
+                        *p = 5;
+                    }
+                }
+            }
+            frames.push(f);
+            k += 1;
+        }
+        let mut src = MemoryFrames::new(96, 64, 8, frames);
+        let opts = TrackOptions {
+            blink: Some(BARKER_11.to_vec()),
+            ..Default::default()
+        };
+        let r = track(&mut src, &opts, |_| true).unwrap();
+        assert!(r.roi.x_px < 30, "picked the blinking one: {:?}", r.roi);
+        // Pair 0 (on, on) is measured; pair 2 (on, off) is not.
+        assert!((r.flows.du[0] - 0.2).abs() < 0.02);
+        assert!(r.flows.du[2].is_nan() && r.flows.du[3].is_nan());
+    }
+
+    #[test]
+    fn bad_inputs_are_errors_naming_the_field() {
+        let mut src = moving_spot(3, 32, 32, (0.1, 0.1), None);
+        let opts = TrackOptions {
+            roi: Some(Roi {
+                x_px: 20,
+                y_px: 0,
+                width_px: 16,
+                height_px: 8,
+            }),
+            ..Default::default()
+        };
+        match track(&mut src, &opts, |_| true) {
+            Err(TrackError::Input { field: "roi", .. }) => {}
+            other => panic!("{other:?}"),
+        }
+        let mut one = moving_spot(1, 32, 32, (0.1, 0.1), None);
+        assert!(matches!(
+            track(&mut one, &TrackOptions::default(), |_| true),
+            Err(TrackError::Input {
+                field: "frames",
+                ..
+            })
+        ));
+        // Nothing reaches the threshold: the whole frame is tracked, with a warning.
+        let mut dim = MemoryFrames::new(32, 32, 8, vec![vec![3; 1024], vec![3; 1024]]);
+        let r = track(&mut dim, &TrackOptions::default(), |_| true).unwrap();
+        assert_eq!(r.warnings.len(), 2, "{:?}", r.warnings);
+        assert!(r.flows.du[0].is_nan());
+    }
+}
