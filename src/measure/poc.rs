@@ -133,6 +133,11 @@ pub struct Poc {
     freq_v: Vec<f64>,
     /// Per-row phasors of the Newton sums (length height).
     phasor_v: Vec<(f64, f64)>,
+    /// The cross-spectrum bins that carry weight, row by row: (f_u index, start, end) into
+    /// `bins` of (f_v index, value). Bins below 1e-5 of the strongest change c(d) by far less
+    /// than the noise and are skipped, which makes large frames cheap.
+    rows_used: Vec<(usize, usize, usize)>,
+    bins: Vec<(usize, Complex32)>,
     lowpass: Vec<f32>,
 }
 
@@ -211,6 +216,8 @@ impl Poc {
             freq_u,
             freq_v,
             phasor_v: vec![(0.0, 0.0); height],
+            rows_used: Vec::with_capacity(half),
+            bins: Vec::with_capacity(half * height),
             lowpass,
         }
     }
@@ -316,13 +323,29 @@ impl Poc {
             return None;
         }
         let (iu, iv) = self.integer_peak();
+        self.prune();
         let peak_at = |s: &Self, du: i64, dv: i64| -> f64 {
             let x = du.rem_euclid(s.width as i64) as usize;
             let y = dv.rem_euclid(s.height as i64) as usize;
             s.rows[y * s.width + x].re as f64
         };
         let (du, dv) = match self.config.subpixel {
-            Subpixel::Continuous => self.newton(iu as f64, iv as f64),
+            Subpixel::Continuous => {
+                // Start from a three-point parabola through the plane: close enough to the
+                // top for Newton to be inside the concave part even on a fine LED pitch.
+                let parabola = |m: f64, c: f64, p: f64| {
+                    let den = m - 2.0 * c + p;
+                    if den < 0.0 {
+                        (0.5 * (m - p) / den).clamp(-0.5, 0.5)
+                    } else {
+                        0.0
+                    }
+                };
+                let c = peak_at(self, iu, iv);
+                let ou = parabola(peak_at(self, iu - 1, iv), c, peak_at(self, iu + 1, iv));
+                let ov = parabola(peak_at(self, iu, iv - 1), c, peak_at(self, iu, iv + 1));
+                self.newton(iu as f64 + ou, iv as f64 + ov)
+            }
             Subpixel::PaperGrid => {
                 let mut near = [[0.0; 3]; 3];
                 for (j, row) in near.iter_mut().enumerate() {
@@ -393,10 +416,11 @@ impl Poc {
         }
         // S_pq = sum c(f_u) f_u^p f_v^q R exp(i theta).
         let mut s = [[0.0f64; 2]; 6]; // 00, 10, 01, 20, 02, 11 as (re, im)
-        for ku in 0..self.half {
-            let row = &self.cross[ku * self.height..(ku + 1) * self.height];
+        for &(ku, start, end) in &self.rows_used {
             let (mut t0, mut t1, mut t2) = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0));
-            for ((c, &(pc, ps)), &fv) in row.iter().zip(&self.phasor_v).zip(&self.freq_v) {
+            for &(kv, c) in &self.bins[start..end] {
+                let (pc, ps) = self.phasor_v[kv];
+                let fv = self.freq_v[kv];
                 let (re, im) = (c.re as f64, c.im as f64);
                 let (zr, zi) = (re * pc - im * ps, re * ps + im * pc);
                 t0.0 += zr;
@@ -433,6 +457,26 @@ impl Poc {
         self.surface_derivatives(du, dv).0
     }
 
+    /// Lists the bins of `cross` that carry weight (see `rows_used`).
+    fn prune(&mut self) {
+        let strongest = self.cross.iter().fold(0.0f32, |m, c| m.max(c.norm_sqr()));
+        let floor = strongest * 1e-10; // (1e-5)^2 on squared magnitudes
+        self.rows_used.clear();
+        self.bins.clear();
+        for ku in 0..self.half {
+            let start = self.bins.len();
+            let row = &self.cross[ku * self.height..(ku + 1) * self.height];
+            for (kv, c) in row.iter().enumerate() {
+                if c.norm_sqr() > floor {
+                    self.bins.push((kv, *c));
+                }
+            }
+            if self.bins.len() > start {
+                self.rows_used.push((ku, start, self.bins.len()));
+            }
+        }
+    }
+
     /// Newton ascent of c(d) from the integer peak; falls back to the best point reached when
     /// the surface is not concave there (a flat or noisy plane).
     fn newton(&mut self, u0: f64, v0: f64) -> (f64, f64) {
@@ -445,12 +489,10 @@ impl Poc {
             }
             let su = -(hvv * g[0] - huv * g[1]) / det;
             let sv = -(huu * g[1] - huv * g[0]) / det;
-            if su.abs() > 1.0 || sv.abs() > 1.0 {
-                break;
-            }
-            u += su;
-            v += sv;
-            if su.abs() < 1e-5 && sv.abs() < 1e-5 {
+            // Damped: never jump further than half a pixel from where the peak was found.
+            u = (u + su).clamp(u0 - 0.75, u0 + 0.75);
+            v = (v + sv).clamp(v0 - 0.75, v0 + 0.75);
+            if su.abs() < 1e-4 && sv.abs() < 1e-4 {
                 break;
             }
         }

@@ -136,15 +136,28 @@ pub fn spot_image(
     sigma_px: f64,
     peak: f64,
 ) -> Vec<f32> {
-    let mut px = vec![0.0; width];
-    let mut py = vec![0.0; height];
-    add_profile(&mut px, 0, &[u_px], side_px, sigma_px, 1.0);
-    add_profile(&mut py, 0, &[v_px], side_px, sigma_px, 1.0);
+    let (px, py) = (
+        pixel_profiles(width, &[u_px], side_px, sigma_px),
+        pixel_profiles(height, &[v_px], side_px, sigma_px),
+    );
     let mut img = Vec::with_capacity(width * height);
-    for y in &py {
-        img.extend(px.iter().map(|x| (peak * x * y) as f32));
+    for y in &py[0] {
+        img.extend(px[0].iter().map(|x| (peak * x * y) as f32));
     }
     img
+}
+
+/// Per emitter, the pixel integrals (pixels 0..n) of a box of `side_px` centred at each of
+/// `centres_px`, blurred by `sigma_px`: the separable factors of an image of many emitters.
+pub fn pixel_profiles(n: usize, centres_px: &[f64], side_px: f64, sigma_px: f64) -> Vec<Vec<f64>> {
+    centres_px
+        .iter()
+        .map(|&c| {
+            let mut p = vec![0.0; n];
+            add_profile(&mut p, 0, &[c], side_px, sigma_px, 1.0);
+            p
+        })
+        .collect()
 }
 
 /// A window of the image: top-left pixel and size.
