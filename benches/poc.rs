@@ -70,9 +70,21 @@ fn sequence(scene: &str, w: usize, h: usize, n: usize, seed: u64) -> Sequence {
             }
             img
         } else {
-            let k: Vec<f64> = (0..n_led).map(|i| i as f64 - 0.5 * (n_led as f64 - 1.0)).collect();
-            let px = pixel_profiles(w, &k.iter().map(|k| x + k * pitch).collect::<Vec<_>>(), led_side, PSF_SIGMA);
-            let py = pixel_profiles(h, &k.iter().map(|k| y + k * pitch).collect::<Vec<_>>(), led_side, PSF_SIGMA);
+            let k: Vec<f64> = (0..n_led)
+                .map(|i| i as f64 - 0.5 * (n_led as f64 - 1.0))
+                .collect();
+            let px = pixel_profiles(
+                w,
+                &k.iter().map(|k| x + k * pitch).collect::<Vec<_>>(),
+                led_side,
+                PSF_SIGMA,
+            );
+            let py = pixel_profiles(
+                h,
+                &k.iter().map(|k| y + k * pitch).collect::<Vec<_>>(),
+                led_side,
+                PSF_SIGMA,
+            );
             // img = Py^T A Px
             let mut ax = vec![0.0; n_led * w];
             for i in 0..n_led {
@@ -105,7 +117,10 @@ fn sequence(scene: &str, w: usize, h: usize, n: usize, seed: u64) -> Sequence {
             .min((0.08 * size as f64).max(2.0))
     };
     let (rx, ry) = (room(w), room(h));
-    let mut pos = vec![(cx0 + rng.gen_range(-0.5..0.5), cy0 + rng.gen_range(-0.5..0.5))];
+    let mut pos = vec![(
+        cx0 + rng.gen_range(-0.5..0.5),
+        cy0 + rng.gen_range(-0.5..0.5),
+    )];
     let (mut du, mut dv) = (Vec::new(), Vec::new());
     for _ in 1..n {
         let (x, y) = *pos.last().unwrap();
@@ -133,12 +148,20 @@ fn sequence(scene: &str, w: usize, h: usize, n: usize, seed: u64) -> Sequence {
                     let s = (s * scale).max(0.0);
                     let n1: f64 = rng.sample(StandardNormal);
                     let n2: f64 = rng.sample(StandardNormal);
-                    (6.0 + s + (0.05 * s).sqrt() * n1 + n2).round().clamp(0.0, 255.0) as u16
+                    (6.0 + s + (0.05 * s).sqrt() * n1 + n2)
+                        .round()
+                        .clamp(0.0, 255.0) as u16
                 })
                 .collect()
         })
         .collect();
-    Sequence { w, h, frames, du, dv }
+    Sequence {
+        w,
+        h,
+        frames,
+        du,
+        dv,
+    }
 }
 
 struct Score {
@@ -247,23 +270,34 @@ fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+            s.lines().find(|l| l.starts_with("VmHWM")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
         })
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
 /// A 5000-frame 512 x 1024 8-bit record of a drifting, vibrating LED spot on a noisy dark
-/// background and a static street light, written to a file, then detected and tracked from
+/// background and a static street light (150 DN: below the threshold, so the threshold stage
+/// discards it), written to a file, then detected and tracked from
 /// the file in one pass.
 fn e2e() {
     let (w, h, n) = (1024usize, 512usize, 5000usize);
     let path = std::env::temp_dir().join("occsim-e2e-5000x512x1024.npy");
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let (mut u, mut v) = (400.0f64, 250.0f64);
-    let mut truth = Vec::new();
-    if !path.exists() || std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0) < (w * h * n) as u64 {
+    // The spot's step after frame k; slow enough on average (0.05 px/frame) to stay inside.
+    let step = |k: usize| {
+        (
+            0.05 + 0.4 * (k as f64 * 0.07).sin(),
+            0.3 * (k as f64 * 0.11).cos(),
+        )
+    };
+    let truth: Vec<(f64, f64)> = (0..n - 1).map(step).collect();
+    if !path.exists() || std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0) < (w * h * n) as u64
+    {
         use std::io::Write;
         let noise: Vec<Vec<u8>> = (0..7)
             .map(|_| (0..w * h).map(|_| rng.gen_range(4u8..9)).collect())
@@ -279,33 +313,32 @@ fn e2e() {
         let mut frame = vec![0u8; w * h];
         for k in 0..n {
             frame.copy_from_slice(&noise[k % 7]);
-            for (x0, y0) in [(u, v), (800.0, 100.0)] {
+            for (x0, y0, peak) in [(u, v, 230.0), (800.0, 100.0, 150.0)] {
                 let px = pixel_profiles(w, &[x0], 3.0, PSF_SIGMA).remove(0);
                 let py = pixel_profiles(h, &[y0], 3.0, PSF_SIGMA).remove(0);
                 let (cx, cy) = (x0 as usize, y0 as usize);
                 for r in cy - 6..cy + 7 {
                     for c in cx - 6..cx + 7 {
-                        let s = 230.0 * px[c] * py[r];
+                        let s = peak * px[c] * py[r];
                         frame[r * w + c] = (frame[r * w + c] as f64 + s).round().min(255.0) as u8;
                     }
                 }
             }
             f.write_all(&frame).unwrap();
-            let (su, sv) = (0.05 + 0.4 * (k as f64 * 0.07).sin(), 0.3 * (k as f64 * 0.11).cos());
-            truth.push((su, sv));
+            let (su, sv) = step(k);
             u += su;
             v += sv;
-            // Keep inside the frame: the walk is slow enough (0.05 px/frame on average).
         }
         f.flush().unwrap();
     }
     let start = Instant::now();
     let file = std::fs::File::open(&path).unwrap();
-    let mut src = NpyReader::new(std::io::BufReader::with_capacity(1 << 20, file), "e2e.npy").unwrap();
+    let mut src =
+        NpyReader::new(std::io::BufReader::with_capacity(1 << 20, file), "e2e.npy").unwrap();
     let r = track(&mut src, &TrackOptions::default(), |_| true).unwrap();
     let elapsed = start.elapsed().as_secs_f64();
     let ok = r.flows.du.iter().filter(|d| d.is_finite()).count();
-    let rmse = if truth.len() == r.flows.du.len() + 1 || truth.len() == n {
+    let rmse = {
         let sq: f64 = r
             .flows
             .du
@@ -315,8 +348,6 @@ fn e2e() {
             .map(|((a, b), (tu, tv))| (a - tu).powi(2) + (b - tv).powi(2))
             .sum();
         (sq / (2 * r.flows.du.len()) as f64).sqrt()
-    } else {
-        f64::NAN
     };
     println!(
         "e2e 5000 x 512x1024 u8 from file: {elapsed:.2} s ({:.0} frames/s), {ok} pairs estimated, rmse {rmse:.4} px, window {}x{}, peak RSS {:.0} MB",

@@ -11,11 +11,22 @@ use serde_json::Value;
 
 fn run(spec: &str) -> Result<Value, JobError> {
     let spec = parse_job_str(spec).map_err(JobError::Invalid)?;
-    execute(&spec, &JobContext { sources: &LocalFiles, progress: &Progress::new() })
+    execute(
+        &spec,
+        &JobContext {
+            sources: &LocalFiles,
+            progress: &Progress::new(),
+        },
+    )
 }
 
 fn series(v: &Value, axis: &str) -> Vec<Option<f64>> {
-    v["flows"][axis].as_array().unwrap().iter().map(|x| x.as_f64()).collect()
+    v["flows"][axis]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64())
+        .collect()
 }
 
 #[test]
@@ -23,20 +34,35 @@ fn npy_spot_moving_right_and_up_is_tracked() {
     // The contract check's case: 32x32x20, a Gaussian-ish spot moving +0.3, -0.2 px/frame.
     let frames: Vec<Vec<u16>> = (0..20)
         .map(|k| {
-            spot_image(32, 32, 14.0 + 0.3 * k as f64, 17.0 - 0.2 * k as f64, 2.0, 1.2, 220.0)
-                .iter()
-                .map(|&p| (p + 20.0).round() as u16)
-                .collect()
+            spot_image(
+                32,
+                32,
+                14.0 + 0.3 * k as f64,
+                17.0 - 0.2 * k as f64,
+                2.0,
+                1.2,
+                220.0,
+            )
+            .iter()
+            .map(|&p| (p + 20.0).round() as u16)
+            .collect()
         })
         .collect();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("x.npy");
     std::fs::write(&path, write_npy(32, 32, 8, &frames)).unwrap();
-    let v = run(&format!(r#"{{"kind":"track","frames":{{"file":"{}"}},"fps":1000.0}}"#, path.display())).unwrap();
+    let v = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}},"fps":1000.0}}"#,
+        path.display()
+    ))
+    .unwrap();
     let (du, dv) = (series(&v, "du"), series(&v, "dv"));
     assert_eq!(du.len(), 19);
     for (u, w) in du.iter().zip(&dv) {
-        assert!((u.unwrap() - 0.3).abs() < 0.01 && (w.unwrap() + 0.2).abs() < 0.01, "{u:?} {w:?}");
+        assert!(
+            (u.unwrap() - 0.3).abs() < 0.01 && (w.unwrap() + 0.2).abs() < 0.01,
+            "{u:?} {w:?}"
+        );
     }
     assert!((v["stats"]["du"]["mean_px"].as_f64().unwrap() - 0.3).abs() < 0.005);
     assert!(v["histogram"]["du"]["counts"].is_array());
@@ -73,8 +99,14 @@ fn bad_track_inputs_name_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let empty = dir.path().join("empty.npy");
     std::fs::write(&empty, write_npy(8, 8, 8, &[])).unwrap();
-    match run(&format!(r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#, empty.display())) {
-        Err(JobError::Invalid(e)) => assert!(e.field == "frames" && e.message.contains("zero frames"), "{e}"),
+    match run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
+        empty.display()
+    )) {
+        Err(JobError::Invalid(e)) => assert!(
+            e.field == "frames" && e.message.contains("zero frames"),
+            "{e}"
+        ),
         other => panic!("{other:?}"),
     }
     match run(r#"{"kind":"track","fps":1000}"#) {
@@ -91,12 +123,24 @@ fn bad_track_inputs_name_the_field() {
 fn image_and_analytic_methods_agree() {
     // The paper's i2v case: the 32x32 array at 50 m, 30 km/h, 1000 fps.
     let base = r#""scenario":{"link":"i2v","speed_kmh":30,"frames":600,"seed":5,"distance_m":50},"include_flows":true"#;
-    let a = run(&format!(r#"{{"kind":"simulate","method":"analytic",{base}}}"#)).unwrap();
+    let a = run(&format!(
+        r#"{{"kind":"simulate","method":"analytic",{base}}}"#
+    ))
+    .unwrap();
     let i = run(&format!(r#"{{"kind":"simulate","method":"image",{base}}}"#)).unwrap();
     for axis in ["du", "dv"] {
-        let (ma, mi) = (a["stats"][axis]["mean_px"].as_f64().unwrap(), i["stats"][axis]["mean_px"].as_f64().unwrap());
-        let (va, vi) = (a["stats"][axis]["variance_px2"].as_f64().unwrap(), i["stats"][axis]["variance_px2"].as_f64().unwrap());
+        let (ma, mi) = (
+            a["stats"][axis]["mean_px"].as_f64().unwrap(),
+            i["stats"][axis]["mean_px"].as_f64().unwrap(),
+        );
+        let (va, vi) = (
+            a["stats"][axis]["variance_px2"].as_f64().unwrap(),
+            i["stats"][axis]["variance_px2"].as_f64().unwrap(),
+        );
         assert!((ma - mi).abs() <= 0.02, "{axis} means {ma} vs {mi}");
-        assert!((vi / va - 1.0).abs() <= 0.10, "{axis} variances {va} vs {vi}");
+        assert!(
+            (vi / va - 1.0).abs() <= 0.10,
+            "{axis} variances {va} vs {vi}"
+        );
     }
 }
