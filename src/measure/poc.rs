@@ -138,6 +138,12 @@ pub struct Poc {
     /// than the noise and are skipped, which makes large frames cheap.
     rows_used: Vec<(usize, usize, usize)>,
     bins: Vec<(usize, Complex32)>,
+    /// exp(2 pi i m / n) for m in 0..n, per axis: phasors at integer shifts without trig.
+    twiddle_u: Vec<(f64, f64)>,
+    twiddle_v: Vec<(f64, f64)>,
+    /// c(d) at the integer shifts |du|, |dv| <= grid_radius, row-major by dv.
+    grid: Vec<f64>,
+    grid_radius: i64,
     lowpass: Vec<f32>,
 }
 
@@ -216,6 +222,16 @@ impl Poc {
             freq_u,
             freq_v,
             phasor_v: vec![(0.0, 0.0); height],
+            twiddle_u: (0..width)
+                .map(|m| (2.0 * PI * m as f64 / width as f64).sin_cos())
+                .map(|(s, c)| (c, s))
+                .collect(),
+            twiddle_v: (0..height)
+                .map(|m| (2.0 * PI * m as f64 / height as f64).sin_cos())
+                .map(|(s, c)| (c, s))
+                .collect(),
+            grid: Vec::with_capacity(121),
+            grid_radius: 0,
             rows_used: Vec::with_capacity(half),
             bins: Vec::with_capacity(half * height),
             lowpass,
@@ -322,12 +338,31 @@ impl Poc {
         if norm <= 0.0 {
             return None;
         }
-        let (iu, iv) = self.integer_peak();
         self.prune();
+        // A small search bound: evaluate c(d) at the integer shifts directly from the kept
+        // bins instead of inverting the whole plane.
+        let bound = self
+            .config
+            .max_shift_px
+            .map(|b| b.ceil().max(0.0) as i64)
+            .filter(|&b| b <= 4 && 2 * (b + 2) < self.width.min(self.height) as i64);
+        let (iu, iv) = match bound {
+            Some(b) => self.grid_peak(b),
+            None => {
+                self.grid_radius = -1;
+                self.integer_peak()
+            }
+        };
         let peak_at = |s: &Self, du: i64, dv: i64| -> f64 {
-            let x = du.rem_euclid(s.width as i64) as usize;
-            let y = dv.rem_euclid(s.height as i64) as usize;
-            s.rows[y * s.width + x].re as f64
+            let r = s.grid_radius;
+            if r >= 0 {
+                let n = (2 * r + 1) as usize;
+                s.grid[(dv + r) as usize * n + (du + r) as usize]
+            } else {
+                let x = du.rem_euclid(s.width as i64) as usize;
+                let y = dv.rem_euclid(s.height as i64) as usize;
+                s.rows[y * s.width + x].re as f64
+            }
         };
         let (du, dv) = match self.config.subpixel {
             Subpixel::Continuous => {
@@ -455,6 +490,43 @@ impl Poc {
 
     fn surface(&mut self, du: f64, dv: f64) -> f64 {
         self.surface_derivatives(du, dv).0
+    }
+
+    /// c(d) on the integer grid |du|, |dv| <= b + 1 (one ring beyond the search for the
+    /// sub-pixel neighbourhood) and its argmax within |d| <= b.
+    fn grid_peak(&mut self, b: i64) -> (i64, i64) {
+        let r = b + 1;
+        let n = (2 * r + 1) as usize;
+        let (w, h) = (self.width as i64, self.height as i64);
+        self.grid_radius = r;
+        self.grid.clear();
+        self.grid.resize(n * n, 0.0);
+        for &(ku, start, end) in &self.rows_used {
+            let weight = if ku == 0 { 1.0 } else { 2.0 };
+            for (j, dv) in (-r..=r).enumerate() {
+                let (mut tr, mut ti) = (0.0f64, 0.0f64);
+                for &(kv, c) in &self.bins[start..end] {
+                    let (pc, ps) = self.twiddle_v[(kv as i64 * dv).rem_euclid(h) as usize];
+                    let (re, im) = (c.re as f64, c.im as f64);
+                    tr += re * pc - im * ps;
+                    ti += re * ps + im * pc;
+                }
+                for (i, du) in (-r..=r).enumerate() {
+                    let (ec, es) = self.twiddle_u[(ku as i64 * du).rem_euclid(w) as usize];
+                    self.grid[j * n + i] += weight * (tr * ec - ti * es);
+                }
+            }
+        }
+        let mut best = (f64::NEG_INFINITY, 0, 0);
+        for dv in -b..=b {
+            for du in -b..=b {
+                let v = self.grid[(dv + r) as usize * n + (du + r) as usize];
+                if v > best.0 {
+                    best = (v, du, dv);
+                }
+            }
+        }
+        (best.1, best.2)
     }
 
     /// Lists the bins of `cross` that carry weight (see `rows_used`).
@@ -714,6 +786,37 @@ mod tests {
                 "{got} off the grid"
             );
             assert!((got - want).abs() <= 0.15, "{got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn bounded_grid_search_agrees_with_the_full_plane() {
+        let (w, h) = (48, 40);
+        for (du, dv) in [(0.37, -1.42), (-1.9, 0.8), (1.2, 1.6)] {
+            let a = spot_image(w, h, 22.0, 19.5, 3.0, 0.8, 200.0);
+            let b = spot_image(w, h, 22.0 + du, 19.5 + dv, 3.0, 0.8, 200.0);
+            for sub in [Subpixel::Continuous, Subpixel::PaperGrid] {
+                let full = PocConfig {
+                    subpixel: sub,
+                    ..Default::default()
+                };
+                let bounded = PocConfig {
+                    max_shift_px: Some(2.0),
+                    ..full
+                };
+                let x = Poc::new(w, h, full).estimate(&a, &b).unwrap();
+                let y = Poc::new(w, h, bounded).estimate(&a, &b).unwrap();
+                assert!(
+                    (x.du_px - y.du_px).abs() < 1e-6 && (x.dv_px - y.dv_px).abs() < 1e-6,
+                    "{sub:?} {x:?} {y:?}"
+                );
+                if sub == Subpixel::Continuous {
+                    assert!(
+                        (x.du_px - du).abs() < 1e-3 && (x.dv_px - dv).abs() < 1e-3,
+                        "{x:?}"
+                    );
+                }
+            }
         }
     }
 

@@ -178,7 +178,13 @@ pub fn track(
         },
     };
     let first_roi = roi;
-    let mut poc = Poc::new(roi.width_px, roi.height_px, opts.poc);
+    // The motion model bounds the POC search (a pixel of slack): no aliasing to an LED pitch,
+    // and the bounded search skips the inverse FFT.
+    let config = PocConfig {
+        max_shift_px: opts.poc.max_shift_px.or(Some(opts.max_flow_px + 1.0)),
+        ..opts.poc
+    };
+    let mut poc = Poc::new(roi.width_px, roi.height_px, config);
     let check_lit = opts.blink.is_some();
     let lit = |f: &[u16], r: Roi| -> bool {
         (r.y_px..r.y_px + r.height_px).any(|y| {
