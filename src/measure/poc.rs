@@ -144,6 +144,8 @@ pub struct Poc {
     /// c(d) at the integer shifts |du|, |dv| <= grid_radius, row-major by dv.
     grid: Vec<f64>,
     grid_radius: i64,
+    grid_phasor_u: Vec<(f64, f64)>,
+    grid_phasor_v: Vec<(f64, f64)>,
     lowpass: Vec<f32>,
 }
 
@@ -232,6 +234,8 @@ impl Poc {
                 .collect(),
             grid: Vec::with_capacity(121),
             grid_radius: 0,
+            grid_phasor_u: Vec::new(),
+            grid_phasor_v: Vec::new(),
             rows_used: Vec::with_capacity(half),
             bins: Vec::with_capacity(half * height),
             lowpass,
@@ -501,18 +505,30 @@ impl Poc {
         self.grid_radius = r;
         self.grid.clear();
         self.grid.resize(n * n, 0.0);
+        // Phasor tables exp(2 pi i k d / n) for each shift d of the grid, built once per size.
+        if self.grid_phasor_v.len() != n * self.height {
+            self.grid_phasor_v = (-r..=r)
+                .flat_map(|d| (0..h).map(move |k| (k * d).rem_euclid(h) as usize))
+                .map(|m| self.twiddle_v[m])
+                .collect();
+            self.grid_phasor_u = (-r..=r)
+                .flat_map(|d| (0..self.half as i64).map(move |k| (k * d).rem_euclid(w) as usize))
+                .map(|m| self.twiddle_u[m])
+                .collect();
+        }
         for &(ku, start, end) in &self.rows_used {
             let weight = if ku == 0 { 1.0 } else { 2.0 };
-            for (j, dv) in (-r..=r).enumerate() {
+            for j in 0..n {
                 let (mut tr, mut ti) = (0.0f64, 0.0f64);
+                let table = &self.grid_phasor_v[j * self.height..(j + 1) * self.height];
                 for &(kv, c) in &self.bins[start..end] {
-                    let (pc, ps) = self.twiddle_v[(kv as i64 * dv).rem_euclid(h) as usize];
+                    let (pc, ps) = table[kv];
                     let (re, im) = (c.re as f64, c.im as f64);
                     tr += re * pc - im * ps;
                     ti += re * ps + im * pc;
                 }
-                for (i, du) in (-r..=r).enumerate() {
-                    let (ec, es) = self.twiddle_u[(ku as i64 * du).rem_euclid(w) as usize];
+                for i in 0..n {
+                    let (ec, es) = self.grid_phasor_u[i * self.half + ku];
                     self.grid[j * n + i] += weight * (tr * ec - ti * es);
                 }
             }
