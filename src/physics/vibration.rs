@@ -231,22 +231,14 @@ pub struct AxisParams {
 impl VehicleVibration {
     pub fn params(&self, dof: Dof) -> AxisParams {
         let rot = |a: &RotationAxis| AxisParams {
-            modes: a
-                .modes
-                .iter()
-                .map(|m| (m.freq_hz, m.amplitude_mrad, m.phase_deg))
-                .collect(),
+            modes: a.modes.iter().map(|m| (m.freq_hz, m.amplitude_mrad, m.phase_deg)).collect(),
             road: a.road_mrad_per_sqrt_m,
             road_time_constant_s: a.road_time_constant_s,
             amplitude_field: "amplitude_mrad",
             road_field: "road_mrad_per_sqrt_m",
         };
         let tr = |a: &TranslationAxis| AxisParams {
-            modes: a
-                .modes
-                .iter()
-                .map(|m| (m.freq_hz, m.amplitude_mm, m.phase_deg))
-                .collect(),
+            modes: a.modes.iter().map(|m| (m.freq_hz, m.amplitude_mm, m.phase_deg)).collect(),
             road: a.road_mm_per_sqrt_m,
             road_time_constant_s: a.road_time_constant_s,
             amplitude_field: "amplitude_mm",
