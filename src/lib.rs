@@ -7,9 +7,11 @@
 //! - [`physics`]: pure models: pinhole camera, vehicle motion, vibration, pixel illumination.
 //! - [`stats`]: pure statistics: histograms on 0.1 px bins, moments, KL divergence, spectra.
 //! - [`measure`]: pure readers of measured data (CSV flows and curves, frames) and measurement.
+//! - [`audit`]: pure model audit: residual signatures, catalogued effects, model selection.
 //! - [`jobs`]: what each job kind computes, on top of the pure modules.
 //! - [`progress`]: the progress-and-cancel handle long computations report through.
 
+pub mod audit;
 pub mod jobs;
 pub mod measure;
 pub mod physics;

@@ -6,6 +6,7 @@ use crate::physics::camera::Camera;
 use crate::physics::illumination::{
     crossover_distance_m, lambertian_order, pixel_illumination, PixelIllumination,
 };
+use crate::physics::pixel_aperture::PixelModel;
 use crate::spec::IlluminationSpec;
 
 #[derive(Debug, Clone, Serialize)]
@@ -16,6 +17,12 @@ pub struct Row {
     pub dc_gain_pixel: f64,
     pub normalized_peak: f64,
     pub magnification: f64,
+    /// With `pixel_model`: the brightest pixel's mean and sd over spot positions, relative to
+    /// the signal plateau (`physics::pixel_aperture`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extended_peak_mean: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extended_peak_sd: Option<f64>,
 }
 
 impl From<PixelIllumination> for Row {
@@ -27,6 +34,8 @@ impl From<PixelIllumination> for Row {
             dc_gain_pixel: p.dc_gain_pixel,
             normalized_peak: p.normalized_peak,
             magnification: p.magnification,
+            extended_peak_mean: None,
+            extended_peak_sd: None,
         }
     }
 }
@@ -47,6 +56,8 @@ pub struct IlluminationResult {
     pub crossover_distance_m: f64,
     /// The near-field DC gain at a pixel (eq. 25), independent of distance.
     pub plateau_dc_gain_pixel: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pixel_model: Option<PixelModel>,
     pub rows: Vec<Row>,
 }
 
@@ -64,10 +75,20 @@ pub fn run(spec: &IlluminationSpec) -> IlluminationResult {
         lambertian_order: lambertian_order(spec.led.half_angle_deg),
         crossover_distance_m: crossover,
         plateau_dc_gain_pixel: plateau,
+        pixel_model: spec.pixel_model,
         rows: spec
             .distances_m
             .iter()
-            .map(|&d| pixel_illumination(&spec.camera, &spec.led, spec.angles, d).into())
+            .map(|&d| {
+                let p = pixel_illumination(&spec.camera, &spec.led, spec.angles, d);
+                let mut row = Row::from(p);
+                if let Some(m) = &spec.pixel_model {
+                    let (mean, sd) = m.peak_moments(p.projected_area_px, d);
+                    row.extended_peak_mean = Some(mean);
+                    row.extended_peak_sd = Some(sd);
+                }
+                row
+            })
             .collect(),
     }
 }

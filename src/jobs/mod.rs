@@ -2,8 +2,10 @@
 //! `occsim run` and the service's workers; they differ only in the [`JobContext`] they pass
 //! (where measured data may come from, and the progress-and-cancel handle).
 
+pub mod audit;
 pub mod calibrate;
 pub mod illumination;
+pub mod illumination_audit;
 pub mod simulate;
 pub mod sweep;
 
@@ -67,6 +69,8 @@ pub fn execute(spec: &JobSpec, ctx: &JobContext) -> Result<Value, JobError> {
         JobSpec::Sweep(s) => to_json(&sweep::run(s, ctx)?),
         JobSpec::Illumination(s) => to_json(&illumination::run(s)),
         JobSpec::Calibrate(s) => to_json(&calibrate::run(s, ctx)?),
+        JobSpec::Audit(s) => to_json(&audit::run(s, ctx)?),
+        JobSpec::IlluminationAudit(s) => to_json(&illumination_audit::run(s, ctx)?),
     };
     ctx.progress.set(1.0);
     Ok(value)
@@ -75,6 +79,19 @@ pub fn execute(spec: &JobSpec, ctx: &JobContext) -> Result<Value, JobError> {
 fn to_json<T: serde::Serialize>(t: &T) -> Value {
     // Results hold only numbers, strings and maps: serialisation cannot fail.
     serde_json::to_value(t).expect("results serialise")
+}
+
+/// Opens a measured peak-vs-distance curve.
+pub fn load_peaks(
+    ctx: &JobContext,
+    source: &Source,
+    field: &str,
+) -> Result<Vec<crate::measure::csv::PeakSample>, JobError> {
+    let path = ctx.sources.resolve(source, field)?;
+    let file = std::fs::File::open(&path)
+        .map_err(|e| SpecError::new(field, format!("cannot open {}: {e}", path.display())))?;
+    crate::measure::csv::read_peaks(std::io::BufReader::new(file), &path.display().to_string())
+        .map_err(|e| SpecError::new(field, e.to_string()).into())
 }
 
 /// Opens a measured flow series.

@@ -8,5 +8,6 @@ pub mod camera;
 pub mod defaults;
 pub mod illumination;
 pub mod motion;
+pub mod pixel_aperture;
 pub mod scenario;
 pub mod vibration;

@@ -11,6 +11,11 @@
 //!
 //! Random draws (mode phases left unset, road innovations) come from a ChaCha8 stream per
 //! degree of freedom, so changing one axis never changes the draws of another.
+//!
+//! Optional road impulses (bumps, potholes, expansion joints; not in the paper) are kicks of a
+//! fixed size and random sign arriving as a Bernoulli approximation of a Poisson process of
+//! `rate_hz`, each relaxing with the road time constant. They draw from a third stream per
+//! degree of freedom, so adding them leaves every other draw, and so existing results, unchanged.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,6 +49,22 @@ fn default_tau() -> f64 {
     DEFAULT_ROAD_TIME_CONSTANT_S
 }
 
+/// Road impulses on a translational axis: kicks of `amplitude_mm` at `rate_hz` on average.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TranslationImpulses {
+    pub rate_hz: f64,
+    pub amplitude_mm: f64,
+}
+
+/// Road impulses on a posture axis: kicks of `amplitude_mrad` at `rate_hz` on average.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationImpulses {
+    pub rate_hz: f64,
+    pub amplitude_mrad: f64,
+}
+
 /// Vibration of a translational degree of freedom (x or y), millimetres.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -53,6 +74,8 @@ pub struct TranslationAxis {
     pub road_mm_per_sqrt_m: f64,
     #[serde(default = "default_tau")]
     pub road_time_constant_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impulses: Option<TranslationImpulses>,
 }
 
 /// Vibration of a posture degree of freedom (pitch, yaw or roll), milliradians.
@@ -64,6 +87,8 @@ pub struct RotationAxis {
     pub road_mrad_per_sqrt_m: f64,
     #[serde(default = "default_tau")]
     pub road_time_constant_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impulses: Option<RotationImpulses>,
 }
 
 impl Default for TranslationAxis {
@@ -72,6 +97,7 @@ impl Default for TranslationAxis {
             modes: Vec::new(),
             road_mm_per_sqrt_m: 0.0,
             road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+            impulses: None,
         }
     }
 }
@@ -82,6 +108,7 @@ impl Default for RotationAxis {
             modes: Vec::new(),
             road_mrad_per_sqrt_m: 0.0,
             road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+            impulses: None,
         }
     }
 }
@@ -156,6 +183,8 @@ pub struct AxisModel {
     /// Increment std per sqrt(metre driven), m or rad.
     pub road_per_sqrt_m: f64,
     pub road_time_constant_s: f64,
+    /// Road impulses: (rate Hz, kick size m or rad).
+    pub impulses: Option<(f64, f64)>,
 }
 
 impl TranslationAxis {
@@ -174,6 +203,7 @@ impl TranslationAxis {
                 .collect(),
             road_per_sqrt_m: self.road_mm_per_sqrt_m * 1e-3,
             road_time_constant_s: self.road_time_constant_s,
+            impulses: self.impulses.map(|i| (i.rate_hz, i.amplitude_mm * 1e-3)),
         }
     }
 
@@ -183,7 +213,9 @@ impl TranslationAxis {
     }
 
     fn is_still(&self) -> bool {
-        self.road_mm_per_sqrt_m == 0.0 && self.modes.iter().all(|m| m.amplitude_mm == 0.0)
+        self.road_mm_per_sqrt_m == 0.0
+            && self.modes.iter().all(|m| m.amplitude_mm == 0.0)
+            && self.impulses.is_none_or(|i| i.amplitude_mm == 0.0)
     }
 }
 
@@ -203,6 +235,7 @@ impl RotationAxis {
                 .collect(),
             road_per_sqrt_m: self.road_mrad_per_sqrt_m * 1e-3,
             road_time_constant_s: self.road_time_constant_s,
+            impulses: self.impulses.map(|i| (i.rate_hz, i.amplitude_mrad * 1e-3)),
         }
     }
 
@@ -212,7 +245,9 @@ impl RotationAxis {
     }
 
     fn is_still(&self) -> bool {
-        self.road_mrad_per_sqrt_m == 0.0 && self.modes.iter().all(|m| m.amplitude_mrad == 0.0)
+        self.road_mrad_per_sqrt_m == 0.0
+            && self.modes.iter().all(|m| m.amplitude_mrad == 0.0)
+            && self.impulses.is_none_or(|i| i.amplitude_mrad == 0.0)
     }
 }
 
@@ -226,23 +261,35 @@ pub struct AxisParams {
     pub road_time_constant_s: f64,
     pub amplitude_field: &'static str,
     pub road_field: &'static str,
+    /// Road impulses (rate_hz, amplitude in mm or mrad), if any.
+    pub impulses: Option<(f64, f64)>,
 }
 
 impl VehicleVibration {
     pub fn params(&self, dof: Dof) -> AxisParams {
         let rot = |a: &RotationAxis| AxisParams {
-            modes: a.modes.iter().map(|m| (m.freq_hz, m.amplitude_mrad, m.phase_deg)).collect(),
+            modes: a
+                .modes
+                .iter()
+                .map(|m| (m.freq_hz, m.amplitude_mrad, m.phase_deg))
+                .collect(),
             road: a.road_mrad_per_sqrt_m,
             road_time_constant_s: a.road_time_constant_s,
             amplitude_field: "amplitude_mrad",
             road_field: "road_mrad_per_sqrt_m",
+            impulses: a.impulses.map(|i| (i.rate_hz, i.amplitude_mrad)),
         };
         let tr = |a: &TranslationAxis| AxisParams {
-            modes: a.modes.iter().map(|m| (m.freq_hz, m.amplitude_mm, m.phase_deg)).collect(),
+            modes: a
+                .modes
+                .iter()
+                .map(|m| (m.freq_hz, m.amplitude_mm, m.phase_deg))
+                .collect(),
             road: a.road_mm_per_sqrt_m,
             road_time_constant_s: a.road_time_constant_s,
             amplitude_field: "amplitude_mm",
             road_field: "road_mm_per_sqrt_m",
+            impulses: a.impulses.map(|i| (i.rate_hz, i.amplitude_mm)),
         };
         match dof {
             Dof::X => tr(&self.x),
@@ -329,9 +376,12 @@ fn stream_id(v: Vehicle, dof: Dof) -> u64 {
         Vehicle::Camera => 0,
         Vehicle::Transmitter => 1,
     };
-    // Two streams per degree of freedom: phases, road innovations.
+    // Two streams per degree of freedom: phases, road innovations (impulses use stream + 64).
     2 * (vehicle * 8 + dof as u64)
 }
+
+/// Offset of the impulse stream from a degree of freedom's phase stream (above every other id).
+const IMPULSE_STREAM_OFFSET: u64 = 64;
 
 impl AxisModel {
     /// n(t_k) for k in 0..frames: modes plus the road process (see the module doc).
@@ -377,6 +427,22 @@ impl AxisModel {
                 g = rho * g + step_sd * road_rng.sample::<f64, _>(StandardNormal);
             }
         }
+        if let Some((rate_hz, kick)) = self.impulses.filter(|&(r, a)| r > 0.0 && a != 0.0) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(stream + IMPULSE_STREAM_OFFSET);
+            let rho = (-dt_s / self.road_time_constant_s).exp();
+            let p_kick = (rate_hz * dt_s).min(1.0);
+            let mut h = 0.0;
+            for n in out.iter_mut() {
+                h *= rho;
+                // Draw both every frame so the kick times do not depend on the signs.
+                let (u, up): (f64, bool) = (rng.gen(), rng.gen());
+                if u < p_kick {
+                    h += if up { kick } else { -kick };
+                }
+                *n += h;
+            }
+        }
         out
     }
 }
@@ -400,6 +466,7 @@ pub fn translation_template(road_mm_per_sqrt_m: f64) -> TranslationAxis {
             .collect(),
         road_mm_per_sqrt_m,
         road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+        impulses: None,
     }
 }
 
@@ -415,6 +482,7 @@ pub fn rotation_template(road_mrad_per_sqrt_m: f64) -> RotationAxis {
             .collect(),
         road_mrad_per_sqrt_m,
         road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+        impulses: None,
     }
 }
 
@@ -428,6 +496,7 @@ mod tests {
             modes: vec![(10.0, 2.0, Some(0.0))],
             road_per_sqrt_m: 0.0,
             road_time_constant_s: 0.1,
+            impulses: None,
         };
         let s = m.sample(1, 0, 200, 1000.0, 10.0);
         for (k, x) in s.iter().enumerate() {
@@ -442,6 +511,7 @@ mod tests {
             modes: vec![],
             road_per_sqrt_m: 1e-3,
             road_time_constant_s: 0.1,
+            impulses: None,
         };
         let inc_var = |v: f64| {
             let s = m.sample(7, 0, 20_000, 1000.0, v);
@@ -470,5 +540,34 @@ mod tests {
             sb.camera[Dof::Pitch as usize]
         );
         assert_ne!(sa.camera[Dof::Yaw as usize], sb.camera[Dof::Yaw as usize]);
+    }
+
+    #[test]
+    fn impulses_add_kicks_at_their_rate_and_leave_other_draws_alone() {
+        let mut a = Vibration::default();
+        a.camera.pitch = rotation_template(1.0);
+        let mut b = a.clone();
+        b.camera.pitch.impulses = Some(RotationImpulses {
+            rate_hz: 5.0,
+            amplitude_mrad: 2.0,
+        });
+        let frames = 20_000;
+        let (sa, sb) = (
+            a.sample(9, frames, 1000.0, 8.0),
+            b.sample(9, frames, 1000.0, 8.0),
+        );
+        let p = Dof::Pitch as usize;
+        let extra: Vec<f64> = sb.camera[p]
+            .iter()
+            .zip(&sa.camera[p])
+            .map(|(x, y)| x - y)
+            .collect();
+        let kicks = extra
+            .windows(2)
+            .filter(|w| (w[1] - w[0]).abs() > 1e-3)
+            .count();
+        // 20 s at 5 Hz: 100 kicks expected, Poisson sd 10.
+        assert!((70..=130).contains(&kicks), "kicks {kicks}");
+        assert_eq!(sa.camera[Dof::Yaw as usize], sb.camera[Dof::Yaw as usize]);
     }
 }

@@ -15,8 +15,10 @@ use serde_json::Value;
 pub use error::{from_value, join, Range, SpecError};
 pub use scenario::{parse_scenario, ScenarioDto};
 
+use crate::audit::FlowAuditOptions;
 use crate::physics::camera::Camera;
 use crate::physics::illumination::{Led, LinkAngles};
+use crate::physics::pixel_aperture::PixelModel;
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::{Dof, Vehicle};
 
@@ -94,6 +96,8 @@ pub struct IlluminationSpec {
     pub led: Led,
     pub angles: LinkAngles,
     pub distances_m: Vec<f64>,
+    /// The extended pixel model (straddle, fill factor, blur, clip, pedestal), when asked for.
+    pub pixel_model: Option<PixelModel>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -120,11 +124,31 @@ pub struct CalibrateSpec {
 }
 
 #[derive(Debug, Clone)]
+pub struct AuditSpec {
+    pub scenario: Scenario,
+    /// True when the spec fixed `scenario.frames` (the measured series must then match it).
+    pub frames_given: bool,
+    pub measured: Source,
+    pub options: FlowAuditOptions,
+}
+
+#[derive(Debug, Clone)]
+pub struct IlluminationAuditSpec {
+    pub camera: Camera,
+    pub led: Led,
+    pub measured: Source,
+    /// Bits per pixel value of the measured peaks (8 for the paper's camera).
+    pub bit_depth: u32,
+}
+
+#[derive(Debug, Clone)]
 pub enum JobSpec {
     Simulate(SimulateSpec),
     Sweep(SweepSpec),
     Illumination(IlluminationSpec),
     Calibrate(CalibrateSpec),
+    Audit(AuditSpec),
+    IlluminationAudit(IlluminationAuditSpec),
 }
 
 impl JobSpec {
@@ -134,6 +158,8 @@ impl JobSpec {
             JobSpec::Sweep(_) => "sweep",
             JobSpec::Illumination(_) => "illumination",
             JobSpec::Calibrate(_) => "calibrate",
+            JobSpec::Audit(_) => "audit",
+            JobSpec::IlluminationAudit(_) => "illumination_audit",
         }
     }
 }
@@ -178,6 +204,8 @@ pub fn parse_job(value: &Value) -> Result<JobSpec, SpecError> {
         "sweep" => parse_sweep(value).map(JobSpec::Sweep),
         "illumination" => parse_illumination(value).map(JobSpec::Illumination),
         "calibrate" => parse_calibrate(value).map(JobSpec::Calibrate),
+        "audit" => parse_audit(value).map(JobSpec::Audit),
+        "illumination_audit" => parse_illumination_audit(value).map(JobSpec::IlluminationAudit),
         k if JOB_KINDS.contains(&k) => Err(SpecError::new(
             "kind",
             format!("job kind '{k}' is not built in this version of occsim"),
@@ -339,23 +367,122 @@ struct IlluminationDto {
     distances_m: Option<Vec<f64>>,
     irradiance_angle_deg: Option<f64>,
     incidence_angle_deg: Option<f64>,
+    pixel_model: Option<PixelModelDto>,
+}
+
+/// The extended pixel model's options (see `physics::pixel_aperture`); levels are fractions of
+/// the signal plateau.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PixelModelDto {
+    random_position: Option<bool>,
+    fill_factor: Option<f64>,
+    blur_px_at_1m: Option<f64>,
+    saturation_level: Option<f64>,
+    ambient_offset: Option<f64>,
+}
+
+fn parse_pixel_model(dto: &PixelModelDto) -> Result<PixelModel, SpecError> {
+    Ok(PixelModel {
+        random_position: dto.random_position.unwrap_or(true),
+        fill_factor: Range::open_closed(0.0, 1.0)
+            .check("pixel_model.fill_factor", dto.fill_factor.unwrap_or(1.0))?,
+        blur_px_at_1m: Range::closed(0.0, 10_000.0).check(
+            "pixel_model.blur_px_at_1m",
+            dto.blur_px_at_1m.unwrap_or(0.0),
+        )?,
+        saturation_level: match dto.saturation_level {
+            Some(l) => Range::open_closed(0.0, 1e6).check("pixel_model.saturation_level", l)?,
+            None => f64::INFINITY,
+        },
+        ambient_offset: Range::closed(-1.0, 1e6).check(
+            "pixel_model.ambient_offset",
+            dto.ambient_offset.unwrap_or(0.0),
+        )?,
+    })
 }
 
 pub const DISTANCES_MAX: usize = 100_000;
 
-fn parse_illumination(value: &Value) -> Result<IlluminationSpec, SpecError> {
-    let dto: IlluminationDto = from_value(value, "")?;
-    let camera = dto.camera.unwrap_or_default().resolve("camera")?;
-    let led_dto = dto.led.unwrap_or(LedDto {
+/// The LED of the illumination jobs; the paper's 5 mm, 26 deg LED by default.
+fn parse_led(dto: Option<LedDto>) -> Result<Led, SpecError> {
+    let dto = dto.unwrap_or(LedDto {
         diameter_mm: None,
         half_angle_deg: None,
     });
-    let led = Led {
+    Ok(Led {
         diameter_mm: scenario::limits::LENGTH_MM
-            .check("led.diameter_mm", led_dto.diameter_mm.unwrap_or(5.0))?,
+            .check("led.diameter_mm", dto.diameter_mm.unwrap_or(5.0))?,
         half_angle_deg: scenario::limits::HALF_ANGLE_DEG
-            .check("led.half_angle_deg", led_dto.half_angle_deg.unwrap_or(26.0))?,
-    };
+            .check("led.half_angle_deg", dto.half_angle_deg.unwrap_or(26.0))?,
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AuditDto {
+    #[allow(dead_code)]
+    kind: String,
+    scenario: Value,
+    measured: Value,
+    null_simulations: Option<usize>,
+}
+
+/// Most null simulations one audit may ask for.
+pub const NULL_SIMULATIONS_MAX: usize = 1000;
+
+fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
+    let dto: AuditDto = from_value(value, "")?;
+    let mut options = FlowAuditOptions::default();
+    if let Some(m) = dto.null_simulations {
+        if !(4..=NULL_SIMULATIONS_MAX).contains(&m) {
+            return Err(SpecError::new(
+                "null_simulations",
+                format!("must be in [4, {NULL_SIMULATIONS_MAX}], got {m}"),
+            ));
+        }
+        options.null_simulations = m;
+    }
+    Ok(AuditSpec {
+        scenario: parse_scenario(&dto.scenario, "scenario")?,
+        frames_given: dto.scenario.get("frames").is_some(),
+        measured: parse_source(&dto.measured, "measured")?,
+        options,
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IlluminationAuditDto {
+    #[allow(dead_code)]
+    kind: String,
+    camera: Option<scenario::CameraDto>,
+    led: Option<LedDto>,
+    measured: Value,
+    bit_depth: Option<u32>,
+}
+
+fn parse_illumination_audit(value: &Value) -> Result<IlluminationAuditSpec, SpecError> {
+    let dto: IlluminationAuditDto = from_value(value, "")?;
+    let bit_depth = dto.bit_depth.unwrap_or(8);
+    if !(1..=32).contains(&bit_depth) {
+        return Err(SpecError::new(
+            "bit_depth",
+            format!("must be in [1, 32], got {bit_depth}"),
+        ));
+    }
+    Ok(IlluminationAuditSpec {
+        camera: dto.camera.unwrap_or_default().resolve("camera")?,
+        led: parse_led(dto.led)?,
+        measured: parse_source(&dto.measured, "measured")?,
+        bit_depth,
+    })
+}
+
+fn parse_illumination(value: &Value) -> Result<IlluminationSpec, SpecError> {
+    let dto: IlluminationDto = from_value(value, "")?;
+    let camera = dto.camera.unwrap_or_default().resolve("camera")?;
+    let led = parse_led(dto.led)?;
     let distances_m = dto
         .distances_m
         .unwrap_or_else(|| (2..=60).map(|i| i as f64 * 0.5).collect());
@@ -397,6 +524,11 @@ fn parse_illumination(value: &Value) -> Result<IlluminationSpec, SpecError> {
         led,
         angles,
         distances_m,
+        pixel_model: dto
+            .pixel_model
+            .as_ref()
+            .map(parse_pixel_model)
+            .transpose()?,
     })
 }
 

@@ -315,6 +315,11 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
             }
             limits::ROAD.check(&join(&ap, road_name), road)?;
             limits::TIME_CONSTANT_S.check(&join(&ap, "road_time_constant_s"), tau)?;
+            if let Some((rate_hz, amp)) = params.impulses {
+                let ip = join(&ap, "impulses");
+                Range::closed(0.0, fps / 2.0).check(&join(&ip, "rate_hz"), rate_hz)?;
+                limits::AMPLITUDE.check(&join(&ip, amp_name), amp)?;
+            }
         }
     }
     Ok(())

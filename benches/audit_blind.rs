@@ -1,0 +1,127 @@
+//! The blind audit benchmark: hides each catalogued effect in otherwise baseline data (the
+//! generator of `occsim::audit::blind`), runs the audit blind and prints detection rates,
+//! parameter errors, held-out KL gains, the consistent rate on clean data and the time per
+//! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20]`.
+
+use std::time::Instant;
+
+use occsim::audit::blind::{flow_case, pixel_case, Hidden, HiddenPixel};
+use occsim::audit::model::Effect;
+use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
+use occsim::progress::Progress;
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a / b - 1.0).abs()
+}
+
+/// Whether the fitted parameters are within the tolerances of the truth.
+fn params_ok(truth: &Effect, fitted: &serde_json::Value) -> bool {
+    let get = |k: &str| fitted[k].as_f64().unwrap_or(f64::NAN);
+    match *truth {
+        Effect::TransmitterOffset { x_m, y_m } => {
+            rel(get("x_m"), x_m) <= 0.25 && rel(get("y_m"), y_m) <= 0.25
+        }
+        Effect::VibrationMode {
+            freq_hz,
+            amplitude_px,
+            axis,
+        } => {
+            (get("freq_hz") - freq_hz).abs() <= 0.2
+                && rel(get("amplitude_px"), amplitude_px) <= 0.3
+                && fitted["axis"] == axis.name()
+        }
+        Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
+        Effect::RoadImpulses {
+            rate_hz,
+            amplitude_px,
+            ..
+        } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
+    }
+}
+
+fn main() {
+    let cases: u64 = std::env::args()
+        .skip(1)
+        .find_map(|a| a.parse().ok())
+        .unwrap_or(20);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let progress = Progress::new();
+    pool.install(|| {
+        for quantised in [false, true] {
+            println!("== flows ({})", if quantised { "quantised to 0.1 px" } else { "continuous" });
+            for hidden in Hidden::EFFECTS.into_iter().chain([Hidden::Nothing]) {
+                let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
+                let mut gains = Vec::new();
+                let mut seconds = Vec::new();
+                for c in 0..cases {
+                    let case = flow_case(hidden, 1000 * hidden as u64 + c, quantised).expect("case");
+                    let t = Instant::now();
+                    let r = audit_flows(&case.nominal, &case.measured, FlowAuditOptions::default(), &progress)
+                        .expect("audit");
+                    seconds.push(t.elapsed().as_secs_f64());
+                    consistent += (r.verdict == Verdict::Consistent) as u32;
+                    if let Some(truth) = &case.truth {
+                        let top = r.findings.first();
+                        if top.is_some_and(|f| f.effect == truth.name()) {
+                            named += 1;
+                        }
+                        if let Some(f) = r.findings.iter().find(|f| f.effect == truth.name()) {
+                            params += params_ok(truth, &f.params) as u32;
+                        }
+                        let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
+                        gains.push(g);
+                        gain += (g >= 0.3) as u32;
+                        if top.is_none_or(|f| f.effect != truth.name()) || !params_ok(truth, &top.unwrap().params) {
+                            println!("   miss case {c}: truth {:?} findings {}", truth, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.z, &f.params)).collect::<Vec<_>>()).unwrap());
+                        }
+                    } else if r.verdict != Verdict::Consistent {
+                        println!("   false alarm case {c}: {} / {}", serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.z)).collect::<Vec<_>>()).unwrap(), serde_json::to_string(&r.unexplained.iter().map(|u| (u.signature, u.z)).collect::<Vec<_>>()).unwrap());
+                    }
+                }
+                let pct = |k: u32| 100.0 * k as f64 / cases as f64;
+                seconds.sort_by(f64::total_cmp);
+                let median_gain = if gains.is_empty() { f64::NAN } else {
+                    gains.sort_by(f64::total_cmp);
+                    gains[gains.len() / 2]
+                };
+                println!(
+                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3}",
+                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1]
+                );
+            }
+        }
+        println!("== illumination");
+        for hidden in HiddenPixel::EFFECTS.into_iter().chain([HiddenPixel::Nothing]) {
+            let (mut named, mut params, mut consistent) = (0, 0, 0);
+            for c in 0..cases {
+                let case = pixel_case(hidden, 5000 + 100 * hidden as u64 + c);
+                let r = audit_illumination(&case.camera, &case.led, &case.samples, 255.0).expect("audit");
+                consistent += (r.verdict == Verdict::Consistent) as u32;
+                let top = r.findings.first();
+                let ok_name = top.is_some_and(|f| f.effect == hidden.name());
+                named += ok_name as u32;
+                let t = &case.truth;
+                let p = |k: &str| top.and_then(|f| f.params[k].as_f64()).unwrap_or(f64::NAN);
+                let ok_params = ok_name && match hidden {
+                    HiddenPixel::FillFactor => (p("fill_factor") - t.fill_factor).abs() <= 0.1,
+                    HiddenPixel::DefocusBlur => rel(p("blur_px_at_1m"), t.blur_px_at_1m) <= 0.3,
+                    HiddenPixel::Saturation => (p("level") - t.saturation_level).abs() <= 0.1,
+                    HiddenPixel::AmbientOffset => (p("offset") - t.ambient_offset).abs() <= 0.05,
+                    _ => true,
+                };
+                params += ok_params as u32;
+                if hidden != HiddenPixel::Nothing && !ok_params {
+                    println!("   miss case {c}: truth {:?} findings {}", t, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.confidence, &f.params)).collect::<Vec<_>>()).unwrap());
+                }
+                if hidden == HiddenPixel::Nothing && r.verdict != Verdict::Consistent {
+                    println!("   false alarm case {c}: {}", serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.confidence, &f.params)).collect::<Vec<_>>()).unwrap());
+                }
+            }
+            let pct = |k: u32| 100.0 * k as f64 / cases as f64;
+            println!("{:<18} named {:>5.1} %  params {:>5.1} %  consistent {:>5.1} %", hidden.name(), pct(named), pct(params), pct(consistent));
+        }
+    });
+}

@@ -1,0 +1,200 @@
+//! The blind-test generator: draws an effect, its parameters from the documented detectable
+//! ranges (docs/audit.md) and seeds, and hides it in otherwise baseline data. Used by
+//! `tests/audit_blind.rs` (a few cases) and `benches/audit_blind.rs` (the full rates).
+//!
+//! The nominal scenario is the paper's i2v case (30 km/h, 5000 frames at 1000 fps, the
+//! calibrated default vibration); the data come from the same model at an unknown seed, plus
+//! the hidden effect. Roll is only visible off the axis, so its cases put the transmitter at a
+//! known offset of (2.0, 1.0) m in both the nominal scenario and the data.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::model::{quantise, simulate, Effect, ImageAxis};
+use super::AuditError;
+use crate::measure::csv::PeakSample;
+use crate::physics::camera::Camera;
+use crate::physics::defaults;
+use crate::physics::illumination::{pixel_illumination, Led, LinkAngles};
+use crate::physics::motion::Flows;
+use crate::physics::pixel_aperture::PixelModel;
+use crate::physics::scenario::{Link, Scenario};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hidden {
+    Nothing,
+    TransmitterOffset,
+    VibrationMode,
+    CameraRoll,
+    RoadImpulses,
+}
+
+impl Hidden {
+    pub const EFFECTS: [Hidden; 4] = [
+        Hidden::TransmitterOffset,
+        Hidden::VibrationMode,
+        Hidden::CameraRoll,
+        Hidden::RoadImpulses,
+    ];
+}
+
+/// One blind case.
+pub struct FlowCase {
+    pub nominal: Scenario,
+    pub truth: Option<Effect>,
+    pub measured: Flows,
+}
+
+fn signed(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    let x = rng.gen_range(lo..hi);
+    if rng.gen() {
+        x
+    } else {
+        -x
+    }
+}
+
+/// A blind flow case; `quantised` rounds the data to 0.1 px as the paper's POC did.
+pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<FlowCase, AuditError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(case_seed);
+    let mut nominal = defaults::scenario(Link::I2v);
+    nominal.seed = rng.gen();
+    let data_seed: u64 = rng.gen();
+    let axis = if rng.gen() {
+        ImageAxis::U
+    } else {
+        ImageAxis::V
+    };
+    let truth = match hidden {
+        Hidden::Nothing => None,
+        Hidden::TransmitterOffset => Some(Effect::TransmitterOffset {
+            x_m: signed(&mut rng, 1.0, 2.0),
+            y_m: signed(&mut rng, 0.5, 1.0),
+        }),
+        Hidden::VibrationMode => {
+            let freq_hz = loop {
+                let f = rng.gen_range(4.0..30.0);
+                if (f - 10.0f64).abs() > 1.5 {
+                    break f;
+                }
+            };
+            let flow_amplitude_px = rng.gen_range(0.25..0.5);
+            Some(Effect::VibrationMode {
+                freq_hz,
+                amplitude_px: flow_amplitude_px
+                    / (2.0 * (std::f64::consts::PI * freq_hz / nominal.fps).sin()),
+                axis,
+            })
+        }
+        Hidden::CameraRoll => {
+            nominal.led_offset_m = [2.0, 1.0];
+            Some(Effect::CameraRoll {
+                rms_mrad: rng.gen_range(3.0..8.0),
+            })
+        }
+        Hidden::RoadImpulses => Some(Effect::RoadImpulses {
+            rate_hz: rng.gen_range(4.0..10.0),
+            amplitude_px: rng.gen_range(2.0..4.0),
+            axis,
+        }),
+    };
+    let mut actual = nominal.clone();
+    if let Some(e) = &truth {
+        e.apply(&mut actual);
+    }
+    let mut measured = simulate(&actual, data_seed, 0.0)?;
+    if quantised {
+        quantise(&mut measured.du, 0.1);
+        quantise(&mut measured.dv, 0.1);
+    }
+    Ok(FlowCase {
+        nominal,
+        truth,
+        measured,
+    })
+}
+
+/// Illumination effects hidden by the generator (the last one is "none").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HiddenPixel {
+    Nothing,
+    PixelStraddle,
+    FillFactor,
+    DefocusBlur,
+    Saturation,
+    AmbientOffset,
+}
+
+impl HiddenPixel {
+    pub const EFFECTS: [HiddenPixel; 5] = [
+        HiddenPixel::PixelStraddle,
+        HiddenPixel::FillFactor,
+        HiddenPixel::DefocusBlur,
+        HiddenPixel::Saturation,
+        HiddenPixel::AmbientOffset,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            HiddenPixel::Nothing => "none",
+            HiddenPixel::PixelStraddle => "pixel_straddle",
+            HiddenPixel::FillFactor => "fill_factor",
+            HiddenPixel::DefocusBlur => "defocus_blur",
+            HiddenPixel::Saturation => "saturation",
+            HiddenPixel::AmbientOffset => "ambient_offset",
+        }
+    }
+}
+
+pub struct PixelCase {
+    pub camera: Camera,
+    pub led: Led,
+    pub truth: PixelModel,
+    pub samples: Vec<PeakSample>,
+}
+
+/// A blind illumination case: the paper's 5 mm LED and camera, distances 2-40 m in 0.5 m steps,
+/// 4 frames per distance, each at a random sub-pixel position when the model straddles, a
+/// plateau of 150-220 DN, read noise of 1 DN, values rounded to integers and clipped at 255.
+pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
+    let mut rng = ChaCha8Rng::seed_from_u64(case_seed);
+    let camera = Camera::default();
+    let led = Led {
+        diameter_mm: 5.0,
+        half_angle_deg: 26.0,
+    };
+    let mut truth = PixelModel::PAPER;
+    match hidden {
+        HiddenPixel::Nothing => {}
+        HiddenPixel::PixelStraddle => truth.random_position = true,
+        HiddenPixel::FillFactor => {
+            truth.random_position = true;
+            truth.fill_factor = rng.gen_range(0.3..0.7);
+        }
+        HiddenPixel::DefocusBlur => truth.blur_px_at_1m = rng.gen_range(3.0..10.0),
+        HiddenPixel::Saturation => truth.saturation_level = rng.gen_range(0.5..0.85),
+        HiddenPixel::AmbientOffset => truth.ambient_offset = rng.gen_range(0.05..0.3),
+    }
+    let plateau_dn = rng.gen_range(150.0..220.0);
+    let normal = rand_distr::Normal::new(0.0, 1.0).expect("valid");
+    let mut samples = Vec::new();
+    for i in 0..77 {
+        let d = 2.0 + 0.5 * i as f64;
+        let area = pixel_illumination(&camera, &led, LinkAngles::default(), d).projected_area_px;
+        let peaks = truth.peaks(area, d);
+        for _ in 0..4 {
+            let v = peaks[rng.gen_range(0..peaks.len())];
+            let noisy = plateau_dn * v + rng.sample::<f64, _>(normal);
+            samples.push(PeakSample {
+                distance_m: d,
+                peak: noisy.round().clamp(0.0, 255.0),
+            });
+        }
+    }
+    PixelCase {
+        camera,
+        led,
+        truth,
+        samples,
+    }
+}

@@ -1,0 +1,45 @@
+//! `camera_roll` {rms_mrad}: rotation about the optical axis (gamma, not in the paper's model).
+//!
+//! A roll increment dg moves an image point at (a, b) from the principal point by
+//! (-b dg, a dg), so du and dv become correlated as -a b var(dg), growing with the
+//! transmitter's image position. The cross-moment regression in `signatures` estimates var(dg);
+//! the rms roll follows from the OU roll process (`model::roll_rms_mrad`). On the axis (a b = 0)
+//! roll leaves no first-order trace and is not identifiable.
+
+use super::flows::{Candidate, Evidence};
+use super::model::{roll_rms_mrad, Effect};
+use super::signatures::null_moments;
+
+pub const SIGNATURE: &str = "du_dv_coupling";
+
+pub fn fit(step_var_rad2: f64, fps: f64) -> Effect {
+    Effect::CameraRoll {
+        rms_mrad: roll_rms_mrad(fps, step_var_rad2),
+    }
+}
+
+pub fn assess(ev: &Evidence) -> Option<Candidate> {
+    let s2 = ev.data.roll_step_var_rad2;
+    if !s2.is_finite() {
+        return None;
+    }
+    let null: Vec<f64> = ev.null.iter().map(|s| s.roll_step_var_rad2).collect();
+    let (m, sd) = null_moments(&null, 1e-15);
+    let z = (s2 - m) / sd;
+    let effect = fit(s2, ev.fps);
+    let Effect::CameraRoll { rms_mrad } = effect else {
+        unreachable!("fit returns a roll")
+    };
+    let n = ev.geometry.u_rel_px.len();
+    let (a, b) = (ev.geometry.u_rel_px[n - 1], ev.geometry.v_rel_px[n - 1]);
+    let evidence = format!(
+        "du and dv are coupled as the rotation about the principal point predicts for an image at \
+         ({a:.0}, {b:.0}) px from it (z = {z:.1}): the camera rolls by about {rms_mrad:.2} mrad rms"
+    );
+    Some(Candidate {
+        signature: SIGNATURE,
+        effect: Some(effect),
+        z,
+        evidence,
+    })
+}

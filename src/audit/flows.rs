@@ -1,0 +1,418 @@
+//! The flow audit: calibrate the baseline, compare every signature with its null, fit the
+//! effects the signatures point to, select with the penalty of `super`, and measure the gain.
+
+use rayon::prelude::*;
+use serde_json::json;
+
+use super::model::{
+    calibrate, detect_resolution_px, simulate, split_seed, variance, Effect, ImageAxis, Model,
+};
+use super::signatures::{null_moments, peak, shape_slope, stats, Geometry, Peak, Stats};
+use super::{
+    camera_roll, confidence, road_impulses, sort_findings, transmitter_offset, vibration_mode,
+    z_threshold, AuditError, AuditReport, Finding, KlSummary, Unexplained, Verdict, KL_SIMULATIONS,
+    Z_CLAIM,
+};
+use crate::physics::motion::Flows;
+use crate::physics::scenario::Scenario;
+use crate::progress::Progress;
+use crate::stats::kl::kl_flows;
+
+/// Fewest flow pairs an audit accepts: four Welch segments of 64 and a usable null.
+pub const MIN_FLOWS: usize = 256;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlowAuditOptions {
+    /// Simulations of the calibrated baseline that make each signature's null distribution.
+    pub null_simulations: usize,
+    /// Seeds the variance calibration pools.
+    pub calibration_seeds: usize,
+}
+
+impl Default for FlowAuditOptions {
+    fn default() -> Self {
+        Self {
+            null_simulations: 24,
+            calibration_seeds: 4,
+        }
+    }
+}
+
+/// What the effect modules look at.
+pub struct Evidence<'a> {
+    pub measured: &'a Flows,
+    pub nominal: &'a Scenario,
+    pub geometry: &'a Geometry,
+    pub data: &'a Stats,
+    pub null: &'a [Stats],
+    pub null_mean_psd: [Vec<f64>; 2],
+    /// Each null series' peak against the mean of the others (leave one out).
+    pub null_peaks: [Vec<Peak>; 2],
+    pub fps: f64,
+}
+
+/// A signature's verdict: an effect that would explain it (None: nothing in the catalogue).
+pub struct Candidate {
+    pub signature: &'static str,
+    pub effect: Option<Effect>,
+    pub z: f64,
+    pub evidence: String,
+}
+
+fn check_measured(measured: &Flows, nominal: &Scenario) -> Result<(), AuditError> {
+    let n = measured.du.len();
+    if measured.dv.len() != n {
+        return Err(AuditError::new(
+            "measured",
+            format!("du has {n} values but dv has {}", measured.dv.len()),
+        ));
+    }
+    for (name, x) in [("du", &measured.du), ("dv", &measured.dv)] {
+        if let Some(k) = x.iter().position(|v| !v.is_finite()) {
+            return Err(AuditError::new(
+                format!("measured.{name}[{k}]"),
+                format!("flow pair {k} has no finite {name}; an audit needs every pair (drop or interpolate gaps first)"),
+            ));
+        }
+    }
+    if n < MIN_FLOWS {
+        return Err(AuditError::new(
+            "measured",
+            format!("has {n} flow pairs; an audit needs at least {MIN_FLOWS} for its spectra and null distributions"),
+        ));
+    }
+    if n + 1 != nominal.frames as usize {
+        return Err(AuditError::new(
+            "scenario.frames",
+            format!(
+                "is {} but the measured series has {n} flow pairs ({} frames)",
+                nominal.frames,
+                n + 1
+            ),
+        ));
+    }
+    Ok(())
+}
+
+struct Context<'a> {
+    nominal: &'a Scenario,
+    resolution_px: f64,
+    calibration_seeds: Vec<u64>,
+}
+
+impl Context<'_> {
+    fn calibrate(
+        &self,
+        measured: &Flows,
+        effects: &[Effect],
+        range: std::ops::Range<usize>,
+    ) -> Result<Model, AuditError> {
+        let target = (
+            variance(&measured.du[range.clone()]),
+            variance(&measured.dv[range.clone()]),
+        );
+        calibrate(
+            self.nominal,
+            effects,
+            target,
+            range,
+            &self.calibration_seeds,
+        )
+    }
+
+    /// KL of `measured[range]` against the model's flows over the same range, pooled over seeds.
+    fn kl(
+        &self,
+        measured: &Flows,
+        model: &Model,
+        seeds: impl Iterator<Item = u64>,
+        range: std::ops::Range<usize>,
+    ) -> Result<(f64, f64), AuditError> {
+        let s = model.scenario(self.nominal);
+        let mut pooled = Flows::default();
+        for seed in seeds {
+            let f = simulate(&s, seed, self.resolution_px)?;
+            pooled.du.extend_from_slice(&f.du[range.clone()]);
+            pooled.dv.extend_from_slice(&f.dv[range.clone()]);
+        }
+        let kl = kl_flows(
+            (&measured.du[range.clone()], &measured.dv[range.clone()]),
+            (&pooled.du, &pooled.dv),
+        );
+        Ok((kl.kl_nats, kl.kl_paper))
+    }
+}
+
+/// Refits an effect's parameters on `stats` (a part of the record) for the held-out score.
+fn refit(
+    effect: &Effect,
+    s: &Stats,
+    nominal: &Scenario,
+    null_tails: [f64; 2],
+    frac: f64,
+) -> Effect {
+    let fps = nominal.fps;
+    match *effect {
+        Effect::TransmitterOffset { .. } => {
+            transmitter_offset::fit(nominal.led_offset_m, s.offset_m)
+        }
+        Effect::VibrationMode { freq_hz, axis, .. } => {
+            vibration_mode::fit(axis.flows(&s.residual), freq_hz, fps, axis)
+        }
+        Effect::CameraRoll { .. } => camera_roll::fit(s.roll_step_var_rad2, fps),
+        Effect::RoadImpulses { axis, .. } => road_impulses::fit(
+            s,
+            axis,
+            null_tails[axis as usize] * frac,
+            s.residual.du.len() as f64 / fps,
+        ),
+    }
+}
+
+/// Audits measured flows against the nominal scenario (whose `frames` must match them).
+pub fn audit_flows(
+    nominal: &Scenario,
+    measured: &Flows,
+    options: FlowAuditOptions,
+    progress: &Progress,
+) -> Result<AuditReport, AuditError> {
+    check_measured(measured, nominal)?;
+    let n = measured.du.len();
+    let m_null = options.null_simulations.max(4);
+    let ctx = Context {
+        nominal,
+        resolution_px: detect_resolution_px(measured),
+        calibration_seeds: (0..options.calibration_seeds.max(1) as u64)
+            .map(|i| split_seed(nominal.seed, i))
+            .collect(),
+    };
+    let null_seed = |i: usize| split_seed(nominal.seed, 1000 + i as u64);
+    let ext_seed = |i: usize| split_seed(nominal.seed, 2000 + i as u64);
+
+    // 1. The baseline calibrated to the data's variances.
+    let baseline = ctx.calibrate(measured, &[], 0..n)?;
+    let geometry = Geometry::of(nominal, &baseline)?;
+    progress.checkpoint(0.1).map_err(cancelled)?;
+
+    // 2. Null distributions: the signatures of simulations of the calibrated baseline.
+    let base_scenario = baseline.scenario(nominal);
+    let null_flows: Vec<Flows> = (0..m_null)
+        .into_par_iter()
+        .map(|i| simulate(&base_scenario, null_seed(i), ctx.resolution_px))
+        .collect::<Result<_, _>>()?;
+    let null: Vec<Stats> = null_flows
+        .par_iter()
+        .map(|f| stats(f, 0..n, &geometry, nominal.fps))
+        .collect();
+    progress.checkpoint(0.5).map_err(cancelled)?;
+    let data = stats(measured, 0..n, &geometry, nominal.fps);
+    let bins = data.psd[0].psd.len();
+    let mean_psd = |i: usize, skip: Option<usize>| -> Vec<f64> {
+        let count = (m_null - skip.is_some() as usize) as f64;
+        (0..bins)
+            .map(|k| {
+                null.iter()
+                    .enumerate()
+                    .filter(|(j, _)| Some(*j) != skip)
+                    .map(|(_, s)| s.psd[i].psd[k])
+                    .sum::<f64>()
+                    / count
+            })
+            .collect()
+    };
+    let null_peaks = [0, 1].map(|i| {
+        (0..m_null)
+            .map(|j| peak(&null[j].psd[i], &mean_psd(i, Some(j)), nominal.fps))
+            .collect::<Vec<_>>()
+    });
+    let ev = Evidence {
+        measured,
+        nominal,
+        geometry: &geometry,
+        data: &data,
+        null: &null,
+        null_mean_psd: [mean_psd(0, None), mean_psd(1, None)],
+        null_peaks,
+        fps: nominal.fps,
+    };
+
+    // 3. Candidates: each catalogued effect's signature, and the ones no effect explains.
+    let mut candidates: Vec<Candidate> = Vec::new();
+    candidates.extend(transmitter_offset::assess(&ev));
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        candidates.extend(vibration_mode::assess(&ev, axis));
+        candidates.extend(road_impulses::assess(&ev, axis));
+    }
+    candidates.extend(camera_roll::assess(&ev));
+    candidates.extend(unexplained_signatures(&ev));
+
+    // 4. Selection.
+    let mut findings = Vec::new();
+    let mut unexplained = Vec::new();
+    let mut effects = Vec::new();
+    for c in &candidates {
+        match &c.effect {
+            Some(e) if c.z > z_threshold(e.fitted_parameters(), n) => {
+                findings.push(Finding {
+                    effect: e.name(),
+                    confidence: confidence(c.z, e.fitted_parameters(), n, m_null),
+                    params: e.params(),
+                    evidence: c.evidence.clone(),
+                    z: c.z,
+                });
+                effects.push(e.clone());
+            }
+            None if c.z > Z_CLAIM => unexplained.push(Unexplained {
+                signature: c.signature,
+                z: c.z,
+                evidence: c.evidence.clone(),
+            }),
+            _ => {}
+        }
+    }
+    // An extension the model cannot run (an offset that leaves the image, say) is not a cause.
+    let mut extended = ctx.calibrate(measured, &effects, 0..n);
+    while extended.is_err() && !effects.is_empty() {
+        let e = effects.pop().expect("not empty");
+        let pos = findings
+            .iter()
+            .rposition(|f| f.effect == e.name())
+            .expect("every effect has its finding");
+        let f = findings.remove(pos);
+        unexplained.push(Unexplained {
+            signature: "model_domain",
+            z: f.z,
+            evidence: format!(
+                "{}; but the fitted {} takes the model out of its domain, so it is not claimed",
+                f.evidence, f.effect
+            ),
+        });
+        extended = ctx.calibrate(measured, &effects, 0..n);
+    }
+    let extended = extended?;
+    sort_findings(&mut findings);
+    progress.checkpoint(0.7).map_err(cancelled)?;
+
+    // 5. The gain, in-sample and held out (fit on the first half, score on the second).
+    let kl_seeds = || (0..KL_SIMULATIONS).map(null_seed);
+    let (base_nats, base_paper) = ctx.kl(measured, &baseline, kl_seeds(), 0..n)?;
+    let (ext_nats, ext_paper) = if effects.is_empty() {
+        (base_nats, base_paper)
+    } else {
+        ctx.kl(measured, &extended, (0..KL_SIMULATIONS).map(ext_seed), 0..n)?
+    };
+    let half = n / 2;
+    let held_base = ctx.calibrate(measured, &[], 0..half)?;
+    let held_geometry = Geometry::of(nominal, &held_base)?;
+    let first = stats(measured, 0..half, &held_geometry, nominal.fps);
+    let null_tails = [0, 1].map(|i| {
+        null_moments(
+            &null.iter().map(|s| s.tail_count[i]).collect::<Vec<_>>(),
+            0.0,
+        )
+        .0
+    });
+    let held_effects: Vec<Effect> = effects
+        .iter()
+        .map(|e| refit(e, &first, nominal, null_tails, half as f64 / n as f64))
+        .collect();
+    let held_ext = ctx
+        .calibrate(measured, &held_effects, 0..half)
+        .unwrap_or_else(|_| extended.clone());
+    let (hb_nats, hb_paper) = ctx.kl(measured, &held_base, kl_seeds(), half..n)?;
+    let (he_nats, he_paper) = if effects.is_empty() {
+        (hb_nats, hb_paper)
+    } else {
+        ctx.kl(
+            measured,
+            &held_ext,
+            (0..KL_SIMULATIONS).map(ext_seed),
+            half..n,
+        )?
+    };
+    progress.checkpoint(0.95).map_err(cancelled)?;
+
+    let signatures: Vec<_> = candidates
+        .iter()
+        .map(|c| json!({"signature": c.signature, "z": c.z, "evidence": c.evidence}))
+        .collect();
+    let verdict = if findings.is_empty() && unexplained.is_empty() {
+        Verdict::Consistent
+    } else {
+        Verdict::Discrepant
+    };
+    Ok(AuditReport {
+        verdict,
+        findings,
+        unexplained,
+        kl: KlSummary {
+            baseline_nats: base_nats,
+            extended_nats: ext_nats,
+            held_out_baseline_nats: hb_nats,
+            held_out_extended_nats: he_nats,
+            baseline_paper: base_paper,
+            extended_paper: ext_paper,
+            held_out_baseline_paper: hb_paper,
+            held_out_extended_paper: he_paper,
+        },
+        details: json!({
+            "flow_pairs": n,
+            "resolution_px": ctx.resolution_px,
+            "null_simulations": m_null,
+            "calibration": {
+                "baseline_scale": {"du": baseline.scale_u, "dv": baseline.scale_v},
+                "extended_scale": {"du": extended.scale_u, "dv": extended.scale_v},
+            },
+            "signatures": signatures,
+            "extended_effects": effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
+            "held_out_effects": held_effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
+        }),
+    })
+}
+
+fn cancelled(_: crate::progress::Cancelled) -> AuditError {
+    AuditError::new("", "cancelled")
+}
+
+/// Signatures outside the catalogue: a steady mean flow, and a spectral tilt.
+fn unexplained_signatures(ev: &Evidence) -> Vec<Candidate> {
+    let mut out = Vec::new();
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        let i = axis as usize;
+        let null: Vec<f64> = ev.null.iter().map(|s| s.mean_px[i]).collect();
+        let (m, sd) = null_moments(&null, 1e-6);
+        let z = ((ev.data.mean_px[i] - m) / sd).abs();
+        out.push(Candidate {
+            signature: ["mean_flow_u", "mean_flow_v"][i],
+            effect: None,
+            z,
+            evidence: format!(
+                "a steady mean d{} of {:.3} px per frame beyond what the model's geometry gives (z = {z:.1}): \
+                 a drift the catalogue has no cause for (a curve, a relative speed, a slow posture change)",
+                axis.name(),
+                ev.data.mean_px[i]
+            ),
+        });
+        let data_peak = peak(&ev.data.psd[i], &ev.null_mean_psd[i], ev.fps);
+        let slope =
+            |s: &Stats| shape_slope(&s.psd[i], &ev.null_mean_psd[i], ev.fps, data_peak.freq_hz);
+        let null: Vec<f64> = ev.null.iter().map(slope).collect();
+        let (m, sd) = null_moments(&null, 1e-3);
+        let d = slope(ev.data);
+        let z = ((d - m) / sd).abs();
+        out.push(Candidate {
+            signature: ["spectral_shape_u", "spectral_shape_v"][i],
+            effect: None,
+            z,
+            evidence: format!(
+                "the d{} spectrum tilts as f^{d:.2} against the calibrated model's between {} and {} Hz (z = {z:.1}): \
+                 the road or suspension spectrum differs from the model's (no catalogued effect reshapes it; \
+                 an ISO 8608 road class or a suspension transfer function would)",
+                axis.name(),
+                super::signatures::BAND_LO_HZ,
+                super::signatures::BAND_HI_HZ.min(0.45 * ev.fps),
+            ),
+        });
+    }
+    out
+}

@@ -1,0 +1,479 @@
+//! The illumination audit: measured brightest-pixel values against distance, the paper's pixel
+//! model (eqs. 25-26: gain x min(1, S_I)) against its extensions in
+//! [`crate::physics::pixel_aperture`].
+//!
+//! Likelihood: each value is a mixture, over the modelled sub-pixel spot positions, of Gaussians
+//! around gain x (that position's value) with variance noise^2 + 1/12 (integer quantisation);
+//! the gain is the least-squares one on the position means, the noise the residual's excess
+//! over the position scatter. Selection is greedy forward on
+//! BIC = -2 ln L + k ln n (a position model with no parameter counts k = 1): an effect is added
+//! while it lowers BIC by more than [`BIC_MIN`]. Confidence of a kept effect: 1 / (1 +
+//! exp(-dBIC / 2)) with dBIC the BIC rise when it alone is dropped, capped at n / (n + 1).
+//! The residual measure is the mean negative log-likelihood per sample (nats; `_paper` in
+//! bits); held out: fit on the samples at even positions in distance order, score the odd.
+
+use serde_json::json;
+
+use super::{AuditError, AuditReport, Finding, KlSummary, Unexplained, Verdict};
+use crate::measure::csv::PeakSample;
+use crate::physics::camera::Camera;
+use crate::physics::illumination::{pixel_illumination, Led, LinkAngles};
+use crate::physics::pixel_aperture::PixelModel;
+
+/// Smallest BIC drop that adds an effect: twice "very strong" on the Kass-Raftery scale,
+/// because the Gaussian likelihood is only an approximation of the position scatter and
+/// a misspecified likelihood rewards small spurious tweaks.
+pub const BIC_MIN: f64 = 20.0;
+pub const MIN_SAMPLES: usize = 12;
+/// Floor of the fitted read noise, DN: below it the likelihood would trust single values
+/// more than any sensor allows.
+pub const NOISE_MIN_DN: f64 = 0.5;
+/// A fitted fill factor this close to 1 is within the audit's resolution (+-0.1) of a fully
+/// sensitive pixel: it is reported as plain straddling.
+const FILL_FACTOR_RESOLVED_BELOW: f64 = 0.9;
+const MIN_DISTANCES: usize = 4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    PixelStraddle,
+    FillFactor,
+    DefocusBlur,
+    Saturation,
+    AmbientOffset,
+}
+
+const ALL: [Kind; 5] = [
+    Kind::PixelStraddle,
+    Kind::FillFactor,
+    Kind::DefocusBlur,
+    Kind::Saturation,
+    Kind::AmbientOffset,
+];
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::PixelStraddle => "pixel_straddle",
+            Kind::FillFactor => "fill_factor",
+            Kind::DefocusBlur => "defocus_blur",
+            Kind::Saturation => "saturation",
+            Kind::AmbientOffset => "ambient_offset",
+        }
+    }
+
+    /// The range searched for the effect's parameter (none for straddling).
+    fn range(self) -> Option<(f64, f64)> {
+        match self {
+            Kind::PixelStraddle => None,
+            Kind::FillFactor => Some((0.1, 1.0)),
+            Kind::DefocusBlur => Some((0.0, 40.0)),
+            Kind::Saturation => Some((0.2, 1.5)),
+            Kind::AmbientOffset => Some((-0.2, 0.6)),
+        }
+    }
+
+    fn set(self, m: &mut PixelModel, x: f64) {
+        match self {
+            Kind::PixelStraddle => m.random_position = true,
+            Kind::FillFactor => {
+                m.random_position = true;
+                m.fill_factor = x
+            }
+            Kind::DefocusBlur => m.blur_px_at_1m = x,
+            Kind::Saturation => m.saturation_level = x,
+            Kind::AmbientOffset => m.ambient_offset = x,
+        }
+    }
+}
+
+struct Data<'a> {
+    samples: Vec<(&'a PeakSample, f64)>,
+}
+
+struct FitResult {
+    log_l: f64,
+    gain: f64,
+    noise: f64,
+}
+
+impl Data<'_> {
+    fn evaluate(&self, model: &PixelModel) -> FitResult {
+        let peaks: Vec<Vec<f64>> = self
+            .samples
+            .iter()
+            .map(|(s, area)| model.peaks(*area, s.distance_m))
+            .collect();
+        let mean = |p: &[f64]| p.iter().sum::<f64>() / p.len() as f64;
+        let (sxy, sxx) = self
+            .samples
+            .iter()
+            .zip(&peaks)
+            .fold((0.0, 0.0), |(a, b), ((s, _), p)| {
+                let m = mean(p);
+                (a + s.peak * m, b + m * m)
+            });
+        let gain = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let n = self.samples.len() as f64;
+        // Noise: what the residual has beyond the position scatter.
+        let excess = self
+            .samples
+            .iter()
+            .zip(&peaks)
+            .map(|((s, _), p)| {
+                let m = mean(p);
+                let var_pos = p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / p.len() as f64;
+                (s.peak - gain * m).powi(2) - gain * gain * var_pos
+            })
+            .sum::<f64>()
+            / n;
+        let noise = excess.max(NOISE_MIN_DN * NOISE_MIN_DN).sqrt();
+        let log_l = self.log_likelihood(&peaks, gain, noise);
+        FitResult { log_l, gain, noise }
+    }
+
+    /// Each value is a mixture over the modelled spot positions of Gaussians of sd
+    /// sqrt(noise^2 + 1/12) around gain x the position's value.
+    fn log_likelihood(&self, peaks: &[Vec<f64>], gain: f64, noise: f64) -> f64 {
+        let var = noise * noise + 1.0 / 12.0;
+        let norm = -0.5 * (2.0 * std::f64::consts::PI * var).ln();
+        self.samples
+            .iter()
+            .zip(peaks)
+            .map(|((s, _), p)| {
+                let terms: Vec<f64> = p
+                    .iter()
+                    .map(|v| -(s.peak - gain * v).powi(2) / (2.0 * var))
+                    .collect();
+                let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let sum: f64 = terms.iter().map(|t| (t - top).exp()).sum();
+                norm + top + (sum / p.len() as f64).ln()
+            })
+            .sum()
+    }
+
+    /// Mean negative log-likelihood of these samples under a model fitted elsewhere.
+    fn score(&self, model: &PixelModel, gain: f64, noise: f64) -> f64 {
+        let peaks: Vec<Vec<f64>> = self
+            .samples
+            .iter()
+            .map(|(s, area)| model.peaks(*area, s.distance_m))
+            .collect();
+        -self.log_likelihood(&peaks, gain, noise) / self.samples.len() as f64
+    }
+}
+
+/// Maximises the likelihood over one parameter: a grid, then golden-section refinement.
+fn optimise(data: &Data, model: &PixelModel, kind: Kind) -> PixelModel {
+    let mut m = *model;
+    let Some((lo, hi)) = kind.range() else {
+        kind.set(&mut m, 0.0);
+        return m;
+    };
+    let at = |x: f64| {
+        let mut t = m;
+        kind.set(&mut t, x);
+        data.evaluate(&t).log_l
+    };
+    const GRID: usize = 24;
+    let step = (hi - lo) / GRID as f64;
+    let best = (0..=GRID)
+        .map(|i| lo + i as f64 * step)
+        .max_by(|a, b| at(*a).total_cmp(&at(*b)))
+        .expect("grid");
+    let (mut a, mut b) = ((best - step).max(lo), (best + step).min(hi));
+    let g = 0.618_033_988_75;
+    for _ in 0..30 {
+        let (c, d) = (b - g * (b - a), a + g * (b - a));
+        if at(c) > at(d) {
+            b = d
+        } else {
+            a = c
+        }
+    }
+    kind.set(&mut m, (a + b) / 2.0);
+    m
+}
+
+/// Parameters of a model: gain and noise, one per effect, two for a fill factor (its
+/// straddling and its value).
+fn n_params(chosen: &[Kind]) -> usize {
+    2 + chosen
+        .iter()
+        .map(|k| if *k == Kind::FillFactor { 2 } else { 1 })
+        .sum::<usize>()
+}
+
+fn bic(log_l: f64, k: usize, n: usize) -> f64 {
+    -2.0 * log_l + k as f64 * (n as f64).ln()
+}
+
+/// Greedy forward selection; returns the model and its effects.
+fn select(data: &Data) -> (PixelModel, Vec<Kind>) {
+    let n = data.samples.len();
+    let mut model = PixelModel::PAPER;
+    let mut chosen: Vec<Kind> = Vec::new();
+    // The baseline fits gain and noise.
+    let mut current = bic(data.evaluate(&model).log_l, n_params(&chosen), n);
+    loop {
+        let options = ALL.iter().filter(|k| !chosen.contains(k)).filter(|k| {
+            // Fill factor implies straddling; after it, straddling adds nothing.
+            !(**k == Kind::PixelStraddle && chosen.contains(&Kind::FillFactor))
+        });
+        let best = options
+            .map(|&k| {
+                let mut m = optimise(data, &model, k);
+                // Re-optimise what is already in, one coordinate pass.
+                for &c in &chosen {
+                    m = optimise(data, &m, c);
+                }
+                let mut with: Vec<Kind> = chosen.clone();
+                if k == Kind::FillFactor {
+                    with.retain(|c| *c != Kind::PixelStraddle);
+                }
+                with.push(k);
+                (k, m, bic(data.evaluate(&m).log_l, n_params(&with), n))
+            })
+            .min_by(|a, b| a.2.total_cmp(&b.2));
+        match best {
+            Some((k, m, b)) if current - b > BIC_MIN => {
+                if k == Kind::FillFactor {
+                    chosen.retain(|c| *c != Kind::PixelStraddle);
+                }
+                chosen.push(k);
+                model = m;
+                current = b;
+            }
+            _ => break,
+        }
+    }
+    if chosen.contains(&Kind::FillFactor) && model.fill_factor >= FILL_FACTOR_RESOLVED_BELOW {
+        chosen.retain(|c| *c != Kind::FillFactor);
+        chosen.push(Kind::PixelStraddle);
+        model.fill_factor = 1.0;
+        for &c in chosen.clone().iter() {
+            model = optimise(data, &model, c);
+        }
+    }
+    (model, chosen)
+}
+
+/// The BIC of `model` without `kind` (its parameter back at the paper's value, refitted rest).
+fn bic_without(data: &Data, model: &PixelModel, chosen: &[Kind], kind: Kind) -> f64 {
+    let mut m = *model;
+    match kind {
+        Kind::PixelStraddle => m.random_position = false,
+        Kind::FillFactor => m.fill_factor = 1.0,
+        Kind::DefocusBlur => m.blur_px_at_1m = 0.0,
+        Kind::Saturation => m.saturation_level = f64::INFINITY,
+        Kind::AmbientOffset => m.ambient_offset = 0.0,
+    }
+    let rest: Vec<Kind> = chosen.iter().copied().filter(|c| *c != kind).collect();
+    for &c in &rest {
+        m = optimise(data, &m, c);
+    }
+    bic(data.evaluate(&m).log_l, n_params(&rest), data.samples.len())
+}
+
+fn check(samples: &[PeakSample], max_value: f64) -> Result<(), AuditError> {
+    for (i, s) in samples.iter().enumerate() {
+        let row = i + 2;
+        if !(s.distance_m.is_finite() && s.distance_m > 0.0) {
+            return Err(AuditError::new(
+                "measured",
+                format!("row {row}: distance_m = {} must be positive", s.distance_m),
+            ));
+        }
+        if !(s.peak.is_finite() && s.peak >= 0.0) {
+            return Err(AuditError::new(
+                "measured",
+                format!("row {row}: peak = {} must be a value >= 0", s.peak),
+            ));
+        }
+        if s.peak > max_value {
+            return Err(AuditError::new(
+                "measured",
+                format!(
+                    "row {row}: peak = {} is above the largest value of the stated bit depth ({max_value}); fix bit_depth or the data",
+                    s.peak
+                ),
+            ));
+        }
+        if i > 0 && s.distance_m < samples[i - 1].distance_m {
+            return Err(AuditError::new(
+                "measured",
+                format!(
+                    "row {row}: distance_m = {} after {}: rows must be in increasing distance (repeats allowed)",
+                    s.distance_m,
+                    samples[i - 1].distance_m
+                ),
+            ));
+        }
+    }
+    let distinct = samples
+        .windows(2)
+        .filter(|w| w[1].distance_m > w[0].distance_m)
+        .count()
+        + 1;
+    if samples.len() < MIN_SAMPLES || distinct < MIN_DISTANCES {
+        return Err(AuditError::new(
+            "measured",
+            format!(
+                "has {} values at {distinct} distances; an audit needs at least {MIN_SAMPLES} values at {MIN_DISTANCES} distances",
+                samples.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn params(kind: Kind, m: &PixelModel) -> serde_json::Value {
+    match kind {
+        Kind::PixelStraddle => json!({}),
+        Kind::FillFactor => json!({"fill_factor": m.fill_factor}),
+        Kind::DefocusBlur => json!({"blur_px_at_1m": m.blur_px_at_1m}),
+        Kind::Saturation => json!({"level": m.saturation_level}),
+        Kind::AmbientOffset => json!({"offset": m.ambient_offset}),
+    }
+}
+
+fn evidence(kind: Kind, m: &PixelModel, d_bic: f64, crossover_m: f64) -> String {
+    match kind {
+        Kind::PixelStraddle => format!(
+            "past the crossover ({crossover_m:.1} m) the brightest pixel falls below min(1, S_I) and scatters as a spot \
+             landing at random sub-pixel positions predicts (BIC lower by {d_bic:.0}): the spot straddles pixels"
+        ),
+        Kind::FillFactor => format!(
+            "small spots lose light between pixels' sensitive areas (BIC lower by {d_bic:.0}): fill factor about {:.2}",
+            m.fill_factor
+        ),
+        Kind::DefocusBlur => format!(
+            "near LEDs the plateau droops as a blur of sd {:.1} px / d[m] predicts (BIC lower by {d_bic:.0}): \
+             focus at infinity defocuses near transmitters",
+            m.blur_px_at_1m
+        ),
+        Kind::Saturation => format!(
+            "the near-field plateau is flat at {:.2} of the level the far field extrapolates to (BIC lower by {d_bic:.0}): \
+             the sensor clips; lower the exposure or gain",
+            m.saturation_level
+        ),
+        Kind::AmbientOffset => format!(
+            "far values level off at a pedestal of {:.3} of the plateau instead of falling as 1/d^2 (BIC lower by {d_bic:.0}): \
+             ambient light or a black-level offset",
+            m.ambient_offset
+        ),
+    }
+}
+
+/// Audits a measured peak-vs-distance curve. `max_value`: the largest value the bit depth allows.
+pub fn audit_illumination(
+    camera: &Camera,
+    led: &Led,
+    samples: &[PeakSample],
+    max_value: f64,
+) -> Result<AuditReport, AuditError> {
+    check(samples, max_value)?;
+    let area = |d: f64| pixel_illumination(camera, led, LinkAngles::default(), d).projected_area_px;
+    let all = Data {
+        samples: samples.iter().map(|s| (s, area(s.distance_m))).collect(),
+    };
+    let n = samples.len();
+    let (model, chosen) = select(&all);
+    let fit = all.evaluate(&model);
+    let base = all.evaluate(&PixelModel::PAPER);
+    let final_bic = bic(fit.log_l, n_params(&chosen), n);
+    let crossover = crate::physics::illumination::crossover_distance_m(camera, led);
+    let cap = n as f64 / (n as f64 + 1.0);
+    let mut findings: Vec<Finding> = chosen
+        .iter()
+        .map(|&k| {
+            let d_bic = bic_without(&all, &model, &chosen, k) - final_bic;
+            Finding {
+                effect: k.name(),
+                confidence: (1.0 / (1.0 + (-d_bic / 2.0).exp())).min(cap),
+                params: params(k, &model),
+                evidence: evidence(k, &model, d_bic, crossover),
+                z: d_bic.max(0.0).sqrt(),
+            }
+        })
+        .collect();
+    super::sort_findings(&mut findings);
+
+    // Unexplained: distances whose mean residual the final model cannot account for.
+    let mut unexplained = Vec::new();
+    let mut i = 0;
+    let mut worst: Option<(f64, f64)> = None;
+    while i < n {
+        let d = samples[i].distance_m;
+        let j = (i..n).find(|&j| samples[j].distance_m != d).unwrap_or(n);
+        let (m, sd) = model.peak_moments(area(d), d);
+        let var = fit.noise.powi(2) + (fit.gain * sd).powi(2) + 1.0 / 12.0;
+        let r: f64 = samples[i..j]
+            .iter()
+            .map(|s| s.peak - fit.gain * m)
+            .sum::<f64>()
+            / (j - i) as f64;
+        let z = r / (var / (j - i) as f64).sqrt();
+        if worst.is_none_or(|(_, wz)| z.abs() > wz.abs()) {
+            worst = Some((d, z));
+        }
+        i = j;
+    }
+    if let Some((d, z)) = worst.filter(|(_, z)| z.abs() > 5.0 + (n as f64).ln().sqrt()) {
+        unexplained.push(Unexplained {
+            signature: "curve_residual",
+            z: z.abs(),
+            evidence: format!(
+                "at {d:.1} m the measured peak sits {z:.1} sd {} the best catalogued model: \
+                 a cause outside the catalogue (a tilted LED, a changing exposure, a second source)",
+                if z > 0.0 { "above" } else { "below" }
+            ),
+        });
+    }
+
+    // Held out: fit on even-indexed samples, score odd.
+    let split = |parity: usize| Data {
+        samples: all
+            .samples
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % 2 == parity)
+            .map(|(_, s)| *s)
+            .collect(),
+    };
+    let (train, test) = (split(0), split(1));
+    let (held_model, _) = select(&train);
+    let held_fit = train.evaluate(&held_model);
+    let held_base_fit = train.evaluate(&PixelModel::PAPER);
+    let hb = test.score(&PixelModel::PAPER, held_base_fit.gain, held_base_fit.noise);
+    let he = test.score(&held_model, held_fit.gain, held_fit.noise);
+    let (b_nll, e_nll) = (-base.log_l / n as f64, -fit.log_l / n as f64);
+    let bits = std::f64::consts::LN_2;
+    let verdict = if findings.is_empty() && unexplained.is_empty() {
+        Verdict::Consistent
+    } else {
+        Verdict::Discrepant
+    };
+    Ok(AuditReport {
+        verdict,
+        findings,
+        unexplained,
+        kl: KlSummary {
+            baseline_nats: b_nll,
+            extended_nats: e_nll,
+            held_out_baseline_nats: hb,
+            held_out_extended_nats: he,
+            baseline_paper: b_nll / bits,
+            extended_paper: e_nll / bits,
+            held_out_baseline_paper: hb / bits,
+            held_out_extended_paper: he / bits,
+        },
+        details: json!({
+            "samples": n,
+            "measure": "mean negative log-likelihood per sample (nats; _paper in bits)",
+            "crossover_distance_m": crossover,
+            "baseline": {"gain": base.gain, "noise": base.noise},
+            "extended": {"gain": fit.gain, "noise": fit.noise, "model": model},
+            "plateau_value": fit.gain,
+        }),
+    })
+}

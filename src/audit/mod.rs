@@ -1,0 +1,130 @@
+//! The model audit: where the simulation disagrees with measured data, which physical effect
+//! explains it, and how much the extended model gains. Pure: no I/O, no async; randomness comes
+//! from the nominal scenario's seed.
+//!
+//! Conventions (stated once here):
+//! - A *signature* is a statistic of a flow series with a null distribution simulated from the
+//!   calibrated baseline (`null_simulations` seeds split from the scenario seed). Its z-score is
+//!   (statistic - null mean) / null sd.
+//! - Selection: an effect with k fitted parameters is claimed when its signature has
+//!   z > max([`Z_CLAIM`], sqrt(k ln N)) (N flow pairs): z^2 is the signature's likelihood-ratio
+//!   statistic and k ln N the BIC penalty of the extra parameters.
+//! - Confidence = 1 / (1 + exp(-(z^2 - k ln N) / 2)) (the BIC approximation of the posterior
+//!   probability at even prior odds), capped at M / (M + 1) for M null simulations: the null
+//!   cannot vouch for rarer events than it has samples for.
+//! - KL: D(measured || model) on the joint (du, dv) 0.1 px histogram ([`crate::stats::kl`]),
+//!   the model's histogram pooled over [`KL_SIMULATIONS`] seeds. Held out: the model (effect
+//!   parameters and calibration) is fitted on the first half of the record and scored on the
+//!   second half.
+
+pub mod blind;
+pub mod camera_roll;
+pub mod flows;
+pub mod illumination;
+pub mod model;
+pub mod road_impulses;
+pub mod signatures;
+pub mod transmitter_offset;
+pub mod vibration_mode;
+
+use serde::Serialize;
+use serde_json::Value;
+
+pub use flows::{audit_flows, FlowAuditOptions};
+pub use illumination::audit_illumination;
+
+/// Smallest z-score at which a signature counts as evidence at all.
+pub const Z_CLAIM: f64 = 5.0;
+/// Seeds pooled into a model's histogram for KL.
+pub const KL_SIMULATIONS: usize = 4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Verdict {
+    /// The calibrated baseline explains every signature.
+    Consistent,
+    /// At least one finding or unexplained signature.
+    Discrepant,
+}
+
+/// One claimed effect.
+#[derive(Debug, Clone, Serialize)]
+pub struct Finding {
+    pub effect: &'static str,
+    pub confidence: f64,
+    pub params: Value,
+    pub evidence: String,
+    /// The signature's z-score against the null (what the confidence rests on).
+    pub z: f64,
+}
+
+/// A residual signature no catalogued effect explains.
+#[derive(Debug, Clone, Serialize)]
+pub struct Unexplained {
+    pub signature: &'static str,
+    pub z: f64,
+    pub evidence: String,
+}
+
+/// KL of the baseline and the extended model against the data, nats and the paper's convention.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct KlSummary {
+    pub baseline_nats: f64,
+    pub extended_nats: f64,
+    pub held_out_baseline_nats: f64,
+    pub held_out_extended_nats: f64,
+    pub baseline_paper: f64,
+    pub extended_paper: f64,
+    pub held_out_baseline_paper: f64,
+    pub held_out_extended_paper: f64,
+}
+
+/// The result of an audit.
+#[derive(Debug, Clone, Serialize)]
+pub struct AuditReport {
+    pub verdict: Verdict,
+    pub findings: Vec<Finding>,
+    pub unexplained: Vec<Unexplained>,
+    pub kl: KlSummary,
+    /// Everything else worth showing: calibration, signatures, the extended model.
+    pub details: Value,
+}
+
+/// Bad measured data, named by field or row.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct AuditError {
+    pub field: String,
+    pub message: String,
+}
+
+impl AuditError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// The confidence rule of the module doc.
+pub fn confidence(z: f64, k_params: usize, n: usize, null_simulations: usize) -> f64 {
+    let lr = z * z - k_params as f64 * (n as f64).ln();
+    let bic = 1.0 / (1.0 + (-lr / 2.0).exp());
+    let cap = null_simulations as f64 / (null_simulations as f64 + 1.0);
+    bic.min(cap)
+}
+
+/// The z threshold of the selection rule for an effect with `k_params` parameters.
+pub fn z_threshold(k_params: usize, n: usize) -> f64 {
+    Z_CLAIM.max((k_params as f64 * (n as f64).ln()).sqrt())
+}
+
+/// Sorts findings by confidence, then by z (both descending).
+pub fn sort_findings(findings: &mut [Finding]) {
+    findings.sort_by(|a, b| {
+        b.confidence
+            .total_cmp(&a.confidence)
+            .then(b.z.total_cmp(&a.z))
+    });
+}

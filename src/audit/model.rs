@@ -1,0 +1,347 @@
+//! The models an audit compares: the nominal scenario, calibrated to the data (the baseline),
+//! plus catalogued effects (the extended model); and their simulation at split seeds.
+
+use serde_json::{json, Value};
+
+use super::AuditError;
+use crate::physics::motion::{analytic_flows, nominal_depth_m, Flows};
+use crate::physics::scenario::{Link, Scenario};
+use crate::physics::vibration::{
+    Dof, RotationImpulses, RotationMode, TranslationImpulses, TranslationMode, Vehicle,
+};
+
+/// An image axis: u (columns, right) or v (rows, down).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageAxis {
+    U,
+    V,
+}
+
+impl ImageAxis {
+    pub fn name(self) -> &'static str {
+        match self {
+            ImageAxis::U => "u",
+            ImageAxis::V => "v",
+        }
+    }
+
+    pub fn flows(self, f: &Flows) -> &[f64] {
+        match self {
+            ImageAxis::U => &f.du,
+            ImageAxis::V => &f.dv,
+        }
+    }
+}
+
+/// A catalogued effect with its fitted parameters (names and units as in CONVENTIONS.md).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    /// The transmitter's lateral offset at t = 0, camera frame (x right, y down).
+    TransmitterOffset { x_m: f64, y_m: f64 },
+    /// A sinusoidal vibration of the image position of amplitude `amplitude_px`.
+    VibrationMode {
+        freq_hz: f64,
+        amplitude_px: f64,
+        axis: ImageAxis,
+    },
+    /// Camera roll about the optical axis, an OU process of stationary rms `rms_mrad`.
+    CameraRoll { rms_mrad: f64 },
+    /// Kicks of the image position of `amplitude_px` (random sign) at `rate_hz` on average.
+    RoadImpulses {
+        rate_hz: f64,
+        amplitude_px: f64,
+        axis: ImageAxis,
+    },
+}
+
+impl Effect {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Effect::TransmitterOffset { .. } => "transmitter_offset",
+            Effect::VibrationMode { .. } => "vibration_mode",
+            Effect::CameraRoll { .. } => "camera_roll",
+            Effect::RoadImpulses { .. } => "road_impulses",
+        }
+    }
+
+    /// Continuous parameters fitted (what the selection penalty counts).
+    pub fn fitted_parameters(&self) -> usize {
+        match self {
+            Effect::TransmitterOffset { .. } => 2,
+            Effect::VibrationMode { .. } => 2,
+            Effect::CameraRoll { .. } => 1,
+            Effect::RoadImpulses { .. } => 2,
+        }
+    }
+
+    pub fn params(&self) -> Value {
+        match *self {
+            Effect::TransmitterOffset { x_m, y_m } => json!({"x_m": x_m, "y_m": y_m}),
+            Effect::VibrationMode {
+                freq_hz,
+                amplitude_px,
+                axis,
+            } => json!({"freq_hz": freq_hz, "amplitude_px": amplitude_px, "axis": axis.name()}),
+            Effect::CameraRoll { rms_mrad } => json!({"rms_mrad": rms_mrad}),
+            Effect::RoadImpulses {
+                rate_hz,
+                amplitude_px,
+                axis,
+            } => json!({"rate_hz": rate_hz, "amplitude_px": amplitude_px, "axis": axis.name()}),
+        }
+    }
+
+    /// Writes the effect into a scenario (the physics it stands for).
+    pub fn apply(&self, s: &mut Scenario) {
+        let f_px = s.camera.focal_px();
+        // A fixed camera (v2i) cannot carry posture effects: they go to the transmitter's body,
+        // converted to metres at the record's mid distance.
+        let camera_moves = s.link != Link::V2i;
+        let mid_depth_m = nominal_depth_m(s, s.duration_s() / 2.0);
+        match *self {
+            Effect::TransmitterOffset { x_m, y_m } => s.led_offset_m = [x_m, y_m],
+            Effect::VibrationMode {
+                freq_hz,
+                amplitude_px,
+                axis,
+            } => {
+                if camera_moves {
+                    let mode = RotationMode {
+                        freq_hz,
+                        amplitude_mrad: amplitude_px / f_px * 1e3,
+                        phase_deg: None,
+                    };
+                    let cam = &mut s.vibration.camera;
+                    match axis {
+                        ImageAxis::U => cam.yaw.modes.push(mode),
+                        ImageAxis::V => cam.pitch.modes.push(mode),
+                    }
+                } else {
+                    let mode = TranslationMode {
+                        freq_hz,
+                        amplitude_mm: amplitude_px * mid_depth_m / f_px * 1e3,
+                        phase_deg: None,
+                    };
+                    let tx = &mut s.vibration.transmitter;
+                    match axis {
+                        ImageAxis::U => tx.x.modes.push(mode),
+                        ImageAxis::V => tx.y.modes.push(mode),
+                    }
+                }
+            }
+            Effect::CameraRoll { rms_mrad } => {
+                let r = roll_road_coefficient(s.fps, s.speed_mps(), rms_mrad);
+                s.vibration.camera.roll.road_mrad_per_sqrt_m = r;
+            }
+            Effect::RoadImpulses {
+                rate_hz,
+                amplitude_px,
+                axis,
+            } => {
+                if camera_moves {
+                    let imp = Some(RotationImpulses {
+                        rate_hz,
+                        amplitude_mrad: amplitude_px / f_px * 1e3,
+                    });
+                    match axis {
+                        ImageAxis::U => s.vibration.camera.yaw.impulses = imp,
+                        ImageAxis::V => s.vibration.camera.pitch.impulses = imp,
+                    }
+                } else {
+                    let imp = Some(TranslationImpulses {
+                        rate_hz,
+                        amplitude_mm: amplitude_px * mid_depth_m / f_px * 1e3,
+                    });
+                    match axis {
+                        ImageAxis::U => s.vibration.transmitter.x.impulses = imp,
+                        ImageAxis::V => s.vibration.transmitter.y.impulses = imp,
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Road coefficient (mrad per sqrt(m)) of an OU roll process with stationary rms `rms_mrad`:
+/// step variance r^2 v dt, stationary variance step / (1 - rho^2) (see `physics::vibration`).
+pub fn roll_road_coefficient(fps: f64, speed_mps: f64, rms_mrad: f64) -> f64 {
+    let dt = 1.0 / fps;
+    let rho = (-dt / crate::physics::vibration::DEFAULT_ROAD_TIME_CONSTANT_S).exp();
+    let step_var = rms_mrad * rms_mrad * (1.0 - rho * rho);
+    (step_var / (speed_mps.max(1e-9) * dt)).sqrt()
+}
+
+/// Stationary roll rms (mrad) whose per-frame increment has variance `step_var_rad2`.
+pub fn roll_rms_mrad(fps: f64, step_var_rad2: f64) -> f64 {
+    let rho = (-1.0 / fps / crate::physics::vibration::DEFAULT_ROAD_TIME_CONSTANT_S).exp();
+    (step_var_rad2.max(0.0) / (1.0 - rho * rho)).sqrt() * 1e3
+}
+
+/// The degrees of freedom calibration scales: every vibrating one that moves an image axis.
+pub fn fit_axes(s: &Scenario) -> Vec<(Vehicle, Dof)> {
+    let mut axes = Vec::new();
+    for vehicle in [Vehicle::Camera, Vehicle::Transmitter] {
+        for dof in Dof::ALL {
+            if dof.image_axis().is_some() && !s.vibration.vehicle(vehicle).is_still(dof) {
+                axes.push((vehicle, dof));
+            }
+        }
+    }
+    axes
+}
+
+/// A model: the nominal scenario with its vibration scaled per image axis, then effects applied.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    pub scale_u: f64,
+    pub scale_v: f64,
+    pub effects: Vec<Effect>,
+}
+
+impl Model {
+    pub fn baseline() -> Self {
+        Self {
+            scale_u: 1.0,
+            scale_v: 1.0,
+            effects: Vec::new(),
+        }
+    }
+
+    pub fn with_effects(effects: Vec<Effect>) -> Self {
+        Self {
+            effects,
+            ..Self::baseline()
+        }
+    }
+
+    pub fn scenario(&self, nominal: &Scenario) -> Scenario {
+        let mut s = nominal.clone();
+        for (vehicle, dof) in fit_axes(nominal) {
+            let k = if dof.image_axis() == Some('u') {
+                self.scale_u
+            } else {
+                self.scale_v
+            };
+            s.vibration.vehicle_mut(vehicle).scale(dof, k);
+        }
+        for e in &self.effects {
+            e.apply(&mut s);
+        }
+        s
+    }
+}
+
+/// Seeds split from the scenario seed (SplitMix64), one per simulation, independent of threads.
+pub fn split_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_add(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index.wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Rounds to the data's resolution (the POC's 0.1 px grid, say); 0 leaves values as they are.
+pub fn quantise(x: &mut [f64], resolution_px: f64) {
+    if resolution_px > 0.0 {
+        x.iter_mut()
+            .for_each(|v| *v = (*v / resolution_px).round() * resolution_px);
+    }
+}
+
+/// The grid the data lives on: 0.1 px if every value is a multiple of 0.1 (as the paper's POC
+/// gave), else 0 (continuous).
+pub fn detect_resolution_px(f: &Flows) -> f64 {
+    let on_grid = |x: &f64| ((x * 10.0) - (x * 10.0).round()).abs() < 1e-6;
+    if f.du.iter().chain(&f.dv).all(on_grid) {
+        0.1
+    } else {
+        0.0
+    }
+}
+
+/// One simulated flow series of `s` at `seed`, on the data's grid.
+pub fn simulate(s: &Scenario, seed: u64, resolution_px: f64) -> Result<Flows, AuditError> {
+    let mut s = s.clone();
+    s.seed = seed;
+    let (_, mut flows) = analytic_flows(&s).map_err(|e| {
+        AuditError::new(
+            "scenario",
+            format!(
+                "the model leaves its domain: {e}; check distance_m, led_offset_m and speed_kmh"
+            ),
+        )
+    })?;
+    quantise(&mut flows.du, resolution_px);
+    quantise(&mut flows.dv, resolution_px);
+    Ok(flows)
+}
+
+/// Variance of a slice (divide by n - 1).
+pub fn variance(x: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let m = x.iter().sum::<f64>() / n;
+    x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)
+}
+
+fn covariance(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    x.iter()
+        .zip(y)
+        .map(|(a, b)| (a - mx) * (b - my))
+        .sum::<f64>()
+        / (n - 1.0)
+}
+
+/// Scales for which the model's flow variances over `range` match the data's.
+///
+/// The flows are linear in the vibration amplitudes to first order (small angles), so with the
+/// fitted axes off (F0) and at scale 1 (F1) the flows at scale k are F0 + k (F1 - F0) and the
+/// variance is a quadratic in k, solved exactly; two simulations per seed, no iteration.
+pub fn calibrate(
+    nominal: &Scenario,
+    effects: &[Effect],
+    target: (f64, f64),
+    range: std::ops::Range<usize>,
+    seeds: &[u64],
+) -> Result<Model, AuditError> {
+    let at = |k: f64| Model {
+        scale_u: k,
+        scale_v: k,
+        effects: effects.to_vec(),
+    };
+    let (s0, s1) = (at(0.0).scenario(nominal), at(1.0).scenario(nominal));
+    let mut quad = [[0.0; 3]; 2];
+    for &seed in seeds {
+        let (f0, f1) = (simulate(&s0, seed, 0.0)?, simulate(&s1, seed, 0.0)?);
+        for (q, axis) in quad.iter_mut().zip([ImageAxis::U, ImageAxis::V]) {
+            let x0 = &axis.flows(&f0)[range.clone()];
+            let d: Vec<f64> = axis.flows(&f1)[range.clone()]
+                .iter()
+                .zip(x0)
+                .map(|(a, b)| a - b)
+                .collect();
+            q[0] += variance(&d);
+            q[1] += 2.0 * covariance(x0, &d);
+            q[2] += variance(x0);
+        }
+    }
+    let n = seeds.len() as f64;
+    let solve = |q: [f64; 3], t: f64| {
+        let (a, b, c) = (q[0] / n, q[1] / n, q[2] / n - t);
+        if a <= 0.0 {
+            return 1.0;
+        }
+        let disc = b * b - 4.0 * a * c;
+        if disc < 0.0 {
+            return 0.0;
+        }
+        ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
+    };
+    Ok(Model {
+        scale_u: solve(quad[0], target.0),
+        scale_v: solve(quad[1], target.1),
+        effects: effects.to_vec(),
+    })
+}

@@ -1,0 +1,343 @@
+//! Residual signatures: statistics of a flow series that the calibrated baseline predicts,
+//! computed the same way on the data and on every null simulation.
+//!
+//! Every statistic works on residual flows: the data minus the noise-free motion of the model
+//! (the drift of its transmitter offset), minus the fitted 1/z^2 drift for links whose distance
+//! closes. Spectra are taken after removing a quadratic trend, so a drift never looks like a
+//! low-frequency peak.
+
+use super::model::{ImageAxis, Model};
+use super::AuditError;
+use crate::physics::motion::{analytic_flows, Flows};
+use crate::physics::scenario::Scenario;
+use crate::physics::vibration::Vibration;
+use crate::stats::spectrum::{welch, Spectrum};
+
+/// Lowest frequency searched for peaks and shape: below it a 5 s record has too few cycles.
+pub const BAND_LO_HZ: f64 = 1.0;
+/// Highest: vehicle vibration lies below ~20 Hz; 60 Hz leaves room for mounts and engines.
+pub const BAND_HI_HZ: f64 = 60.0;
+/// Flows beyond this many robust sds (1.4826 MAD) from the median count as tail events.
+pub const TAIL_SDS: f64 = 5.0;
+
+/// The noise-free motion of a model, per flow pair.
+#[derive(Debug, Clone)]
+pub struct Geometry {
+    /// Flows of the model without vibration (the drift of its offset).
+    pub drift: Flows,
+    /// d(u)/d(x offset) per flow pair: f (1/z_(k+1) - 1/z_k), px per metre; zero if the
+    /// distance does not change. The same for v and the y offset.
+    pub drift_per_m: Vec<f64>,
+    /// Image position relative to the principal point, mid pair, px.
+    pub u_rel_px: Vec<f64>,
+    pub v_rel_px: Vec<f64>,
+    pub closes: bool,
+}
+
+impl Geometry {
+    pub fn of(nominal: &Scenario, model: &Model) -> Result<Self, AuditError> {
+        let mut s = model.scenario(nominal);
+        s.vibration = Vibration::default();
+        let (track, drift) = analytic_flows(&s).map_err(|e| {
+            AuditError::new("scenario", format!("the model leaves its domain: {e}"))
+        })?;
+        let f = s.camera.focal_px();
+        let (cx, cy) = s.camera.principal_point_px();
+        let mid = |x: &[f64], c: f64| -> Vec<f64> {
+            x.windows(2).map(|w| (w[0] + w[1]) / 2.0 - c).collect()
+        };
+        Ok(Self {
+            drift,
+            drift_per_m: track
+                .depth_m
+                .windows(2)
+                .map(|w| f * (1.0 / w[1] - 1.0 / w[0]))
+                .collect(),
+            u_rel_px: mid(&track.u_px, cx),
+            v_rel_px: mid(&track.v_px, cy),
+            closes: s.link.closes_distance(),
+        })
+    }
+}
+
+/// The spectral peak of one axis against the null mean spectrum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// max over the band of ln(PSD / null mean PSD).
+    pub log_ratio: f64,
+    pub freq_hz: f64,
+}
+
+/// Every statistic of one series over a range of flow pairs.
+#[derive(Debug, Clone)]
+pub struct Stats {
+    /// Offset (m) the 1/z^2 drift regression adds to the model's; NaN if the distance is fixed.
+    pub offset_m: [f64; 2],
+    /// Correlation of chunk means of the flow with the drift regressor (evidence only).
+    pub drift_r: [f64; 2],
+    /// Mean of the residual flow after the drift fit, px per frame.
+    pub mean_px: [f64; 2],
+    /// Variance of the per-frame roll increment from the du dv cross-moment, rad^2.
+    pub roll_step_var_rad2: f64,
+    /// Tail events (beyond [`TAIL_SDS`]) per axis, their mean size and the robust sd, px.
+    pub tail_count: [f64; 2],
+    pub tail_mean_abs_px: [f64; 2],
+    pub robust_sd_px: [f64; 2],
+    /// Residual flows after the drift fit (what spectra and modes are fitted on).
+    pub residual: Flows,
+    pub psd: [Spectrum; 2],
+}
+
+fn median(x: &mut [f64]) -> f64 {
+    x.sort_by(f64::total_cmp);
+    let n = x.len();
+    if n % 2 == 1 {
+        x[n / 2]
+    } else {
+        (x[n / 2 - 1] + x[n / 2]) / 2.0
+    }
+}
+
+fn pearson(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx).powi(2);
+        syy += (b - my).powi(2);
+    }
+    sxy / (sxx * syy).sqrt()
+}
+
+/// Half-width of the moving average the roll estimator's high-pass subtracts: 21 frames keep
+/// 95 % of white power and pass 3 Hz and 10 Hz (at 1000 fps) at 0.6 % and 7 %.
+pub const HIGH_PASS_HALF_WIDTH: usize = 10;
+
+/// x minus its centred moving average over 2w + 1 samples (shortened at the ends).
+pub fn high_pass(x: &[f64]) -> Vec<f64> {
+    let w = HIGH_PASS_HALF_WIDTH;
+    let mut prefix = vec![0.0; x.len() + 1];
+    for (k, v) in x.iter().enumerate() {
+        prefix[k + 1] = prefix[k] + v;
+    }
+    (0..x.len())
+        .map(|k| {
+            let (lo, hi) = (k.saturating_sub(w), (k + w + 1).min(x.len()));
+            x[k] - (prefix[hi] - prefix[lo]) / (hi - lo) as f64
+        })
+        .collect()
+}
+
+/// Removes the least-squares quadratic in the sample index.
+pub fn detrend_quadratic(x: &[f64]) -> Vec<f64> {
+    let n = x.len();
+    let t: Vec<f64> = (0..n)
+        .map(|k| 2.0 * k as f64 / (n - 1).max(1) as f64 - 1.0)
+        .collect();
+    // Orthogonal basis 1, t, t^2 - mean(t^2) is close enough to orthogonal on a uniform grid
+    // that three projections (with Gram-Schmidt) give the LS fit.
+    let mut basis: Vec<Vec<f64>> = vec![vec![1.0; n], t.clone(), t.iter().map(|v| v * v).collect()];
+    for i in 0..basis.len() {
+        for j in 0..i {
+            let (bi, bj) = (basis[i].clone(), &basis[j]);
+            let c = dot(&bi, bj) / dot(bj, bj);
+            basis[i] = bi.iter().zip(bj).map(|(a, b)| a - c * b).collect();
+        }
+    }
+    let mut r = x.to_vec();
+    for b in &basis {
+        let c = dot(&r, b) / dot(b, b);
+        r.iter_mut().zip(b).for_each(|(v, bv)| *v -= c * bv);
+    }
+    r
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Welch segment for a series of `n` samples: 1024 (about 1 Hz at 1000 fps) when there are
+/// at least 4 segments' worth, else the largest power of two giving 4.
+pub fn segment_len(n: usize) -> usize {
+    let mut seg = 1024;
+    while seg > 32 && seg * 4 > n {
+        seg /= 2;
+    }
+    seg
+}
+
+/// Computes every statistic of `flows[range]` against `geometry`.
+pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, fps: f64) -> Stats {
+    let g = &geometry.drift_per_m[range.clone()];
+    let mut offset_m = [f64::NAN; 2];
+    let mut drift_r = [f64::NAN; 2];
+    let mut mean_px = [0.0; 2];
+    let mut residual = Flows::default();
+    for (i, axis) in [ImageAxis::U, ImageAxis::V].into_iter().enumerate() {
+        let mut r: Vec<f64> = axis.flows(flows)[range.clone()]
+            .iter()
+            .zip(&axis.flows(&geometry.drift)[range.clone()])
+            .map(|(x, d)| x - d)
+            .collect();
+        let gg = dot(g, g);
+        if geometry.closes && gg > 0.0 {
+            let slope = dot(&r, g) / gg;
+            offset_m[i] = slope;
+            drift_r[i] = chunk_correlation(axis.flows(flows)[range.clone()].as_ref(), g);
+            r.iter_mut().zip(g).for_each(|(v, gk)| *v -= slope * gk);
+        }
+        mean_px[i] = r.iter().sum::<f64>() / r.len() as f64;
+        match axis {
+            ImageAxis::U => residual.du = r,
+            ImageAxis::V => residual.dv = r,
+        }
+    }
+    // Roll: du = -b dgamma, dv = a dgamma, so E[du dv] = -a b var(dgamma). The body modes of
+    // du and dv share frequencies (3 and 10 Hz) and their random phases would make a cross-moment
+    // of their own, so both are high-passed first; the roll increments are white and keep
+    // 1 - 1/(2w + 1) of their cross-power, which is divided out.
+    let (a, b) = (
+        &geometry.u_rel_px[range.clone()],
+        &geometry.v_rel_px[range.clone()],
+    );
+    let (hu, hv) = (high_pass(&residual.du), high_pass(&residual.dv));
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 0..a.len() {
+        let ab = a[k] * b[k];
+        num += -ab * hu[k] * hv[k];
+        den += ab * ab;
+    }
+    den *= 1.0 - 1.0 / (2 * HIGH_PASS_HALF_WIDTH + 1) as f64;
+    let roll_step_var_rad2 = if den > 0.0 { num / den } else { f64::NAN };
+    let mut tail_count = [0.0; 2];
+    let mut tail_mean_abs_px = [0.0; 2];
+    let mut robust_sd_px = [0.0; 2];
+    for (i, x) in [&residual.du, &residual.dv].into_iter().enumerate() {
+        let mut v = x.clone();
+        let med = median(&mut v);
+        let mut dev: Vec<f64> = x.iter().map(|y| (y - med).abs()).collect();
+        let sd = 1.4826 * median(&mut dev);
+        // On a 0.1 px grid a tiny MAD rounds to 0: never let the threshold fall below a step.
+        let threshold = (TAIL_SDS * sd).max(0.3);
+        let tails: Vec<f64> = x
+            .iter()
+            .map(|y| (y - med).abs())
+            .filter(|d| *d > threshold)
+            .collect();
+        tail_count[i] = tails.len() as f64;
+        tail_mean_abs_px[i] = if tails.is_empty() {
+            0.0
+        } else {
+            tails.iter().sum::<f64>() / tails.len() as f64
+        };
+        robust_sd_px[i] = sd;
+    }
+    let seg = segment_len(residual.du.len());
+    let psd = [
+        welch(&detrend_quadratic(&residual.du), fps, seg),
+        welch(&detrend_quadratic(&residual.dv), fps, seg),
+    ];
+    Stats {
+        offset_m,
+        drift_r,
+        mean_px,
+        roll_step_var_rad2,
+        tail_count,
+        tail_mean_abs_px,
+        robust_sd_px,
+        residual,
+        psd,
+    }
+}
+
+/// Correlation of ten chunk means of the flow with those of the drift regressor.
+fn chunk_correlation(x: &[f64], g: &[f64]) -> f64 {
+    let chunks = 10.min(x.len());
+    let size = x.len() / chunks;
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (mx, mg): (Vec<f64>, Vec<f64>) = (0..chunks)
+        .map(|c| {
+            let r = c * size..(c + 1) * size;
+            (mean(&x[r.clone()]), mean(&g[r]))
+        })
+        .unzip();
+    pearson(&mx, &mg)
+}
+
+/// Indices of the spectrum's bins inside the search band.
+pub fn band(s: &Spectrum, fps: f64) -> Vec<usize> {
+    let hi = BAND_HI_HZ.min(0.45 * fps);
+    (0..s.freq_hz.len())
+        .filter(|&k| s.freq_hz[k] >= BAND_LO_HZ && s.freq_hz[k] <= hi)
+        .collect()
+}
+
+/// The strongest excess of `psd` over `null_mean` in the band.
+pub fn peak(psd: &Spectrum, null_mean: &[f64], fps: f64) -> Peak {
+    band(psd, fps)
+        .into_iter()
+        .map(|k| Peak {
+            log_ratio: (psd.psd[k] / null_mean[k].max(1e-300)).ln(),
+            freq_hz: psd.freq_hz[k],
+        })
+        .fold(
+            Peak {
+                log_ratio: f64::NEG_INFINITY,
+                freq_hz: f64::NAN,
+            },
+            |m, p| if p.log_ratio > m.log_ratio { p } else { m },
+        )
+}
+
+/// Slope of ln(PSD / null mean) against ln f over the band, leaving out the bins near the peak:
+/// the spectral shape the model gets wrong (a road spectrum steeper or flatter than modelled).
+pub fn shape_slope(psd: &Spectrum, null_mean: &[f64], fps: f64, peak_hz: f64) -> f64 {
+    let df = psd.bin_width_hz();
+    let (xs, ys): (Vec<f64>, Vec<f64>) = band(psd, fps)
+        .into_iter()
+        .filter(|&k| (psd.freq_hz[k] - peak_hz).abs() > 2.5 * df)
+        .map(|k| {
+            (
+                psd.freq_hz[k].ln(),
+                (psd.psd[k] / null_mean[k].max(1e-300)).ln(),
+            )
+        })
+        .unzip();
+    let n = xs.len() as f64;
+    if n < 3.0 {
+        return 0.0;
+    }
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let sxy: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let sxx: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
+    sxy / sxx
+}
+
+/// Mean and sd of a null sample (sd floored so a constant null does not give infinite z).
+pub fn null_moments(xs: &[f64], sd_floor: f64) -> (f64, f64) {
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    let n = finite.len().max(1) as f64;
+    let m = finite.iter().sum::<f64>() / n;
+    let var = finite.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (m, var.sqrt().max(sd_floor))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quadratic_detrend_removes_a_parabola_exactly() {
+        let x: Vec<f64> = (0..500)
+            .map(|k| 0.3 + 0.01 * k as f64 - 2e-5 * (k * k) as f64)
+            .collect();
+        assert!(detrend_quadratic(&x).iter().all(|v| v.abs() < 1e-9));
+    }
+
+    #[test]
+    fn segments_shrink_for_short_records() {
+        assert_eq!(segment_len(4999), 1024);
+        assert_eq!(segment_len(499), 64);
+    }
+}

@@ -1,0 +1,101 @@
+//! `vibration_mode` {freq_hz, amplitude_px, axis}: a sinusoidal vibration the model lacks, seen
+//! as a spectral peak of the residual flow above the calibrated model's spectrum.
+//!
+//! A mode u_k = A cos(w k + p) (w = 2 pi f / fps) gives flows of amplitude B = 2 A sin(w / 2).
+//! The frequency is refined on the whole residual record with a fine DFT grid (0.005 Hz) around
+//! the Welch peak, B from the DFT magnitude with the local noise floor removed.
+
+use std::f64::consts::PI;
+
+use super::flows::{Candidate, Evidence};
+use super::model::{Effect, ImageAxis};
+use super::signatures::{null_moments, peak};
+
+pub const SIGNATURES: [&str; 2] = ["spectral_peak_u", "spectral_peak_v"];
+/// Half-width of the fine frequency search around the Welch peak, Hz.
+const SEARCH_HZ: f64 = 1.5;
+const STEP_HZ: f64 = 0.005;
+
+fn dft_power(x: &[f64], freq_hz: f64, fps: f64) -> f64 {
+    let w = 2.0 * PI * freq_hz / fps;
+    let (mut re, mut im) = (0.0, 0.0);
+    // Rotate a phasor instead of calling sin/cos per sample; renormalised every 1024 steps.
+    let (c, s) = (w.cos(), -w.sin());
+    let (mut pr, mut pi) = (1.0, 0.0);
+    for (k, &v) in x.iter().enumerate() {
+        re += v * pr;
+        im += v * pi;
+        let (nr, ni) = (pr * c - pi * s, pr * s + pi * c);
+        pr = nr;
+        pi = ni;
+        if k % 1024 == 1023 {
+            let norm = (pr * pr + pi * pi).sqrt();
+            pr /= norm;
+            pi /= norm;
+        }
+    }
+    re * re + im * im
+}
+
+/// Frequency and image amplitude of the strongest sinusoid near `near_hz` in the residual flow.
+pub fn fit(residual: &[f64], near_hz: f64, fps: f64, axis: ImageAxis) -> Effect {
+    let n = residual.len() as f64;
+    let steps = (2.0 * SEARCH_HZ / STEP_HZ) as usize;
+    let grid: Vec<f64> = (0..=steps)
+        .map(|i| (near_hz - SEARCH_HZ + i as f64 * STEP_HZ).max(STEP_HZ))
+        .collect();
+    let power: Vec<f64> = grid.iter().map(|&f| dft_power(residual, f, fps)).collect();
+    let (best, &p_max) = power
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .expect("grid is not empty");
+    // Noise floor: the median power of the search window away from the line (+-0.5 Hz).
+    let mut off: Vec<f64> = grid
+        .iter()
+        .zip(&power)
+        .filter(|(f, _)| (**f - grid[best]).abs() > 0.5)
+        .map(|(_, p)| *p)
+        .collect();
+    off.sort_by(f64::total_cmp);
+    let floor = off.get(off.len() / 2).copied().unwrap_or(0.0);
+    let flow_amp = 2.0 * (p_max - floor).max(0.0).sqrt() / n;
+    let freq_hz = grid[best];
+    Effect::VibrationMode {
+        freq_hz,
+        amplitude_px: flow_amp / (2.0 * (PI * freq_hz / fps).sin()),
+        axis,
+    }
+}
+
+pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
+    let i = axis as usize;
+    let data = peak(&ev.data.psd[i], &ev.null_mean_psd[i], ev.fps);
+    let null: Vec<f64> = ev.null_peaks[i].iter().map(|p| p.log_ratio).collect();
+    let (m, sd) = null_moments(&null, 1e-3);
+    let z = (data.log_ratio - m) / sd;
+    if !data.freq_hz.is_finite() {
+        return None;
+    }
+    let effect = fit(axis.flows(&ev.data.residual), data.freq_hz, ev.fps, axis);
+    let Effect::VibrationMode {
+        freq_hz,
+        amplitude_px,
+        ..
+    } = effect
+    else {
+        unreachable!("fit returns a mode")
+    };
+    let evidence = format!(
+        "the d{} spectrum peaks at {freq_hz:.2} Hz, {:.1}x the calibrated model's there (z = {z:.1}): \
+         a body or mount mode of about {amplitude_px:.2} px amplitude the model lacks; add a {freq_hz:.2} Hz mode",
+        axis.name(),
+        data.log_ratio.exp(),
+    );
+    Some(Candidate {
+        signature: SIGNATURES[i],
+        effect: Some(effect),
+        z,
+        evidence,
+    })
+}

@@ -1,0 +1,30 @@
+//! `illumination_audit`: a measured brightest-pixel curve against the pixel illumination model
+//! (see [`crate::audit::illumination`]).
+
+use serde::Serialize;
+
+use super::audit::invalid;
+use super::{load_peaks, JobContext, JobError};
+use crate::audit::{audit_illumination, AuditReport};
+use crate::spec::IlluminationAuditSpec;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct IlluminationAuditResult {
+    pub kind: &'static str,
+    #[serde(flatten)]
+    pub report: AuditReport,
+}
+
+pub fn run(
+    spec: &IlluminationAuditSpec,
+    ctx: &JobContext,
+) -> Result<IlluminationAuditResult, JobError> {
+    let samples = load_peaks(ctx, &spec.measured, "measured")?;
+    let max_value = (2f64).powi(spec.bit_depth as i32) - 1.0;
+    let report =
+        audit_illumination(&spec.camera, &spec.led, &samples, max_value).map_err(invalid)?;
+    Ok(IlluminationAuditResult {
+        kind: "illumination_audit",
+        report,
+    })
+}

@@ -1,0 +1,155 @@
+//! The extended pixel model: the brightest pixel's value when the LED's spot lands at a random
+//! sub-pixel position, each pixel is sensitive only over part of its area (fill factor), the
+//! lens blurs the spot, the sensor clips and ambient light adds a pedestal. With a centred spot,
+//! fill factor 1, no blur, no clip and no pedestal it is the paper's min(1, S_I) (eqs. 25-26).
+//!
+//! Geometry (an approximation stated once): the round spot of area S_I px is replaced by the
+//! square of the same area (side w = sqrt(S_I)), and a pixel's sensitive area by a centred
+//! square of side a = sqrt(fill_factor); the blur is a Gaussian PSF of sd `blur_px_at_1m / d`
+//! (focus at infinity: the defocus circle shrinks as 1/d). Then the light a pixel collects is a
+//! product of two 1-D integrals in closed form, and the brightest pixel is the one nearest the
+//! spot's centre in each direction.
+//!
+//! Levels are relative to the *signal plateau*: the near-field value of a large spot with no
+//! pedestal and no clip. The value is min(level, signal + offset).
+
+use std::f64::consts::{FRAC_1_SQRT_2, PI};
+
+/// Sub-pixel positions per direction averaged over for a random spot position (a stratified
+/// grid: K^2 positions).
+pub const POSITIONS_PER_AXIS: usize = 8;
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PixelModel {
+    /// Random sub-pixel spot position (true) or a spot centred on a pixel (the paper).
+    pub random_position: bool,
+    pub fill_factor: f64,
+    /// Gaussian PSF sd in px times the distance in m.
+    pub blur_px_at_1m: f64,
+    /// Clip level relative to the signal plateau; infinite for no clipping.
+    pub saturation_level: f64,
+    /// Pedestal relative to the signal plateau.
+    pub ambient_offset: f64,
+}
+
+impl PixelModel {
+    /// The paper's model.
+    pub const PAPER: PixelModel = PixelModel {
+        random_position: false,
+        fill_factor: 1.0,
+        blur_px_at_1m: 0.0,
+        saturation_level: f64::INFINITY,
+        ambient_offset: 0.0,
+    };
+
+    /// The brightest pixel's value (relative to the signal plateau) for each modelled position
+    /// of the spot, at distance `distance_m` where the spot covers `spot_area_px` pixels.
+    pub fn peaks(&self, spot_area_px: f64, distance_m: f64) -> Vec<f64> {
+        let w = spot_area_px.sqrt();
+        let a = self.fill_factor.sqrt();
+        let sigma = self.blur_px_at_1m / distance_m;
+        let offsets: Vec<f64> = if self.random_position {
+            (0..POSITIONS_PER_AXIS)
+                .map(|i| (i as f64 + 0.5) / POSITIONS_PER_AXIS as f64 - 0.5)
+                .collect()
+        } else {
+            vec![0.0]
+        };
+        let e: Vec<f64> = offsets
+            .iter()
+            .map(|&o| window_fraction(o, a, w, sigma))
+            .collect();
+        let mut out = Vec::with_capacity(e.len() * e.len());
+        for ex in &e {
+            for ey in &e {
+                let signal = spot_area_px * ex * ey / self.fill_factor;
+                out.push((signal + self.ambient_offset).min(self.saturation_level));
+            }
+        }
+        out
+    }
+
+    /// Mean and sd over positions.
+    pub fn peak_moments(&self, spot_area_px: f64, distance_m: f64) -> (f64, f64) {
+        let p = self.peaks(spot_area_px, distance_m);
+        let n = p.len() as f64;
+        let m = p.iter().sum::<f64>() / n;
+        let var = p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n;
+        (m, var.sqrt())
+    }
+}
+
+/// Fraction of a 1-D spot (a box of width `w` blurred by a Gaussian of sd `sigma`, centred at
+/// `o` from the window centre) that falls in a window of width `a`.
+pub fn window_fraction(o: f64, a: f64, w: f64, sigma: f64) -> f64 {
+    // I(t) = integral of Phi(t'/sigma) dt' up to t = t Phi(t/sigma) + sigma phi(t/sigma).
+    let big_i = |t: f64| {
+        if sigma < 1e-9 {
+            t.max(0.0)
+        } else {
+            let x = t / sigma;
+            t * normal_cdf(x) + sigma * (-0.5 * x * x).exp() / (2.0 * PI).sqrt()
+        }
+    };
+    let (p, q, h) = (o - a / 2.0, o + a / 2.0, w / 2.0);
+    ((big_i(q + h) - big_i(p + h) - big_i(q - h) + big_i(p - h)) / w).clamp(0.0, 1.0)
+}
+
+/// Standard normal CDF via erfc (Numerical Recipes' Chebyshev fit, relative error < 1.2e-7).
+pub fn normal_cdf(x: f64) -> f64 {
+    0.5 * erfc(-x * FRAC_1_SQRT_2)
+}
+
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t
+        * (-z * z - 1.26551223
+            + t * (1.00002368
+                + t * (0.37409196
+                    + t * (0.09678418
+                        + t * (-0.18628806
+                            + t * (0.27886807
+                                + t * (-1.13520398
+                                    + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
+            .exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_model_is_min_one_s_i() {
+        for s_i in [0.2, 0.9, 1.0, 1.5, 4.0, 30.0] {
+            let (m, sd) = PixelModel::PAPER.peak_moments(s_i, 10.0);
+            assert!((m - f64::min(1.0, s_i)).abs() < 1e-9, "S_I {s_i}: {m}");
+            assert_eq!(sd, 0.0);
+        }
+    }
+
+    #[test]
+    fn straddling_lowers_and_scatters_small_spots_only() {
+        let model = PixelModel {
+            random_position: true,
+            ..PixelModel::PAPER
+        };
+        let (small, sd_small) = model.peak_moments(0.5, 20.0);
+        assert!(small < 0.5 * 0.8 && sd_small > 0.05, "{small} {sd_small}");
+        let (large, sd_large) = model.peak_moments(25.0, 3.0);
+        assert!((large - 1.0).abs() < 1e-6 && sd_large < 1e-6);
+    }
+
+    #[test]
+    fn blur_conserves_light_and_the_cdf_is_accurate() {
+        let f = window_fraction(0.0, 1000.0, 1.0, 2.0);
+        assert!((f - 1.0).abs() < 1e-6);
+        assert!((normal_cdf(1.0) - 0.841_344_746).abs() < 1e-6);
+        assert!((normal_cdf(-2.0) - 0.022_750_132).abs() < 1e-6);
+    }
+}
