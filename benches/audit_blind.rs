@@ -1,7 +1,7 @@
 //! The blind audit benchmark: hides each catalogued effect in otherwise baseline data (the
 //! generator of `occsim::audit::blind`), runs the audit blind and prints detection rates,
 //! parameter errors, held-out KL gains, the consistent rate on clean data and the time per
-//! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20]`.
+//! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20] [flows|illumination]`.
 
 use std::time::Instant;
 
@@ -44,13 +44,17 @@ fn main() {
         .skip(1)
         .find_map(|a| a.parse().ok())
         .unwrap_or(20);
+    // `flows` or `illumination` runs only that part.
+    let only: Option<String> = std::env::args()
+        .skip(1)
+        .find(|a| a == "flows" || a == "illumination");
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
         .expect("pool");
     let progress = Progress::new();
     pool.install(|| {
-        for quantised in [false, true] {
+        for quantised in [false, true].into_iter().filter(|_| only.as_deref() != Some("illumination")) {
             println!("== flows ({})", if quantised { "quantised to 0.1 px" } else { "continuous" });
             for hidden in Hidden::EFFECTS.into_iter().chain([Hidden::Nothing]) {
                 let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
@@ -92,6 +96,9 @@ fn main() {
                     format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1]
                 );
             }
+        }
+        if only.as_deref() == Some("flows") {
+            return;
         }
         println!("== illumination");
         for hidden in HiddenPixel::EFFECTS.into_iter().chain([HiddenPixel::Nothing]) {

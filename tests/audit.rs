@@ -1,0 +1,262 @@
+//! The audit, blind: hidden effects must be named and fitted, clean data must pass, bad input
+//! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
+
+use occsim::audit::blind::{flow_case, pixel_case, Hidden, HiddenPixel};
+use occsim::audit::model::{Effect, ImageAxis};
+use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
+use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
+use occsim::measure::csv::PeakSample;
+use occsim::physics::motion::Flows;
+use occsim::progress::Progress;
+use occsim::spec::parse_job;
+use serde_json::json;
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a / b - 1.0).abs()
+}
+
+fn within_tolerance(truth: &Effect, p: &serde_json::Value) -> bool {
+    let get = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
+    match *truth {
+        Effect::TransmitterOffset { x_m, y_m } => {
+            rel(get("x_m"), x_m) <= 0.25 && rel(get("y_m"), y_m) <= 0.25
+        }
+        Effect::VibrationMode {
+            freq_hz,
+            amplitude_px,
+            axis,
+        } => {
+            (get("freq_hz") - freq_hz).abs() <= 0.2
+                && rel(get("amplitude_px"), amplitude_px) <= 0.3
+                && p["axis"] == axis.name()
+        }
+        Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
+        Effect::RoadImpulses {
+            rate_hz,
+            amplitude_px,
+            ..
+        } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
+    }
+}
+
+#[test]
+fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
+    for hidden in Hidden::EFFECTS {
+        for (case, quantised) in [(0, false), (1, true)] {
+            let c = flow_case(hidden, 1000 * hidden as u64 + case, quantised).unwrap();
+            let truth = c.truth.clone().unwrap();
+            let r = audit_flows(
+                &c.nominal,
+                &c.measured,
+                FlowAuditOptions::default(),
+                &Progress::new(),
+            )
+            .unwrap();
+            let top = r
+                .findings
+                .first()
+                .unwrap_or_else(|| panic!("{hidden:?} case {case}: no finding"));
+            assert_eq!(top.effect, truth.name(), "{hidden:?} case {case}");
+            assert!(
+                within_tolerance(&truth, &top.params),
+                "{hidden:?} case {case}: {truth:?} vs {}",
+                top.params
+            );
+            assert!(top.confidence > 0.9 && top.confidence < 1.0);
+            assert_eq!(r.verdict, Verdict::Discrepant);
+            // A mode's variance is absorbed by the calibration, so the histogram KL barely sees
+            // it (docs/audit.md); every other effect must improve the held-out fit.
+            assert!(
+                hidden == Hidden::VibrationMode
+                    || r.kl.held_out_extended_nats < r.kl.held_out_baseline_nats,
+                "{hidden:?} case {case}: {:?}",
+                r.kl
+            );
+        }
+    }
+}
+
+#[test]
+fn clean_data_is_consistent_and_the_audit_is_deterministic() {
+    for case in 0..3 {
+        let c = flow_case(Hidden::Nothing, 90 + case, case == 2).unwrap();
+        let r = audit_flows(
+            &c.nominal,
+            &c.measured,
+            FlowAuditOptions::default(),
+            &Progress::new(),
+        )
+        .unwrap();
+        assert_eq!(
+            r.verdict,
+            Verdict::Consistent,
+            "case {case}: {:?} {:?}",
+            r.findings,
+            r.unexplained
+        );
+        assert_eq!(r.kl.extended_nats, r.kl.baseline_nats);
+    }
+    let c = flow_case(Hidden::RoadImpulses, 5, false).unwrap();
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let r = audit_flows(
+                &c.nominal,
+                &c.measured,
+                FlowAuditOptions::default(),
+                &Progress::new(),
+            )
+            .unwrap();
+            serde_json::to_string(&r).unwrap()
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn hidden_pixel_effects_are_named_and_fitted() {
+    for hidden in HiddenPixel::EFFECTS {
+        let c = pixel_case(hidden, 7000 + hidden as u64);
+        let r = audit_illumination(&c.camera, &c.led, &c.samples, 255.0).unwrap();
+        let top = r
+            .findings
+            .first()
+            .unwrap_or_else(|| panic!("{hidden:?}: no finding"));
+        assert_eq!(top.effect, hidden.name(), "{:?}", r.findings);
+        let p = |k: &str| top.params[k].as_f64().unwrap();
+        let t = &c.truth;
+        match hidden {
+            HiddenPixel::FillFactor => assert!((p("fill_factor") - t.fill_factor).abs() <= 0.1),
+            HiddenPixel::DefocusBlur => assert!(rel(p("blur_px_at_1m"), t.blur_px_at_1m) <= 0.3),
+            HiddenPixel::Saturation => assert!((p("level") - t.saturation_level).abs() <= 0.1),
+            HiddenPixel::AmbientOffset => assert!((p("offset") - t.ambient_offset).abs() <= 0.05),
+            _ => {}
+        }
+        assert!(r.kl.held_out_extended_nats < r.kl.held_out_baseline_nats);
+    }
+    for case in 0..2 {
+        let c = pixel_case(HiddenPixel::Nothing, 8000 + case);
+        let r = audit_illumination(&c.camera, &c.led, &c.samples, 255.0).unwrap();
+        assert_eq!(r.verdict, Verdict::Consistent, "{:?}", r.findings);
+    }
+}
+
+#[test]
+fn bad_flows_are_refused_by_name() {
+    let c = flow_case(Hidden::Nothing, 1, false).unwrap();
+    let opts = FlowAuditOptions::default();
+    let p = Progress::new();
+    let mut nan = c.measured.clone();
+    nan.dv[17] = f64::NAN;
+    assert_eq!(
+        audit_flows(&c.nominal, &nan, opts, &p).unwrap_err().field,
+        "measured.dv[17]"
+    );
+    let short = Flows {
+        du: c.measured.du[..100].to_vec(),
+        dv: c.measured.dv[..100].to_vec(),
+    };
+    let mut s = c.nominal.clone();
+    s.frames = 101;
+    let e = audit_flows(&s, &short, opts, &p).unwrap_err();
+    assert!(
+        e.field == "measured" && e.message.contains("at least 256"),
+        "{e}"
+    );
+    let mut s = c.nominal.clone();
+    s.frames = 4000;
+    assert_eq!(
+        audit_flows(&s, &c.measured, opts, &p).unwrap_err().field,
+        "scenario.frames"
+    );
+}
+
+#[test]
+fn bad_curves_are_refused_by_row() {
+    let c = pixel_case(HiddenPixel::Nothing, 3);
+    let mut swapped = c.samples.clone();
+    swapped.swap(10, 20);
+    let e = audit_illumination(&c.camera, &c.led, &swapped, 255.0).unwrap_err();
+    assert!(
+        e.message.starts_with("row 13:") && e.message.contains("increasing"),
+        "{e}"
+    );
+    let mut negative = c.samples.clone();
+    negative[0] = PeakSample {
+        distance_m: -1.0,
+        peak: 10.0,
+    };
+    assert!(audit_illumination(&c.camera, &c.led, &negative, 255.0)
+        .unwrap_err()
+        .message
+        .starts_with("row 2:"));
+    let e = audit_illumination(&c.camera, &c.led, &c.samples, 127.0).unwrap_err();
+    assert!(e.message.contains("bit depth"), "{e}");
+}
+
+fn run_job(spec: serde_json::Value) -> Result<serde_json::Value, JobError> {
+    let spec = parse_job(&spec).map_err(JobError::Invalid)?;
+    execute(
+        &spec,
+        &JobContext {
+            sources: &LocalFiles,
+            progress: &Progress::new(),
+        },
+    )
+}
+
+#[test]
+fn jobs_read_files_and_name_the_offending_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = flow_case(Hidden::TransmitterOffset, 11, true).unwrap();
+    let flows = dir.path().join("flows.csv");
+    let mut text = String::from("frame,du,dv\n");
+    for (k, (u, v)) in c.measured.du.iter().zip(&c.measured.dv).enumerate() {
+        text += &format!("{k},{u:.1},{v:.1}\n");
+    }
+    std::fs::write(&flows, text).unwrap();
+    let out = run_job(json!({"kind": "audit", "scenario": {"link": "i2v", "seed": c.nominal.seed}, "measured": {"file": flows}})).unwrap();
+    assert_eq!(out["verdict"], "discrepant");
+    assert_eq!(out["findings"][0]["effect"], "transmitter_offset");
+    for f in [
+        "baseline_nats",
+        "extended_nats",
+        "held_out_baseline_nats",
+        "held_out_extended_nats",
+    ] {
+        assert!(out["kl"][f].is_number(), "{f}");
+    }
+    let e = run_job(json!({"kind": "audit", "scenario": {"link": "i2v", "frames": 3000}, "measured": {"file": flows}})).unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "scenario.frames"),
+        "{e}"
+    );
+    let e = run_job(json!({"kind": "audit", "scenario": {"link": "i2v"}, "measured": {"file": flows}, "null_simulations": 2})).unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "null_simulations"),
+        "{e}"
+    );
+
+    let curve = dir.path().join("peaks.csv");
+    let p = pixel_case(HiddenPixel::Saturation, 2);
+    let mut text = String::from("distance_m,peak\n");
+    for s in &p.samples {
+        text += &format!("{},{}\n", s.distance_m, s.peak);
+    }
+    std::fs::write(&curve, &text).unwrap();
+    let out = run_job(json!({"kind": "illumination_audit", "measured": {"file": curve}})).unwrap();
+    assert_eq!(out["findings"][0]["effect"], "saturation");
+    let e =
+        run_job(json!({"kind": "illumination_audit", "measured": {"file": curve}, "bit_depth": 6}))
+            .unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "measured" && s.message.contains("row")),
+        "{e}"
+    );
+    let ext = run_job(json!({"kind": "illumination", "distances_m": [5, 20], "pixel_model": {"fill_factor": 0.5}})).unwrap();
+    assert!(ext["rows"][1]["extended_peak_sd"].as_f64().unwrap() > 0.0);
+    let _ = ImageAxis::U;
+}
