@@ -256,6 +256,11 @@ fn jobs_read_files_and_name_the_offending_field() {
         matches!(e, JobError::Invalid(ref s) if s.field == "measured" && s.message.contains("row")),
         "{e}"
     );
+    let e = run_job(json!({"kind": "simulate", "scenario": {"link": "i2v", "vibration": {"camera": {"pitch": {"impulses": {"rate_hz": 900, "amplitude_mrad": 1}}}}}})).unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "scenario.vibration.camera.pitch.impulses.rate_hz"),
+        "{e}"
+    );
     let ext = run_job(json!({"kind": "illumination", "distances_m": [5, 20], "pixel_model": {"fill_factor": 0.5}})).unwrap();
     assert!(ext["rows"][1]["extended_peak_sd"].as_f64().unwrap() > 0.0);
     let _ = ImageAxis::U;

@@ -345,3 +345,33 @@ pub fn calibrate(
         effects: effects.to_vec(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roll_rms_and_road_coefficient_are_inverse() {
+        let (fps, v) = (1000.0, 8.0);
+        let r = roll_road_coefficient(fps, v, 4.0);
+        // Step variance r^2 v dt, in rad^2.
+        let step_var = (r * 1e-3).powi(2) * v / fps;
+        assert!((roll_rms_mrad(fps, step_var) - 4.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn split_seeds_differ_and_quantise_rounds_to_the_grid() {
+        assert_ne!(split_seed(1, 0), split_seed(1, 1));
+        assert_ne!(split_seed(1, 0), split_seed(2, 0));
+        let mut x = vec![0.04, 0.06, -0.149, 1.234];
+        quantise(&mut x, 0.1);
+        for (got, want) in x.iter().zip([0.0, 0.1, -0.1, 1.2]) {
+            assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        }
+        let f = Flows {
+            du: x.clone(),
+            dv: x,
+        };
+        assert_eq!(detect_resolution_px(&f), 0.1);
+    }
+}

@@ -336,6 +336,28 @@ mod tests {
     }
 
     #[test]
+    fn the_drift_regression_recovers_an_offset_exactly_without_vibration() {
+        use crate::audit::model::{simulate, Effect};
+        use crate::physics::defaults;
+        use crate::physics::scenario::Link;
+        let mut nominal = defaults::scenario(Link::I2v);
+        nominal.vibration = Vibration::default();
+        let mut actual = nominal.clone();
+        Effect::TransmitterOffset {
+            x_m: 1.2,
+            y_m: -0.4,
+        }
+        .apply(&mut actual);
+        let flows = simulate(&actual, 1, 0.0).unwrap();
+        let g = Geometry::of(&nominal, &Model::baseline()).unwrap();
+        let s = stats(&flows, 0..flows.du.len(), &g, nominal.fps);
+        // The drift is exactly linear in the offset: f x (1/z_(k+1) - 1/z_k).
+        assert!((s.offset_m[0] - 1.2).abs() < 1e-9, "{:?}", s.offset_m);
+        assert!((s.offset_m[1] + 0.4).abs() < 1e-9, "{:?}", s.offset_m);
+        assert!(s.drift_r[0] > 0.999);
+    }
+
+    #[test]
     fn segments_shrink_for_short_records() {
         assert_eq!(segment_len(4999), 1024);
         assert_eq!(segment_len(499), 64);
