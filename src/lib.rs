@@ -7,6 +7,7 @@
 //! - [`physics`]: pure models: pinhole camera, vehicle motion, vibration, pixel illumination.
 //! - [`stats`]: pure statistics: histograms on 0.1 px bins, moments, KL divergence, spectra.
 //! - [`measure`]: pure readers of measured data (CSV flows and curves, frames) and measurement.
+//! - [`audit`]: pure model audit: residual signatures, catalogued effects, model selection.
 //! - [`jobs`]: what each job kind computes, on top of the pure modules.
 //! - [`report`]: pure presentation: SVG figures, HTML job and index pages, sweep CSV.
 //! - [`progress`]: the progress-and-cancel handle long computations report through.
@@ -14,6 +15,7 @@
 //! - [`http`]: the service's HTTP API, its OpenAPI document and offline docs page.
 //! - [`service`], [`config`]: `occsim serve`: settings, start-up and orderly shutdown.
 
+pub mod audit;
 pub mod config;
 pub mod http;
 pub mod jobs;

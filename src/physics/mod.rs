@@ -9,5 +9,6 @@ pub mod defaults;
 pub mod design;
 pub mod illumination;
 pub mod motion;
+pub mod pixel_aperture;
 pub mod scenario;
 pub mod vibration;
