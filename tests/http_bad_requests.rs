@@ -134,7 +134,7 @@ fn cases() -> Vec<Case> {
             "POST",
             jobs(),
             json_ct,
-            spec(json!({"kind": "simulate", "scenario": {"link": "i2v"}, "method": "image"})),
+            spec(json!({"kind": "simulate", "scenario": {"link": "i2v"}, "method": "raytrace"})),
             422,
             "method",
         ),
