@@ -7,6 +7,8 @@
 use serde::{Deserialize, Serialize};
 use sqlx::{QueryBuilder, Sqlite};
 
+use tokio::sync::{mpsc, oneshot};
+
 use super::{now_ms, Store};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -196,36 +198,23 @@ pub const DURATION_BUCKETS_S: [f64; 8] = [0.1, 0.5, 1.0, 5.0, 10.0, 60.0, 300.0,
 impl Store {
     /// Inserts a queued job unless `max_queued` jobs are already queued (then `false`). The
     /// bound is checked in the insert statement itself, so concurrent submissions cannot
-    /// overshoot it.
+    /// overshoot it. Returns once the job is committed (durable): submissions that arrive
+    /// together share one commit, see [`group_commit`].
     pub async fn insert_job(&self, job: &NewJob<'_>, max_queued: i64) -> sqlx::Result<bool> {
-        let mut tx = self.writer.begin().await?;
-        let inserted = sqlx::query(
-            "INSERT INTO jobs (id, kind, spec, created_at) \
-             SELECT ?1, ?2, ?3, ?4 \
-             WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < ?5",
-        )
-        .bind(job.id)
-        .bind(job.kind)
-        .bind(job.spec)
-        .bind(now_ms())
-        .bind(max_queued)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected()
-            == 1;
-        if inserted {
-            for dataset in job.datasets {
-                sqlx::query(
-                    "INSERT OR IGNORE INTO job_datasets (job_id, dataset_id) VALUES (?1, ?2)",
-                )
-                .bind(job.id)
-                .bind(dataset)
-                .execute(&mut *tx)
-                .await?;
-            }
-        }
-        tx.commit().await?;
-        Ok(inserted)
+        let (reply, answer) = oneshot::channel();
+        let submission = Submission {
+            id: job.id.to_string(),
+            kind: job.kind.to_string(),
+            spec: job.spec.to_string(),
+            datasets: job.datasets.to_vec(),
+            max_queued,
+            reply,
+        };
+        self.submissions
+            .send(submission)
+            .await
+            .map_err(|_| sqlx::Error::PoolClosed)?;
+        answer.await.map_err(|_| sqlx::Error::PoolClosed)?
     }
 
     pub async fn job(&self, id: &str) -> sqlx::Result<Option<JobRow>> {
@@ -496,4 +485,81 @@ impl Store {
             duration_sum_s,
         })
     }
+}
+
+/// A submission waiting for the group commit.
+#[derive(Debug)]
+pub(super) struct Submission {
+    id: String,
+    kind: String,
+    spec: String,
+    datasets: Vec<String>,
+    max_queued: i64,
+    reply: oneshot::Sender<sqlx::Result<bool>>,
+}
+
+/// Most submissions one commit carries.
+const GROUP_COMMIT_MAX: usize = 256;
+
+/// Group commit: every submission waiting when the writer is free goes into one transaction,
+/// so many concurrent clients share one fsync (`synchronous=FULL` keeps every 202 durable)
+/// instead of queueing behind one fsync each. Each waiter is answered after the commit.
+pub(super) async fn group_commit(writer: sqlx::SqlitePool, mut inbox: mpsc::Receiver<Submission>) {
+    while let Some(first) = inbox.recv().await {
+        let mut batch = vec![first];
+        while batch.len() < GROUP_COMMIT_MAX {
+            match inbox.try_recv() {
+                Ok(s) => batch.push(s),
+                Err(_) => break,
+            }
+        }
+        match insert_batch(&writer, &batch).await {
+            Ok(inserted) => {
+                for (s, ok) in batch.into_iter().zip(inserted) {
+                    let _ = s.reply.send(Ok(ok));
+                }
+            }
+            Err(e) => {
+                let message = e.to_string();
+                for s in batch {
+                    let _ = s.reply.send(Err(sqlx::Error::Protocol(message.clone())));
+                }
+            }
+        }
+    }
+}
+
+async fn insert_batch(writer: &sqlx::SqlitePool, batch: &[Submission]) -> sqlx::Result<Vec<bool>> {
+    let mut tx = writer.begin().await?;
+    let mut inserted = Vec::with_capacity(batch.len());
+    for s in batch {
+        let ok = sqlx::query(
+            "INSERT INTO jobs (id, kind, spec, created_at) \
+             SELECT ?1, ?2, ?3, ?4 \
+             WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < ?5",
+        )
+        .bind(&s.id)
+        .bind(&s.kind)
+        .bind(&s.spec)
+        .bind(now_ms())
+        .bind(s.max_queued)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
+        if ok {
+            for dataset in &s.datasets {
+                sqlx::query(
+                    "INSERT OR IGNORE INTO job_datasets (job_id, dataset_id) VALUES (?1, ?2)",
+                )
+                .bind(&s.id)
+                .bind(dataset)
+                .execute(&mut *tx)
+                .await?;
+            }
+        }
+        inserted.push(ok);
+    }
+    tx.commit().await?;
+    Ok(inserted)
 }

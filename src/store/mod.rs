@@ -20,6 +20,9 @@ pub struct Store {
     /// (FIFO in the pool) is far faster under load than letting connections race for the
     /// lock and back off in SQLite's busy handler.
     writer: SqlitePool,
+    /// Job submissions for the group-commit task (`jobs::group_commit`), which owns the
+    /// batching; a bounded channel, so a stalled disk pushes back on submitters.
+    submissions: tokio::sync::mpsc::Sender<jobs::Submission>,
 }
 
 impl Store {
@@ -51,7 +54,13 @@ impl Store {
             .connect_with(options)
             .await
             .with_context(|| format!("cannot open the database {}", path.display()))?;
-        Ok(Self { pool, writer })
+        let (submissions, inbox) = tokio::sync::mpsc::channel(4096);
+        tokio::spawn(jobs::group_commit(writer.clone(), inbox));
+        Ok(Self {
+            pool,
+            writer,
+            submissions,
+        })
     }
 }
 
