@@ -25,6 +25,13 @@ pub enum Error {
     NotFound { what: &'static str, id: String },
     #[error("{0}")]
     NoRoute(String),
+    /// A sub-resource that does not exist for this job (a figure name, a CSV of a non-sweep);
+    /// `field` names the path parameter at fault.
+    #[error("{message}")]
+    Missing {
+        message: String,
+        field: &'static str,
+    },
     #[error("{0}")]
     Conflict(String),
     #[error(
@@ -74,7 +81,9 @@ impl Error {
         match self {
             Error::BadRequest { .. } => StatusCode::BAD_REQUEST,
             Error::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
-            Error::NotFound { .. } | Error::NoRoute(_) => StatusCode::NOT_FOUND,
+            Error::NotFound { .. } | Error::NoRoute(_) | Error::Missing { .. } => {
+                StatusCode::NOT_FOUND
+            }
             Error::Conflict(_) => StatusCode::CONFLICT,
             Error::Unauthorized => StatusCode::UNAUTHORIZED,
             Error::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
@@ -91,6 +100,7 @@ impl Error {
             Error::Invalid(e) => ("invalid_spec", e.field.clone()),
             Error::NotFound { .. } => ("not_found", "id".to_string()),
             Error::NoRoute(_) => ("no_route", String::new()),
+            Error::Missing { field, .. } => ("not_found", field.to_string()),
             Error::Conflict(_) => ("conflict", String::new()),
             Error::Unauthorized => ("unauthorized", String::new()),
             Error::TooLarge { .. } => ("body_too_large", String::new()),

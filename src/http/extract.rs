@@ -68,18 +68,20 @@ impl<S: Send + Sync> FromRequestParts<S> for ResourceId {
         let Path(id): Path<String> = Path::from_request_parts(parts, state)
             .await
             .map_err(|e: PathRejection| Error::bad_request("invalid_id", "id", e.body_text()))?;
-        if id.len() != 32 || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
-            return Err(Error::bad_request(
-                "invalid_id",
-                "id",
-                format!(
-                    "an id is 32 hexadecimal digits, got '{}'",
-                    truncate(&id, 80)
-                ),
-            ));
-        }
-        Ok(ResourceId(id.to_ascii_lowercase()))
+        parse_id(&id).map(ResourceId)
     }
+}
+
+/// Checks a resource id (32 hex digits) and returns it in lower case.
+pub fn parse_id(id: &str) -> Result<String, Error> {
+    if id.len() != 32 || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(Error::bad_request(
+            "invalid_id",
+            "id",
+            format!("an id is 32 hexadecimal digits, got '{}'", truncate(id, 80)),
+        ));
+    }
+    Ok(id.to_ascii_lowercase())
 }
 
 /// Query parameters as plain strings; handlers parse each and name it when it is wrong.

@@ -266,7 +266,9 @@ pub async fn list_jobs(
 }
 
 /// Parses the list query; `limit` in the filter is one more than the page, to see if more follow.
-fn parse_list_filter(params: &std::collections::HashMap<String, String>) -> Result<ListFilter> {
+pub(crate) fn parse_list_filter(
+    params: &std::collections::HashMap<String, String>,
+) -> Result<ListFilter> {
     let bad = |field: &str, message: String| Error::bad_request("invalid_query", field, message);
     let number = |field: &str, text: &str| -> Result<f64> {
         text.parse::<f64>()

@@ -7,6 +7,7 @@ pub mod extract;
 pub mod health;
 pub mod jobs;
 pub mod openapi;
+pub mod report;
 
 use axum::extract::{Request, State};
 use axum::http::{header, HeaderValue, Method};

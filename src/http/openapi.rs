@@ -6,7 +6,7 @@ use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 use utoipa_axum::router::OpenApiRouter;
 
-use super::{datasets, health, jobs, AppState};
+use super::{datasets, health, jobs, report, AppState};
 
 #[derive(OpenApi)]
 #[openapi(
@@ -21,8 +21,11 @@ use super::{datasets, health, jobs, AppState};
     tags(
         (name = "jobs", description = "Submit, poll, list and cancel jobs; read results"),
         (name = "datasets", description = "Measured data that specs name as {\"dataset\": id}"),
+        (name = "reports", description = "Pages and files for people: job reports, figures, CSV, the job index"),
         (name = "service", description = "Health and metrics"),
     ),
+    // Routed by hand (a parameter with a suffix), so listed here rather than by `routes!`.
+    paths(report::get_figure),
     modifiers(&BearerAuth)
 )]
 struct ApiDoc;
@@ -45,6 +48,7 @@ pub fn routes(max_body_bytes: usize, max_upload_bytes: usize) -> OpenApiRouter<A
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .merge(jobs::router(max_body_bytes))
         .merge(datasets::router(max_upload_bytes))
+        .merge(report::router())
         .merge(health::router())
 }
 
