@@ -17,6 +17,7 @@ use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
 use crate::progress::Progress;
 use crate::stats::kl::kl_flows;
+use crate::stats::Histogram1d;
 
 /// Fewest flow pairs an audit accepts: four Welch segments of 64 and a usable null.
 pub const MIN_FLOWS: usize = 256;
@@ -259,6 +260,7 @@ pub fn audit_flows(
                     params: e.params(),
                     evidence: c.evidence.clone(),
                     z: c.z,
+                    signature: signature_series(e, &ev),
                 });
                 effects.push(e.clone());
             }
@@ -332,6 +334,24 @@ pub fn audit_flows(
     };
     progress.checkpoint(0.95).map_err(cancelled)?;
 
+    // Histograms for figures: the data and one simulation of each model (the first KL seed).
+    let ext_flows = simulate(&extended.scenario(nominal), ext_seed(0), ctx.resolution_px)?;
+    let hist = |f: &Flows| {
+        json!({
+            "du": Histogram1d::from_samples(&f.du),
+            "dv": Histogram1d::from_samples(&f.dv),
+        })
+    };
+    let mut figure_data = serde_json::Map::new();
+    figure_data.insert(
+        "histograms".into(),
+        json!({
+            "measured": hist(measured),
+            "baseline": hist(&null_flows[0]),
+            "extended": hist(&ext_flows),
+        }),
+    );
+
     let signatures: Vec<_> = candidates
         .iter()
         .map(|c| json!({"signature": c.signature, "z": c.z, "evidence": c.evidence}))
@@ -367,6 +387,7 @@ pub fn audit_flows(
             "extended_effects": effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
             "held_out_effects": held_effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
         }),
+        figure_data,
     })
 }
 
@@ -415,4 +436,72 @@ fn unexplained_signatures(ev: &Evidence) -> Vec<Candidate> {
         });
     }
     out
+}
+
+/// Chunks the mean-flow-against-1/z^2 figure averages over.
+const TREND_CHUNKS: usize = 40;
+
+/// The series a finding's signature was read from, for its figure: the residual spectrum
+/// against the calibrated model's for a mode, the mean flow against the 1/z^2 regressor with
+/// the fitted line for an offset. None for effects without a one-curve signature.
+fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value> {
+    match *effect {
+        Effect::VibrationMode { freq_hz, axis, .. } => {
+            let i = axis as usize;
+            let psd = &ev.data.psd[i];
+            let k = super::signatures::band(psd, ev.fps);
+            Some(json!({
+                "title": format!("Residual d{} spectrum: a {freq_hz:.2} Hz mode the model lacks", axis.name()),
+                "x_label": "frequency (Hz)",
+                "y_label": format!("PSD of residual d{} (px²/Hz)", axis.name()),
+                "x": k.iter().map(|&j| psd.freq_hz[j]).collect::<Vec<_>>(),
+                "y": k.iter().map(|&j| psd.psd[j]).collect::<Vec<_>>(),
+                "model": k.iter().map(|&j| ev.null_mean_psd[i][j]).collect::<Vec<_>>(),
+                "model_label": "calibrated baseline (null mean)",
+                "mark_x": freq_hz,
+                "log_y": true,
+            }))
+        }
+        Effect::TransmitterOffset { .. } => {
+            let g = &ev.geometry.drift_per_m;
+            let n = g.len().min(ev.measured.du.len());
+            let chunks = TREND_CHUNKS.min(n);
+            let size = n / chunks;
+            let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+            // The axis whose offset estimate stands out more.
+            let i = if ev.data.offset_m[0].abs() >= ev.data.offset_m[1].abs() {
+                0
+            } else {
+                1
+            };
+            let axis = [ImageAxis::U, ImageAxis::V][i];
+            let flows = axis.flows(ev.measured);
+            let drift = axis.flows(&ev.geometry.drift);
+            let slope = ev.data.offset_m[i];
+            let (mut x, mut y, mut model) = (Vec::new(), Vec::new(), Vec::new());
+            for c in 0..chunks {
+                let r = c * size..(c + 1) * size;
+                let gx = mean(&g[r.clone()]);
+                let resid: Vec<f64> = flows[r.clone()]
+                    .iter()
+                    .zip(&drift[r])
+                    .map(|(f, d)| f - d)
+                    .collect();
+                x.push(gx);
+                y.push(mean(&resid));
+                model.push(slope * gx);
+            }
+            Some(json!({
+                "title": format!("Mean d{} against the 1/z² regressor: a transmitter offset", axis.name()),
+                "x_label": "f (1/z_(k+1) - 1/z_k) (px per m of offset, ∝ 1/z²)",
+                "y_label": format!("mean d{} minus the model's drift (px/frame)", axis.name()),
+                "x": x,
+                "y": y,
+                "model": model,
+                "model_label": format!("fitted line: extra offset {slope:.2} m"),
+                "log_y": false,
+            }))
+        }
+        Effect::CameraRoll { .. } | Effect::RoadImpulses { .. } => None,
+    }
 }

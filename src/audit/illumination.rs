@@ -393,6 +393,7 @@ pub fn audit_illumination(
                 params: params(k, &model),
                 evidence: evidence(k, &model, d_bic, crossover),
                 z: d_bic.max(0.0).sqrt(),
+                signature: None,
             }
         })
         .collect();
@@ -453,6 +454,7 @@ pub fn audit_illumination(
     } else {
         Verdict::Discrepant
     };
+    let figure_data = illumination_figure_data(samples, &model, fit.gain, &area);
     Ok(AuditReport {
         verdict,
         findings,
@@ -475,5 +477,51 @@ pub fn audit_illumination(
             "extended": {"gain": fit.gain, "noise": fit.noise, "model": model},
             "plateau_value": fit.gain,
         }),
+        figure_data,
     })
+}
+
+/// Points of the model curves on the figure's distance grid.
+const CURVE_POINTS: usize = 120;
+
+/// The baseline (`rows`) and extended (`extended_rows`) model curves, relative to the signal
+/// plateau, over the measured distances, and the measured values divided by the extended
+/// model's fitted gain (`measured`).
+fn illumination_figure_data(
+    samples: &[PeakSample],
+    model: &PixelModel,
+    gain: f64,
+    area: &dyn Fn(f64) -> f64,
+) -> serde_json::Map<String, serde_json::Value> {
+    let (lo, hi) = (
+        samples.first().map_or(1.0, |s| s.distance_m),
+        samples.last().map_or(1.0, |s| s.distance_m),
+    );
+    let grid: Vec<f64> = (0..CURVE_POINTS)
+        .map(|i| lo + (hi - lo) * i as f64 / (CURVE_POINTS - 1) as f64)
+        .collect();
+    let curve = |m: &PixelModel| -> Vec<serde_json::Value> {
+        grid.iter()
+            .map(|&d| {
+                let a = area(d);
+                let (mean, sd) = m.peak_moments(a, d);
+                json!({"distance_m": d, "projected_area_px": a, "normalized_peak": mean, "peak_sd": sd})
+            })
+            .collect()
+    };
+    let measured: Vec<serde_json::Value> = samples
+        .iter()
+        .map(|s| {
+            json!({
+                "distance_m": s.distance_m,
+                "peak": s.peak,
+                "normalized_peak": if gain > 0.0 { s.peak / gain } else { f64::NAN },
+            })
+        })
+        .collect();
+    let mut out = serde_json::Map::new();
+    out.insert("rows".into(), json!(curve(&PixelModel::PAPER)));
+    out.insert("extended_rows".into(), json!(curve(model)));
+    out.insert("measured".into(), json!(measured));
+    out
 }

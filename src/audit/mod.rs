@@ -56,6 +56,10 @@ pub struct Finding {
     pub evidence: String,
     /// The signature's z-score against the null (what the confidence rests on).
     pub z: f64,
+    /// The series the deciding signature was read from, for a figure: {`title`, `x_label`,
+    /// `y_label`, `x`, `y`, optional `model` (on the same x), `mark_x`, `log_y`}.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signature: Option<Value>,
 }
 
 /// A residual signature no catalogued effect explains.
@@ -88,6 +92,10 @@ pub struct AuditReport {
     pub kl: KlSummary,
     /// Everything else worth showing: calibration, signatures, the extended model.
     pub details: Value,
+    /// Data for figures, serialised as top-level fields: `histograms` (flow audits), `rows`,
+    /// `extended_rows`, `measured` (illumination audits). See [`crate::report`].
+    #[serde(flatten)]
+    pub figure_data: serde_json::Map<String, Value>,
 }
 
 /// Bad measured data, named by field or row.

@@ -120,14 +120,18 @@ pub fn signature(result: &Value) -> Option<String> {
     let x = numbers(sig.get("x")?)?;
     let y = numbers(sig.get("y")?)?;
     let mut series = vec![Series {
-        label: "measured residual".to_string(),
+        label: text(sig, &["y_series_label"])
+            .unwrap_or("measured residual")
+            .to_string(),
         points: x.iter().copied().zip(y).collect(),
         style: Style::Line,
         color: color(1),
     }];
     if let Some(model) = sig.get("model").and_then(numbers) {
         series.push(Series {
-            label: "fitted effect".to_string(),
+            label: text(sig, &["model_label"])
+                .unwrap_or("fitted effect")
+                .to_string(),
             points: x.iter().copied().zip(model).collect(),
             style: Style::Dashed,
             color: color(2),
@@ -136,7 +140,8 @@ pub fn signature(result: &Value) -> Option<String> {
     let v_marks = num(sig, &["mark_x"])
         .map(|m| vec![(m, format!("found at {}", tick(m)))])
         .unwrap_or_default();
-    let mut notes: Vec<String> = finding_note(finding).into_iter().collect();
+    let mut notes = kl_notes(result);
+    notes.extend(finding_note(finding));
     if let Some(e) = text(finding, &["evidence"]) {
         notes.push(e.to_string());
     }

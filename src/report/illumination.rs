@@ -77,7 +77,7 @@ fn model_notes(result: &Value) -> Vec<String> {
     if !first.is_empty() {
         notes.push(first.join(" · "));
     }
-    if let Some(c) = num(result, &["crossover_distance_m"]) {
+    if let Some(c) = crossover(result) {
         notes.push(format!("S_I = 1 px at {c:.2} m: nearer, the brightest pixel is flat; farther, it falls as 1/d²"));
     }
     if let Some(v) = text(result, &["verdict"]) {
@@ -96,15 +96,21 @@ fn model_notes(result: &Value) -> Vec<String> {
     notes
 }
 
-fn crossover_mark(result: &Value) -> Vec<(f64, String)> {
+/// The crossover distance: top level (`illumination`) or in `details` (`illumination_audit`).
+fn crossover(result: &Value) -> Option<f64> {
     num(result, &["crossover_distance_m"])
+        .or_else(|| num(result, &["details", "crossover_distance_m"]))
+}
+
+fn crossover_mark(result: &Value) -> Vec<(f64, String)> {
+    crossover(result)
         .map(|c| vec![(c, format!("S_I = 1 at {c:.2} m"))])
         .unwrap_or_default()
 }
 
 /// The normalised brightest pixel against distance: model, extended model, measured points.
 pub fn brightest_pixel(result: &Value) -> Option<String> {
-    let crossover = num(result, &["crossover_distance_m"]);
+    let crossover = crossover(result);
     let model = curve(&rows(result, "rows"), "normalized_peak");
     let extended = curve(&rows(result, "extended_rows"), "normalized_peak");
     let (points, scale_note) = measured(result, crossover);

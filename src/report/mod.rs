@@ -12,9 +12,14 @@
 //!   in the `{first_center_px, counts}` form; each finding's `signature` {`title`, `x_label`,
 //!   `y_label`, `x`, `y`, optional `model` (a second curve on the same x), optional `mark_x`
 //!   (the value that decided, e.g. the found peak frequency), optional `log_y`}.
+//!   Optional `model_label` and `y_series_label` name the two curves. A flow audit emits
+//!   `histograms` (measured, one simulation of the calibrated baseline and of the extended
+//!   model) and a `signature` for `vibration_mode` (Welch spectrum, null mean, found peak) and
+//!   `transmitter_offset` (mean flow against the 1/z² regressor, fitted line) findings.
 //! - `illumination_audit` (and `illumination`): `rows` (the baseline model, as in
 //!   `illumination`), `extended_rows` (the extended model, same shape) and `measured`, a list
-//!   of {`distance_m`, `normalized_peak` or `peak`}.
+//!   of {`distance_m`, `normalized_peak` or `peak`}; the crossover distance is read from the
+//!   top level or from `details`. An illumination audit emits all three.
 
 mod audit;
 mod csv;
