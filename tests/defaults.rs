@@ -185,21 +185,14 @@ fn speed_sweep_shows_the_papers_trends() {
 fn results_are_bit_identical_with_one_and_two_threads() {
     let spec = r#"{"kind":"sweep","base":{"link":"v2v","frames":2000,"seed":9},
                    "axes":{"link":["i2v","v2i","v2v"],"speed_kmh":[20,50,80]}}"#;
-    let on = |threads: usize| {
+    let on = |threads: usize, spec: &str| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| serde_json::to_string(&run(spec)).unwrap())
     };
-    assert_eq!(on(1), on(2));
+    assert_eq!(on(1, spec), on(2, spec));
     let sim = r#"{"kind":"simulate","scenario":{"link":"i2v","seed":5},"include_flows":true}"#;
-    let on_sim = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| serde_json::to_string(&run(sim)).unwrap())
-    };
-    assert_eq!(on_sim(1), on_sim(2));
+    assert_eq!(on(1, sim), on(2, sim));
 }
