@@ -5,38 +5,12 @@
 
 use std::time::Instant;
 
-use occsim::audit::blind::{flow_case, pixel_case, Hidden, HiddenPixel};
-use occsim::audit::model::Effect;
+use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::progress::Progress;
 
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
-}
-
-/// Whether the fitted parameters are within the tolerances of the truth.
-fn params_ok(truth: &Effect, fitted: &serde_json::Value) -> bool {
-    let get = |k: &str| fitted[k].as_f64().unwrap_or(f64::NAN);
-    match *truth {
-        Effect::TransmitterOffset { x_m, y_m } => {
-            rel(get("x_m"), x_m) <= 0.25 && rel(get("y_m"), y_m) <= 0.25
-        }
-        Effect::VibrationMode {
-            freq_hz,
-            amplitude_px,
-            axis,
-        } => {
-            (get("freq_hz") - freq_hz).abs() <= 0.2
-                && rel(get("amplitude_px"), amplitude_px) <= 0.3
-                && fitted["axis"] == axis.name()
-        }
-        Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
-        Effect::RoadImpulses {
-            rate_hz,
-            amplitude_px,
-            ..
-        } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
-    }
 }
 
 fn main() {
@@ -73,12 +47,12 @@ fn main() {
                             named += 1;
                         }
                         if let Some(f) = r.findings.iter().find(|f| f.effect == truth.name()) {
-                            params += params_ok(truth, &f.params) as u32;
+                            params += params_within_tolerance(truth, &f.params) as u32;
                         }
                         let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
                         gains.push(g);
                         gain += (g >= 0.3) as u32;
-                        if top.is_none_or(|f| f.effect != truth.name()) || !params_ok(truth, &top.unwrap().params) {
+                        if top.is_none_or(|f| f.effect != truth.name()) || !params_within_tolerance(truth, &top.unwrap().params) {
                             println!("   miss case {c}: truth {:?} findings {}", truth, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.z, &f.params)).collect::<Vec<_>>()).unwrap());
                         }
                     } else if r.verdict != Verdict::Consistent {

@@ -1,8 +1,8 @@
 //! The audit, blind: hidden effects must be named and fitted, clean data must pass, bad input
 //! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
 
-use occsim::audit::blind::{flow_case, pixel_case, Hidden, HiddenPixel};
-use occsim::audit::model::{Effect, ImageAxis};
+use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
+use occsim::audit::model::ImageAxis;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::measure::csv::PeakSample;
@@ -13,30 +13,6 @@ use serde_json::json;
 
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
-}
-
-fn within_tolerance(truth: &Effect, p: &serde_json::Value) -> bool {
-    let get = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
-    match *truth {
-        Effect::TransmitterOffset { x_m, y_m } => {
-            rel(get("x_m"), x_m) <= 0.25 && rel(get("y_m"), y_m) <= 0.25
-        }
-        Effect::VibrationMode {
-            freq_hz,
-            amplitude_px,
-            axis,
-        } => {
-            (get("freq_hz") - freq_hz).abs() <= 0.2
-                && rel(get("amplitude_px"), amplitude_px) <= 0.3
-                && p["axis"] == axis.name()
-        }
-        Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
-        Effect::RoadImpulses {
-            rate_hz,
-            amplitude_px,
-            ..
-        } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
-    }
 }
 
 #[test]
@@ -58,7 +34,7 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 .unwrap_or_else(|| panic!("{hidden:?} case {case}: no finding"));
             assert_eq!(top.effect, truth.name(), "{hidden:?} case {case}");
             assert!(
-                within_tolerance(&truth, &top.params),
+                params_within_tolerance(&truth, &top.params),
                 "{hidden:?} case {case}: {truth:?} vs {}",
                 top.params
             );

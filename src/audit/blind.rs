@@ -198,3 +198,31 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
         samples,
     }
 }
+
+/// Whether fitted `params` are within the tolerances of the hidden effect: offsets
+/// +-25 %, frequency +-0.2 Hz, amplitudes +-30 %, roll rms +-30 %, impulse rate +-50 %.
+/// Shared by the blind tests and the blind benchmark so both judge the same way.
+pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bool {
+    let rel = |a: f64, b: f64| (a / b - 1.0).abs();
+    let get = |k: &str| params[k].as_f64().unwrap_or(f64::NAN);
+    match *truth {
+        Effect::TransmitterOffset { x_m, y_m } => {
+            rel(get("x_m"), x_m) <= 0.25 && rel(get("y_m"), y_m) <= 0.25
+        }
+        Effect::VibrationMode {
+            freq_hz,
+            amplitude_px,
+            axis,
+        } => {
+            (get("freq_hz") - freq_hz).abs() <= 0.2
+                && rel(get("amplitude_px"), amplitude_px) <= 0.3
+                && params["axis"] == axis.name()
+        }
+        Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
+        Effect::RoadImpulses {
+            rate_hz,
+            amplitude_px,
+            ..
+        } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
+    }
+}
