@@ -177,3 +177,168 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
     server.child.kill().unwrap();
     server.child.wait().unwrap();
 }
+
+/// The sweep for teams: 1,000 analytic points (10 speeds x 100 seeds of the i2v
+/// default, 5000 frames each).
+fn thousand_point_sweep() -> Value {
+    let speeds: Vec<f64> = (1..=10).map(|i| 4.0 * i as f64).collect();
+    let seeds: Vec<u64> = (1..=100).collect();
+    json!({"kind": "sweep", "base": {"link": "i2v"}, "axes": {"speed_kmh": speeds, "seed": seeds}})
+}
+
+#[tokio::test]
+async fn a_sweep_killed_halfway_resumes_without_recomputing_its_finished_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let client = reqwest::Client::new();
+    let mut server = start(dir.path(), 1);
+    wait_healthy(&client, &server.base).await;
+    let spec = thousand_point_sweep();
+    let resp = client
+        .post(format!("{}/v1/jobs", server.base))
+        .json(&spec)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 202);
+    let id = resp.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+
+    // While it runs: per-point progress, and the finished points readable as JSON, CSV and
+    // on the report page.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let stored_before_kill: Vec<u64> = loop {
+        let job = get(&client, format!("{}/v1/jobs/{id}", server.base))
+            .await
+            .unwrap();
+        let done = job["points_done"].as_i64().unwrap_or(0);
+        assert_ne!(
+            job["status"], "succeeded",
+            "the sweep ended before the kill: {job}"
+        );
+        if done >= 150 {
+            assert_eq!(job["status"], "running", "{job}");
+            assert_eq!(job["points_total"], 1000, "{job}");
+            let csv = client
+                .get(format!("{}/v1/jobs/{id}/result.csv", server.base))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(
+                csv.status(),
+                200,
+                "a running sweep's CSV has its points so far"
+            );
+            let rows = csv.text().await.unwrap().lines().count() - 1;
+            assert!(
+                rows as i64 >= done && rows < 1000,
+                "{rows} rows, {done} done"
+            );
+            let page = client
+                .get(format!("{}/v1/jobs/{id}/report", server.base))
+                .send()
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
+            assert!(page.contains("points done of 1000"), "{page}");
+            let points = get(&client, format!("{}/v1/jobs/{id}/points", server.base))
+                .await
+                .unwrap();
+            let indices: Vec<u64> = points["points"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| {
+                    assert_eq!(p["attempt"], 1, "{p}");
+                    p["index"].as_u64().unwrap()
+                })
+                .collect();
+            assert!(indices.len() < 1000, "the kill must land halfway");
+            break indices;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the sweep stored no points: {job}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    server.child.kill().unwrap(); // SIGKILL, mid-sweep
+    server.child.wait().unwrap();
+
+    let mut server = start(dir.path(), 2);
+    wait_healthy(&client, &server.base).await;
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let job = loop {
+        let job = get(&client, format!("{}/v1/jobs/{id}", server.base))
+            .await
+            .unwrap();
+        if job["status"] != "queued" && job["status"] != "running" {
+            break job;
+        }
+        assert!(Instant::now() < deadline, "the sweep did not finish: {job}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["attempts"], 2, "{job}");
+    assert_eq!(job["points_done"], 1000, "{job}");
+
+    // No finished point was lost or computed again: each point stored before the kill still
+    // carries the first run's attempt, and the second run computed only the rest.
+    let points = get(&client, format!("{}/v1/jobs/{id}/points", server.base))
+        .await
+        .unwrap();
+    let points = points["points"].as_array().unwrap();
+    assert_eq!(points.len(), 1000);
+    for (i, p) in points.iter().enumerate() {
+        assert_eq!(p["index"], i as u64, "points in index order");
+        if stored_before_kill.contains(&(i as u64)) {
+            assert_eq!(p["attempt"], 1, "point {i} was computed again: {p}");
+        }
+    }
+    let resumed = points.iter().filter(|p| p["attempt"] == 2).count();
+    assert!(
+        resumed > 0 && resumed <= 1000 - stored_before_kill.len(),
+        "{resumed} points computed after the restart, {} before",
+        stored_before_kill.len()
+    );
+
+    let csv = client
+        .get(format!("{}/v1/jobs/{id}/result.csv", server.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 1000,
+        "a header and one row per point"
+    );
+    let result = client
+        .get(format!("{}/v1/jobs/{id}/result", server.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let uninterrupted = execute(
+        &occsim::spec::parse_job(&spec).unwrap(),
+        &JobContext {
+            sources: &LocalFiles,
+            progress: &Progress::new(),
+        },
+    )
+    .unwrap()
+    .to_string();
+    assert!(
+        result == uninterrupted,
+        "the resumed sweep differs from an uninterrupted run"
+    );
+    server.child.kill().unwrap();
+    server.child.wait().unwrap();
+}

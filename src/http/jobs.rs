@@ -1,4 +1,4 @@
-//! `/v1/jobs`: submit, status, result, list, cancel.
+//! `/v1/jobs`: submit, status, result, list, cancel, and a sweep's finished points.
 
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{header, StatusCode};
@@ -19,6 +19,7 @@ pub fn router(max_body_bytes: usize) -> OpenApiRouter<AppState> {
         .routes(routes!(submit_job, list_jobs))
         .routes(routes!(get_job))
         .routes(routes!(get_result))
+        .routes(routes!(get_points))
         .routes(routes!(cancel_job))
         .layer(DefaultBodyLimit::max(max_body_bytes))
 }
@@ -92,6 +93,10 @@ pub struct Job {
     /// Why the job failed or was cancelled.
     pub error: Option<ErrorDetail>,
     pub figures: Figures,
+    /// Sweeps: points finished and stored (they survive a restart), once a run started.
+    pub points_done: Option<i64>,
+    /// Sweeps: all points, once a run started.
+    pub points_total: Option<i64>,
 }
 
 impl From<JobRow> for Job {
@@ -109,6 +114,8 @@ impl From<JobRow> for Job {
                 dv_variance_px2: r.dv_variance_px2,
                 p_exceed_1px: r.p_exceed_1px,
             },
+            points_done: r.points_done,
+            points_total: r.points_total,
             id: r.id,
             kind: r.kind,
             status,
@@ -194,6 +201,68 @@ pub async fn get_result(
             "job {id} is {status}; a result exists once it succeeded"
         ))),
     }
+}
+
+/// A sweep's finished points so far.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct SweepPoints {
+    pub id: String,
+    pub status: JobStatus,
+    /// Null before the sweep's first run started.
+    pub points_total: Option<i64>,
+    pub points_done: usize,
+    /// In index order: each as in the sweep result's `points`, plus `attempt`, the run that
+    /// computed it (a run after a restart takes over the points of the runs before).
+    #[schema(value_type = Vec<Object>)]
+    pub points: Vec<serde_json::Value>,
+}
+
+/// A sweep's points finished so far, readable while it runs (they are stored as they
+/// finish, and a run after a restart does not compute them again).
+#[utoipa::path(get, path = "/v1/jobs/{id}/points", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, body = SweepPoints),
+        (status = 400, body = ErrorBody),
+        (status = 404, description = "No such job, or it is not a sweep", body = ErrorBody)))]
+pub async fn get_points(
+    State(state): State<AppState>,
+    ResourceId(id): ResourceId,
+) -> Result<Json<SweepPoints>> {
+    let store = &state.queue.store;
+    let row = store.job(&id).await?.ok_or_else(|| Error::NotFound {
+        what: "job",
+        id: id.clone(),
+    })?;
+    if row.kind != "sweep" {
+        return Err(Error::Missing {
+            message: format!(
+                "points are for sweeps; job {id} is a {} job: read its result at /v1/jobs/{id}/result",
+                row.kind
+            ),
+            field: "id",
+        });
+    }
+    let points = store
+        .sweep_points(&id)
+        .await?
+        .into_iter()
+        .map(|p| {
+            let mut point: serde_json::Value = serde_json::from_str(&p.result)
+                .map_err(|e| Error::Internal(anyhow::anyhow!("stored point of job {id}: {e}")))?;
+            if let Some(map) = point.as_object_mut() {
+                map.insert("attempt".into(), p.attempt.into());
+            }
+            Ok(point)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Json(SweepPoints {
+        status: row.status(),
+        points_total: row.points_total,
+        points_done: points.len(),
+        points,
+        id,
+    }))
 }
 
 /// Cancel a job: a queued one at once, a running one within a progress interval.

@@ -39,7 +39,8 @@ pub fn router() -> OpenApiRouter<AppState> {
         )
 }
 
-/// A job with what its pages need: the row, the spec, the result once it succeeded.
+/// A job with what its pages need: the row, the spec, the result once it succeeded (for a
+/// sweep still running or stopped, the points finished so far; see [`partial_sweep`]).
 struct Loaded {
     row: JobRow,
     spec: Value,
@@ -59,10 +60,30 @@ async fn load(state: &AppState, id: &str) -> Result<Loaded> {
         serde_json::from_str::<Value>(text)
             .map_err(|e| Error::Internal(anyhow::anyhow!("stored {what} of job {id}: {e}")))
     };
-    Ok(Loaded {
-        spec: parse(&spec, "spec")?,
-        result: result.as_deref().map(|r| parse(r, "result")).transpose()?,
-        row,
+    let spec = parse(&spec, "spec")?;
+    let mut result = result.as_deref().map(|r| parse(r, "result")).transpose()?;
+    if result.is_none() && row.kind == "sweep" {
+        let points = store.sweep_points(id).await?;
+        if !points.is_empty() {
+            let points = points
+                .iter()
+                .map(|p| parse(&p.result, "sweep point"))
+                .collect::<Result<Vec<_>>>()?;
+            result = Some(partial_sweep(&spec, points, row.points_total));
+        }
+    }
+    Ok(Loaded { spec, result, row })
+}
+
+/// The result of a sweep that has not finished, made of its stored points: the shape of a
+/// finished sweep's result plus `partial` {`points_done`, `points_total`}, so the report, the
+/// figures and the CSV show what is done so far.
+fn partial_sweep(spec: &Value, points: Vec<Value>, points_total: Option<i64>) -> Value {
+    serde_json::json!({
+        "kind": "sweep",
+        "axes": spec.get("axes").cloned().unwrap_or(Value::Null),
+        "partial": {"points_done": points.len(), "points_total": points_total},
+        "points": points,
     })
 }
 
@@ -94,7 +115,7 @@ fn no_result(row: &JobRow, what: &str) -> Error {
         (status = 200, description = "The figure", content_type = "image/svg+xml", body = String),
         (status = 400, description = "Malformed id", body = ErrorBody),
         (status = 404, description = "No such job, or no such figure for it (the message lists the available ones; `field` is `name`)", body = ErrorBody),
-        (status = 409, description = "The job has no result yet (or failed)", body = ErrorBody)))]
+        (status = 409, description = "The job has no result yet (or failed); a sweep draws its finished points while it runs", body = ErrorBody)))]
 pub async fn get_figure(
     State(state): State<AppState>,
     Path((id, file)): Path<(String, String)>,
@@ -206,15 +227,16 @@ pub async fn get_report(
 }
 
 /// A sweep's points as CSV, one row per point after a header: `index`, one column per axis,
-/// `pairs`, `du_`/`dv_` mean, variance, std and max |.|, `p_exceed_1px`. Only sweeps have
-/// one: another kind answers 404 (its result is a single point; read `result`).
+/// `pairs`, `du_`/`dv_` mean, variance, std and max |.|, `p_exceed_1px`. While the sweep runs
+/// (or after it was cancelled or failed) the rows are the points finished so far. Only sweeps
+/// have one: another kind answers 404 (its result is a single point; read `result`).
 #[utoipa::path(get, path = "/v1/jobs/{id}/result.csv", tag = "reports",
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "The sweep's points", content_type = "text/csv", body = String),
         (status = 400, description = "Malformed id", body = ErrorBody),
         (status = 404, description = "No such job, or the job is not a sweep", body = ErrorBody),
-        (status = 409, description = "The sweep has no result yet (or failed)", body = ErrorBody)))]
+        (status = 409, description = "The sweep has no finished point yet", body = ErrorBody)))]
 pub async fn get_result_csv(
     State(state): State<AppState>,
     ResourceId(id): ResourceId,

@@ -68,10 +68,19 @@ pub struct JobContext<'a> {
 
 /// Runs a validated job to its result JSON.
 pub fn execute(spec: &JobSpec, ctx: &JobContext) -> Result<Value, JobError> {
+    execute_logged(spec, ctx, None)
+}
+
+/// [`execute`], with a sweep resuming from and recording to `points` (other kinds ignore it).
+pub fn execute_logged(
+    spec: &JobSpec,
+    ctx: &JobContext,
+    points: Option<&dyn sweep::PointLog>,
+) -> Result<Value, JobError> {
     let value = match spec {
         JobSpec::Simulate(s) => to_json(&simulate::run(s, ctx)?),
         JobSpec::Track(s) => to_json(&track::run(s, ctx)?),
-        JobSpec::Sweep(s) => to_json(&sweep::run(s, ctx)?),
+        JobSpec::Sweep(s) => to_json(&sweep::run_resumable(s, ctx, points)?),
         JobSpec::Illumination(s) => to_json(&illumination::run(s)),
         JobSpec::Calibrate(s) => to_json(&calibrate::run(s, ctx)?),
         JobSpec::Design(s) => to_json(&design::run(s, ctx)?),

@@ -15,7 +15,8 @@ use serde_json::Value;
 use tokio::sync::{oneshot, watch, Notify};
 use tracing::{info, warn, Instrument};
 
-use super::{execute, DataSources, JobContext, JobError};
+use super::sweep::{PointLog, PointResult};
+use super::{execute_logged, DataSources, JobContext, JobError};
 use crate::config::Config;
 use crate::progress::Progress;
 use crate::spec::{join, parse_job, JobSpec, Source, SpecError};
@@ -201,7 +202,23 @@ impl Queue {
                 return;
             }
         };
-        info!(kind = spec.kind(), "job started");
+        let (point_tx, mut point_rx) = tokio::sync::mpsc::unbounded_channel();
+        let point_log = match &spec {
+            JobSpec::Sweep(sweep) => match self.sweep_log(&job, sweep.points.len(), point_tx).await
+            {
+                Ok(log) => Some(log),
+                Err(e) => {
+                    warn!(error = %e, "cannot read the sweep's stored points; leaving it to its lease");
+                    return;
+                }
+            },
+            _ => None,
+        };
+        info!(
+            kind = spec.kind(),
+            resumed_points = point_log.as_ref().map(|l| l.finished.len()),
+            "job started"
+        );
         let started = std::time::Instant::now();
         let progress = Progress::new();
         let (tx, mut rx) = oneshot::channel();
@@ -212,8 +229,10 @@ impl Queue {
                     sources: &sources,
                     progress: &progress,
                 };
+                let log = point_log.as_ref().map(|l| l as &dyn PointLog);
                 // A panic is a bug in a model: fail this job, keep the worker.
-                let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| execute(&spec, &ctx)));
+                let outcome =
+                    std::panic::catch_unwind(AssertUnwindSafe(|| execute_logged(&spec, &ctx, log)));
                 let _ = tx.send(outcome);
             });
         }
@@ -221,10 +240,21 @@ impl Queue {
         let mut tick = tokio::time::interval(self.config.progress_interval);
         let mut released = false;
         let mut lost = false;
+        // Finished sweep points not yet stored; written with each heartbeat.
+        let mut points: Vec<(usize, String)> = Vec::new();
+        let mut points_open = true;
         let outcome = loop {
             tokio::select! {
                 outcome = &mut rx => break outcome,
+                point = point_rx.recv(), if points_open => match point {
+                    Some(p) => points.push(p),
+                    None => points_open = false,
+                },
                 _ = tick.tick() => {
+                    if !self.store_points(&job, &mut points).await {
+                        lost = true;
+                        progress.cancel();
+                    }
                     match self.store.heartbeat(&job.id, job.attempt, progress.fraction(), lease_ms).await {
                         Ok(Some(true)) => progress.cancel(),
                         Ok(Some(false)) => {}
@@ -246,6 +276,15 @@ impl Queue {
         };
         let elapsed_s = started.elapsed().as_secs_f64();
         if lost {
+            return;
+        }
+        // The points finished since the last heartbeat: kept even when the run was stopped,
+        // so the next run does not compute them again.
+        while let Ok(p) = point_rx.try_recv() {
+            points.push(p);
+        }
+        if !self.store_points(&job, &mut points).await {
+            warn!("lost the job's lease (it was re-queued); dropping this run's outcome");
             return;
         }
         // Outer: the pool dropped the sender (cannot happen unless it panicked); inner: a
@@ -305,6 +344,53 @@ impl Queue {
         tracing::error!("gave up recording the job's outcome; its lease will expire");
     }
 
+    /// The sweep's points stored by earlier runs, and a log that sends new ones to `tx`.
+    async fn sweep_log(
+        &self,
+        job: &Claimed,
+        points_total: usize,
+        tx: tokio::sync::mpsc::UnboundedSender<(usize, String)>,
+    ) -> sqlx::Result<ServerPointLog> {
+        self.store.start_sweep(&job.id, points_total).await?;
+        let finished = self
+            .store
+            .sweep_points(&job.id)
+            .await?
+            .into_iter()
+            .filter_map(|p| match serde_json::from_str::<PointResult>(&p.result) {
+                Ok(point) => Some(point),
+                Err(e) => {
+                    // Recomputing a point is always safe; a wrong one never is.
+                    warn!(index = p.point_index, error = %e, "ignoring an unreadable stored point");
+                    None
+                }
+            })
+            .collect();
+        Ok(ServerPointLog { finished, tx })
+    }
+
+    /// Stores and clears `points`, retrying a busy database a few times (on failure they
+    /// stay for the next heartbeat). `false` once this run lost the job.
+    async fn store_points(&self, job: &Claimed, points: &mut Vec<(usize, String)>) -> bool {
+        if points.is_empty() {
+            return true;
+        }
+        for delay_ms in [50, 200, 1000] {
+            match self.store.record_points(&job.id, job.attempt, points).await {
+                Ok(true) => {
+                    points.clear();
+                    return true;
+                }
+                Ok(false) => return false,
+                Err(e) => {
+                    warn!(error = %e, "cannot store finished sweep points; retrying");
+                    tokio::time::sleep(Duration::from_millis(delay_ms)).await;
+                }
+            }
+        }
+        true
+    }
+
     async fn server_sources(&self, spec: &str) -> sqlx::Result<ServerSources> {
         let value: Value = serde_json::from_str(spec).unwrap_or(Value::Null);
         let ids: Vec<String> = sources_in(&value)
@@ -344,6 +430,26 @@ fn unknown_dataset(field: &str, id: &str) -> SpecError {
         field,
         format!("no dataset '{id}' on this server; upload one with POST /v1/datasets"),
     )
+}
+
+/// A sweep's points as the service keeps them: those of earlier runs, read before the run
+/// starts, and new ones sent to the worker task, which stores them with its heartbeats.
+struct ServerPointLog {
+    finished: Vec<PointResult>,
+    tx: tokio::sync::mpsc::UnboundedSender<(usize, String)>,
+}
+
+impl PointLog for ServerPointLog {
+    fn finished(&self) -> Vec<PointResult> {
+        self.finished.clone()
+    }
+
+    fn record(&self, point: &PointResult) {
+        // Points hold only numbers and strings: serialisation cannot fail. A closed channel
+        // means the run is over and its outcome dropped; the point is simply recomputed.
+        let text = serde_json::to_string(point).expect("points serialise");
+        let _ = self.tx.send((point.index, text));
+    }
 }
 
 /// The service's data sources: datasets it stored itself; never a client-supplied path.

@@ -102,11 +102,16 @@ pub struct JobRow {
     pub du_variance_px2: Option<f64>,
     pub dv_variance_px2: Option<f64>,
     pub p_exceed_1px: Option<f64>,
+    /// Sweeps, once a run started: points finished (and stored) of all.
+    pub points_done: Option<i64>,
+    pub points_total: Option<i64>,
 }
 
 const ROW_COLUMNS: &str = "seq, id, kind, status, progress, attempts, cancel_requested, \
     error_code, error_message, error_field, created_at, started_at, finished_at, \
-    kl_nats, du_variance_px2, dv_variance_px2, p_exceed_1px";
+    kl_nats, du_variance_px2, dv_variance_px2, p_exceed_1px, \
+    (SELECT points_done FROM sweep_progress WHERE job_id = jobs.id) AS points_done, \
+    (SELECT points_total FROM sweep_progress WHERE job_id = jobs.id) AS points_total";
 
 impl JobRow {
     pub fn status(&self) -> JobStatus {

@@ -4,6 +4,7 @@
 
 pub mod datasets;
 pub mod jobs;
+pub mod sweeps;
 
 use std::path::Path;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
