@@ -59,6 +59,7 @@ impl Queue {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(config.workers)
             .thread_name(|i| format!("occsim-worker-{i}"))
+            .start_handler(|_| lower_priority())
             .build()?;
         Ok(Self {
             store,
@@ -407,6 +408,27 @@ impl Queue {
                 .map(|(id, p)| (id, PathBuf::from(p)))
                 .collect(),
         })
+    }
+}
+
+/// Niceness of the model threads: when the API and the models want the same cores, the
+/// scheduler serves requests first (a request needs microseconds, a job minutes), so
+/// submissions stay fast while every core computes.
+const WORKER_NICE: i32 = 10;
+
+/// Lowers the calling thread's scheduling priority. On Linux the nice value belongs to the
+/// thread, so this leaves the tokio threads as they are; elsewhere it does nothing.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: plain system calls on the calling thread's own id; no memory is shared.
+        let failed = unsafe {
+            let tid = libc::gettid() as libc::id_t;
+            libc::setpriority(libc::PRIO_PROCESS, tid, WORKER_NICE) != 0
+        };
+        if failed {
+            warn!("cannot lower the worker thread's priority; requests may wait for models");
+        }
     }
 }
 

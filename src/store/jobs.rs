@@ -506,11 +506,39 @@ pub(super) struct Submission {
 /// Most submissions one commit carries.
 const GROUP_COMMIT_MAX: usize = 256;
 
+/// How often the WAL is copied back into the database file.
+const CHECKPOINT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// Group commit: every submission waiting when the writer is free goes into one transaction,
 /// so many concurrent clients share one fsync (`synchronous=FULL` keeps every 202 durable)
 /// instead of queueing behind one fsync each. Each waiter is answered after the commit.
-pub(super) async fn group_commit(writer: sqlx::SqlitePool, mut inbox: mpsc::Receiver<Submission>) {
-    while let Some(first) = inbox.recv().await {
+/// Between groups it checkpoints the WAL. The writer does not
+/// checkpoint inside its commits (that stalls the submissions of that group for the whole
+/// copy): a PASSIVE checkpoint from a reading connection copies what no reader still needs
+/// without the write lock. Ends when every [`Store`] (every sender) is gone.
+pub(super) async fn group_commit(
+    writer: sqlx::SqlitePool,
+    reader: sqlx::SqlitePool,
+    mut inbox: mpsc::Receiver<Submission>,
+) {
+    let mut checkpoint = tokio::time::interval(CHECKPOINT_INTERVAL);
+    loop {
+        let first = tokio::select! {
+            s = inbox.recv() => match s {
+                Some(s) => s,
+                None => return,
+            },
+            _ = checkpoint.tick() => {
+                let reader = reader.clone();
+                // Beside the writer, not in its way: the next group need not wait for it.
+                tokio::spawn(async move {
+                    if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&reader).await {
+                        tracing::warn!(error = %e, "WAL checkpoint failed; the next one retries");
+                    }
+                });
+                continue;
+            }
+        };
         let mut batch = vec![first];
         while batch.len() < GROUP_COMMIT_MAX {
             match inbox.try_recv() {
@@ -536,23 +564,23 @@ pub(super) async fn group_commit(writer: sqlx::SqlitePool, mut inbox: mpsc::Rece
 
 async fn insert_batch(writer: &sqlx::SqlitePool, batch: &[Submission]) -> sqlx::Result<Vec<bool>> {
     let mut tx = writer.begin().await?;
+    // Counted once per batch, not per insert (a count walks every queued job): inside this
+    // transaction on the one writing connection nothing else changes it.
+    let mut queued: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = 'queued'")
+        .fetch_one(&mut *tx)
+        .await?;
     let mut inserted = Vec::with_capacity(batch.len());
     for s in batch {
-        let ok = sqlx::query(
-            "INSERT INTO jobs (id, kind, spec, created_at) \
-             SELECT ?1, ?2, ?3, ?4 \
-             WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < ?5",
-        )
-        .bind(&s.id)
-        .bind(&s.kind)
-        .bind(&s.spec)
-        .bind(now_ms())
-        .bind(s.max_queued)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected()
-            == 1;
+        let ok = queued < s.max_queued;
         if ok {
+            sqlx::query("INSERT INTO jobs (id, kind, spec, created_at) VALUES (?1, ?2, ?3, ?4)")
+                .bind(&s.id)
+                .bind(&s.kind)
+                .bind(&s.spec)
+                .bind(now_ms())
+                .execute(&mut *tx)
+                .await?;
+            queued += 1;
             for dataset in &s.datasets {
                 sqlx::query(
                     "INSERT OR IGNORE INTO job_datasets (job_id, dataset_id) VALUES (?1, ?2)",
