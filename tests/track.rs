@@ -144,3 +144,105 @@ fn image_and_analytic_methods_agree() {
         );
     }
 }
+
+/// Frames of `scenario` rendered in full (the camera is small, so the frames are too), as an
+/// 8-bit .npy in `dir`.
+fn rendered_npy(dir: &Path, scenario: &Value) -> std::path::PathBuf {
+    use occsim::measure::render::{render_frame, RenderOptions, Roi};
+    let s = occsim::spec::scenario::parse_scenario(scenario, "scenario").unwrap();
+    let vib = s
+        .vibration
+        .sample(s.seed, s.frames as usize, s.fps, s.speed_mps());
+    let poses = occsim::physics::motion::poses(&s, &vib);
+    let (w, h) = (s.camera.width_px as usize, s.camera.height_px as usize);
+    let roi = Roi {
+        x_px: 0,
+        y_px: 0,
+        width_px: w,
+        height_px: h,
+    };
+    let mut buf = Vec::new();
+    let frames: Vec<Vec<u16>> = poses
+        .iter()
+        .enumerate()
+        .map(|(k, pose)| {
+            render_frame(&s, &RenderOptions::default(), pose, k, roi, &mut buf);
+            buf.clone()
+        })
+        .collect();
+    let path = dir.join("frames.npy");
+    std::fs::write(&path, write_npy(w, h, 8, &frames)).unwrap();
+    path
+}
+
+#[test]
+fn an_audit_of_frames_equals_the_audit_of_their_tracked_flows() {
+    let scenario = serde_json::json!({"link": "i2v", "frames": 2000, "seed": 5,
+        "camera": {"width_px": 96, "height_px": 96}});
+    let dir = tempfile::tempdir().unwrap();
+    let npy = rendered_npy(dir.path(), &scenario);
+
+    // The same frames tracked by the `track` job, written as the flow CSV an audit reads.
+    let tracked = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}},"fps":1000.0}}"#,
+        npy.display()
+    ))
+    .unwrap();
+    let (du, dv) = (series(&tracked, "du"), series(&tracked, "dv"));
+    let mut csv = String::from("frame,du,dv\n");
+    for (k, (a, b)) in du.iter().zip(&dv).enumerate() {
+        csv += &format!("{k},{},{}\n", a.unwrap(), b.unwrap());
+    }
+    let csv_path = dir.path().join("flows.csv");
+    std::fs::write(&csv_path, csv).unwrap();
+
+    let audit = |measured: Value| {
+        let spec = serde_json::json!({"kind": "audit", "scenario": scenario, "measured": measured});
+        run(&spec.to_string()).unwrap()
+    };
+    let from_flows = audit(serde_json::json!({"file": csv_path}));
+    let mut from_frames = audit(serde_json::json!({"frames": {"file": npy}}));
+    let how = from_frames
+        .as_object_mut()
+        .unwrap()
+        .remove("tracked")
+        .unwrap();
+    assert_eq!(how["frames"], 2000, "{how}");
+    assert_eq!(how["width_px"], 96, "{how}");
+    assert_eq!(
+        from_frames, from_flows,
+        "tracking inside the audit changed its input"
+    );
+}
+
+#[test]
+fn an_audit_of_frames_names_bad_fields_under_measured() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = serde_json::json!({"link": "i2v", "frames": 50, "seed": 5,
+        "camera": {"width_px": 96, "height_px": 96}});
+    let npy = rendered_npy(dir.path(), &scenario);
+    for (measured, field) in [
+        (
+            serde_json::json!({"frames": {"file": npy}, "scenario": {"link": "i2v"}}),
+            "measured.scenario",
+        ),
+        (
+            serde_json::json!({"frames": {"file": npy}, "roi": {"x_px": 0, "y_px": 0, "width_px": 2, "height_px": 8}}),
+            "measured.roi",
+        ),
+        (
+            serde_json::json!({"frames": {"file": "/nonexistent.npy"}}),
+            "measured.frames",
+        ),
+        (
+            serde_json::json!({"frames": {"file": npy}, "blink": "10x"}),
+            "measured.blink",
+        ),
+    ] {
+        let spec = serde_json::json!({"kind": "audit", "scenario": scenario, "measured": measured});
+        match run(&spec.to_string()) {
+            Err(JobError::Invalid(e)) => assert_eq!(e.field, field, "{e}"),
+            other => panic!("want an invalid-spec error at {field}, got {other:?}"),
+        }
+    }
+}

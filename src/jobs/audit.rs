@@ -1,19 +1,35 @@
-//! `audit`: the nominal scenario against measured flows (see [`crate::audit`]). The audit takes
-//! flows, so any source that yields them (a flow CSV or dataset today, tracked frames later)
-//! plugs in here.
+//! `audit`: the nominal scenario against measured flows (see [`crate::audit`]). The flows
+//! come from a flow CSV (file or dataset) or from frames, tracked first exactly as the `track`
+//! job does.
 
 use serde::Serialize;
 
 use super::{load_flows, JobContext, JobError};
 use crate::audit::{audit_flows, AuditError, AuditReport};
+use crate::measure::render::Roi;
 use crate::physics::motion::Flows;
-use crate::spec::{AuditSpec, SpecError};
+use crate::spec::{AuditMeasured, AuditSpec, SpecError};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct AuditResult {
     pub kind: &'static str,
     #[serde(flatten)]
     pub report: AuditReport,
+    /// When the measured data were frames: how they were tracked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracked: Option<Tracked>,
+}
+
+/// The tracking that turned an audit's frames into its flow series.
+#[derive(Debug, Clone, Serialize)]
+pub struct Tracked {
+    pub frames: usize,
+    pub width_px: usize,
+    pub height_px: usize,
+    pub bit_depth: u32,
+    /// The window of the first pair (given, or found by detection).
+    pub roi: Roi,
+    pub warnings: Vec<String>,
 }
 
 /// Audit errors are the data's fault: they name a field (or a row) and map to exit 2 / 4xx.
@@ -38,10 +54,52 @@ pub fn run_on(
     Ok(AuditResult {
         kind: "audit",
         report,
+        tracked: None,
     })
 }
 
 pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> {
-    let measured = load_flows(ctx, &spec.measured, "measured")?;
-    run_on(spec, &measured, ctx)
+    match &spec.measured {
+        AuditMeasured::Flows(source) => {
+            let measured = load_flows(ctx, source, "measured")?;
+            run_on(spec, &measured, ctx)
+        }
+        AuditMeasured::Frames(track_spec) => {
+            let t = super::track::run_at(track_spec, ctx, "measured")?;
+            // A gap would shift every later flow in time against the model: say where.
+            if let Some(k) = t
+                .flows
+                .du
+                .iter()
+                .zip(&t.flows.dv)
+                .position(|(a, b)| !a.is_finite() || !b.is_finite())
+            {
+                let gaps = t.flows.du.iter().filter(|x| !x.is_finite()).count();
+                return Err(SpecError::new(
+                    "measured.frames",
+                    format!(
+                        "tracking gave no estimate for {gaps} frame pairs (the first: pair {k}, \
+                         frames {k} and {}); an audit needs an unbroken series (check the \
+                         roi, the threshold, or a blink sequence)",
+                        k + 1
+                    ),
+                )
+                .into());
+            }
+            let measured = Flows {
+                du: t.flows.du,
+                dv: t.flows.dv,
+            };
+            let mut result = run_on(spec, &measured, ctx)?;
+            result.tracked = Some(Tracked {
+                frames: t.frames,
+                width_px: t.width_px,
+                height_px: t.height_px,
+                bit_depth: t.bit_depth,
+                roi: t.roi,
+                warnings: t.warnings,
+            });
+            Ok(result)
+        }
+    }
 }

@@ -9,7 +9,7 @@ use crate::measure::open::open_frames;
 use crate::measure::poc::{PocConfig, Subpixel};
 use crate::measure::render::Roi;
 use crate::measure::track::{track, TrackError, TrackOptions};
-use crate::spec::{SpecError, TrackSpec};
+use crate::spec::{join, SpecError, TrackSpec};
 use crate::stats::{flow_stats, kl_flows, Kl};
 
 #[derive(Debug, Clone, Serialize)]
@@ -37,9 +37,17 @@ pub struct TrackResult {
 }
 
 pub fn run(spec: &TrackSpec, ctx: &JobContext) -> Result<TrackResult, JobError> {
+    run_at(spec, ctx, "")
+}
+
+/// [`run`] for a track spec at `at` in the job spec (an audit's `measured`): errors name
+/// their fields under it.
+pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResult, JobError> {
+    let frames_field = join(at, "frames");
     ctx.progress.checkpoint(0.0)?;
-    let path = ctx.sources.resolve(&spec.frames, "frames")?;
-    let mut src = open_frames(&path).map_err(|e| SpecError::new("frames", e.to_string()))?;
+    let path = ctx.sources.resolve(&spec.frames, &frames_field)?;
+    let mut src =
+        open_frames(&path).map_err(|e| SpecError::new(frames_field.clone(), e.to_string()))?;
     let info = src.info();
     let simulated = spec
         .scenario
@@ -69,8 +77,8 @@ pub fn run(spec: &TrackSpec, ctx: &JobContext) -> Result<TrackResult, JobError> 
     })
     .map_err(|e| match e {
         _ if ctx.progress.is_cancelled() => JobError::Cancelled,
-        TrackError::Read(e) => SpecError::new("frames", e.to_string()).into(),
-        TrackError::Input { field, message } => SpecError::new(field, message).into(),
+        TrackError::Read(e) => SpecError::new(frames_field.clone(), e.to_string()).into(),
+        TrackError::Input { field, message } => SpecError::new(join(at, &field), message).into(),
     })?;
     let flows = result.flows;
     let (simulated, kl) = match simulated {

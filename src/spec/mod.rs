@@ -146,8 +146,16 @@ pub struct AuditSpec {
     pub scenario: Scenario,
     /// True when the spec fixed `scenario.frames` (the measured series must then match it).
     pub frames_given: bool,
-    pub measured: Source,
+    pub measured: AuditMeasured,
     pub options: FlowAuditOptions,
+}
+
+/// What an audit measures: a flow series (CSV `frame,du,dv`), or frames that `track` turns
+/// into one first (`{"frames": source, "roi", "threshold", "subpixel", "blink", "fps"}`).
+#[derive(Debug, Clone)]
+pub enum AuditMeasured {
+    Flows(Source),
+    Frames(Box<TrackSpec>),
 }
 
 #[derive(Debug, Clone)]
@@ -296,8 +304,9 @@ struct RoiDto {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TrackDto {
-    #[allow(dead_code)]
-    kind: String,
+    /// Present at the top level; absent where tracking is part of another job (an audit's
+    /// `measured`).
+    kind: Option<String>,
     frames: Option<Value>,
     fps: Option<f64>,
     roi: Option<RoiDto>,
@@ -308,14 +317,32 @@ struct TrackDto {
 }
 
 fn parse_track(value: &Value) -> Result<TrackSpec, SpecError> {
-    let dto: TrackDto = from_value(value, "")?;
+    parse_track_at(value, "")
+}
+
+/// A track spec at `path` (the top level, or an audit's `measured`).
+fn parse_track_at(value: &Value, path: &str) -> Result<TrackSpec, SpecError> {
+    let dto: TrackDto = from_value(value, path)?;
+    if !path.is_empty() {
+        for (name, given) in [
+            ("kind", dto.kind.is_some()),
+            ("scenario", dto.scenario.is_some()),
+        ] {
+            if given {
+                return Err(SpecError::new(
+                    join(path, name),
+                    "not allowed here: the frames are tracked for the job's own scenario",
+                ));
+            }
+        }
+    }
     let frames = dto.frames.as_ref().ok_or_else(|| {
         SpecError::new(
-            "frames",
+            join(path, "frames"),
             "missing; a frame source {\"file\": ...} or {\"dataset\": ...}",
         )
     })?;
-    let fps = Range::open_closed(0.0, 1e7).check("fps", dto.fps.unwrap_or(1000.0))?;
+    let fps = Range::open_closed(0.0, 1e7).check(&join(path, "fps"), dto.fps.unwrap_or(1000.0))?;
     let roi = dto.roi.map(|r| crate::measure::render::Roi {
         x_px: r.x_px as usize,
         y_px: r.y_px as usize,
@@ -325,13 +352,13 @@ fn parse_track(value: &Value) -> Result<TrackSpec, SpecError> {
     if let Some(r) = roi {
         if r.width_px < 4 || r.height_px < 4 {
             return Err(SpecError::new(
-                "roi",
+                join(path, "roi"),
                 "width_px and height_px must be at least 4",
             ));
         }
     }
     Ok(TrackSpec {
-        frames: parse_source(frames, "frames")?,
+        frames: parse_source(frames, &join(path, "frames"))?,
         fps,
         roi,
         scenario: dto
@@ -344,7 +371,7 @@ fn parse_track(value: &Value) -> Result<TrackSpec, SpecError> {
         blink: dto
             .blink
             .as_deref()
-            .map(|b| parse_chips(b, "blink"))
+            .map(|b| parse_chips(b, &join(path, "blink")))
             .transpose()?,
     })
 }
@@ -569,10 +596,20 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
         }
         options.null_simulations = m;
     }
+    let scenario = parse_scenario(&dto.scenario, "scenario")?;
+    let measured = if dto.measured.get("frames").is_some() {
+        let mut track = parse_track_at(&dto.measured, "measured")?;
+        if dto.measured.get("fps").is_none() {
+            track.fps = scenario.fps;
+        }
+        AuditMeasured::Frames(Box::new(track))
+    } else {
+        AuditMeasured::Flows(parse_source(&dto.measured, "measured")?)
+    };
     Ok(AuditSpec {
-        scenario: parse_scenario(&dto.scenario, "scenario")?,
+        scenario,
         frames_given: dto.scenario.get("frames").is_some(),
-        measured: parse_source(&dto.measured, "measured")?,
+        measured,
         options,
     })
 }
