@@ -241,3 +241,30 @@ fn jobs_read_files_and_name_the_offending_field() {
     assert!(ext["rows"][1]["extended_peak_sd"].as_f64().unwrap() > 0.0);
     let _ = ImageAxis::U;
 }
+
+#[test]
+fn real_posture_wander_is_not_blamed_on_a_transmitter_offset() {
+    // The dashcam IMU windows (docs/real_data.md) have no transmitter at all; their slow posture
+    // wander trends against the 1/z^2 regressor far beyond the model's null, but not beyond the
+    // record's own noise, so the trend must stay unexplained.
+    for (window, speed_kmh) in [(5, 64.7), (50, 62.7)] {
+        let out = run_job(json!({
+            "kind": "audit",
+            "scenario": {"link": "i2v", "speed_kmh": speed_kmh, "distance_m": 120, "seed": 1},
+            "measured": {"file": format!("tests/data/comma2k19_flows_{window}s.csv")},
+        }))
+        .unwrap();
+        let findings = out["findings"].as_array().unwrap();
+        assert!(
+            findings.iter().all(|f| f["effect"] != "transmitter_offset"),
+            "{window} s: {findings:?}"
+        );
+        let unexplained = out["unexplained"].as_array().unwrap();
+        assert!(
+            unexplained
+                .iter()
+                .any(|u| u["signature"] == "mean_flow_trend"),
+            "{window} s: {unexplained:?}"
+        );
+    }
+}

@@ -5,16 +5,47 @@
 //! offset, so a least-squares regression of the residual flow on that regressor estimates it
 //! (see `signatures`). On a link whose distance does not change (v2v) the offset gives no drift
 //! and is not identifiable from flows.
+//!
+//! The null (simulations of the calibrated baseline) knows only the model's slow wander. A real
+//! posture wanders far more at low frequencies (a red spectrum, steering), and any slow wander
+//! projects onto the smooth 1/z^2 regressor; so the slope is also judged against the record's
+//! own noise ([`spectral_slope_sd_m`]), and claimed as an offset only if it stands out from both.
+
+use rustfft::{num_complex::Complex, FftPlanner};
 
 use super::flows::{Candidate, Evidence};
 use super::model::Effect;
 use super::signatures::null_moments;
+use super::{z_threshold, Z_CLAIM};
 
 pub const SIGNATURE: &str = "mean_flow_trend";
 /// The chunk means of the flow must follow the 1/z^2 regressor this closely (Pearson r on the
 /// axis with the stronger trend) for the trend to be blamed on an offset; a slow posture wander
 /// also makes a trend, but not of that shape.
 pub const SHAPE_R_MIN: f64 = 0.5;
+
+/// Sd of the slope <r, g> / <g, g> over series with the power spectrum of `residual` and random
+/// phases (the DC and Nyquist terms of random sign). With R, G the DFTs, <s, g> = sum_k S_k
+/// conj(G_k) / n; a conjugate pair contributes 2 |R_k G_k| cos(phase), of variance 2 |R_k G_k|^2,
+/// a real bin |R_k G_k|^2, so var = sum over all bins |R_k G_k|^2 / (n <g, g>)^2: exact, no
+/// draws. A red residual (a real posture's slow wander, a steady yaw rate) makes it large; a
+/// residual the model explains gives about the null's sd.
+pub fn spectral_slope_sd_m(residual: &[f64], g: &[f64]) -> f64 {
+    let n = residual.len();
+    let dft = |x: &[f64]| {
+        let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
+        FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+        buf
+    };
+    let (r, gk) = (dft(residual), dft(g));
+    let var_sum: f64 = r
+        .iter()
+        .zip(&gk)
+        .map(|(a, b)| a.norm_sqr() * b.norm_sqr())
+        .sum();
+    let gg: f64 = g.iter().map(|v| v * v).sum();
+    var_sum.sqrt() / (n as f64 * gg)
+}
 
 /// The offset estimate of a record: the model's offset plus the regression's.
 pub fn fit(nominal_offset_m: [f64; 2], estimate_m: [f64; 2]) -> Effect {
@@ -28,14 +59,24 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
     if !ev.geometry.closes {
         return None;
     }
-    let mut z2 = 0.0;
+    // z against the model's null, and against the record's own noise (the slope's sd were the
+    // residual's spectrum kept with random phases): the null knows only the model's slow
+    // wander, so a trend counts as an offset only if it also stands out from the record's.
+    let (mut z2, mut z2_self) = (0.0, 0.0);
     let mut z_axis = [0.0; 2];
+    let mut sd_ratio = [1.0; 2];
+    let g = &ev.geometry.drift_per_m[..ev.measured.du.len()];
     for (i, z) in z_axis.iter_mut().enumerate() {
         let null: Vec<f64> = ev.null.iter().map(|s| s.offset_m[i]).collect();
         let (m, sd) = null_moments(&null, 1e-6);
         *z = (ev.data.offset_m[i] - m) / sd;
         z2 += z.powi(2);
+        let residual = [&ev.data.residual.du, &ev.data.residual.dv][i];
+        let sd_self = spectral_slope_sd_m(residual, g);
+        sd_ratio[i] = sd_self / sd;
+        z2_self += ((ev.data.offset_m[i] - m) / sd.max(sd_self)).powi(2);
     }
+    let (z_null, z) = (z2.sqrt(), z2_self.sqrt());
     let stronger = if z_axis[0].abs() >= z_axis[1].abs() {
         0
     } else {
@@ -55,7 +96,7 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
     };
     let evidence = format!(
         "mean du {:.3} px, dv {:.3} px per frame over the last tenth of the record, rising as 1/z^2 \
-         (r = {:.2} for du, {:.2} for dv): the transmitter sits about {} and {} the optical axis \
+         (r = {:.2} for du, {:.2} for dv; z = {z:.1} against the larger of the null's and the record's own noise): the transmitter sits about {} and {} the optical axis \
          (nominal {x0:.2} m, {y0:.2} m); set led_offset_m to [{x_m:.2}, {y_m:.2}]",
         mean(&ev.measured.du[last_tenth.clone()]),
         mean(&ev.measured.dv[last_tenth]),
@@ -68,7 +109,7 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
         return Some(Candidate {
             signature: SIGNATURE,
             effect: None,
-            z: z2.sqrt(),
+            z: z_null,
             evidence: format!(
                 "the mean d{} changes over the record but not as the 1/z^2 of an offset transmitter \
                  (r = {r:.2} < {SHAPE_R_MIN}): a slow posture wander or a curve, not a cause in the catalogue",
@@ -76,10 +117,73 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
             ),
         });
     }
+    if z < z_threshold(effect.fitted_parameters(), n) && z_null >= Z_CLAIM {
+        return Some(Candidate {
+            signature: SIGNATURE,
+            effect: None,
+            z: z_null,
+            evidence: format!(
+                "the mean flow trends with the 1/z^2 regressor beyond the model's null (z = {z_null:.1}) \
+                 but not beyond the record's own noise (z = {z:.1} with the slope's sd from the residual's \
+                 spectrum, {:.0}x and {:.0}x the null's in du and dv): a posture wander or a curve the model \
+                 lacks, not evidence of an offset",
+                sd_ratio[0], sd_ratio[1]
+            ),
+        });
+    }
     Some(Candidate {
         signature: SIGNATURE,
         effect: Some(effect),
-        z: z2.sqrt(),
+        z,
         evidence,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn the_spectral_sd_is_the_sd_over_random_phases() {
+        let n = 64;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let r: Vec<f64> = (0..n)
+            .map(|k| (k as f64 * 0.3).sin() + rng.gen_range(-1.0..1.0))
+            .collect();
+        let g: Vec<f64> = (0..n).map(|k| 1.0 / (70.0 - k as f64).powi(2)).collect();
+        let gg: f64 = g.iter().map(|v| v * v).sum();
+        let mut spec: Vec<Complex<f64>> = r.iter().map(|&v| Complex::new(v, 0.0)).collect();
+        FftPlanner::new().plan_fft_forward(n).process(&mut spec);
+        let inverse = FftPlanner::new().plan_fft_inverse(n);
+        let slopes: Vec<f64> = (0..4000)
+            .map(|_| {
+                let mut s = spec.clone();
+                for k in 0..=n / 2 {
+                    let phase = if k == 0 || 2 * k == n {
+                        if rng.gen() {
+                            0.0
+                        } else {
+                            std::f64::consts::PI
+                        }
+                    } else {
+                        rng.gen_range(0.0..std::f64::consts::TAU)
+                    };
+                    s[k] = Complex::from_polar(spec[k].norm(), phase);
+                    if k > 0 && 2 * k != n {
+                        s[n - k] = s[k].conj();
+                    }
+                }
+                inverse.process(&mut s);
+                s.iter()
+                    .zip(&g)
+                    .map(|(a, b)| a.re / n as f64 * b)
+                    .sum::<f64>()
+                    / gg
+            })
+            .collect();
+        let (_, sd) = null_moments(&slopes, 0.0);
+        let want = spectral_slope_sd_m(&r, &g);
+        assert!((sd / want - 1.0).abs() < 0.05, "{sd} vs {want}");
+    }
 }
