@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::model::{
-    calibrate, detect_resolution_px, simulate, split_seed, variance, Effect, ImageAxis, Model,
+    calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Model,
 };
 use super::signatures::{null_moments, peak, shape_slope, stats, Geometry, Peak, Stats};
 use super::{
@@ -108,31 +108,32 @@ impl Context<'_> {
         effects: &[Effect],
         range: std::ops::Range<usize>,
     ) -> Result<Model, AuditError> {
-        let target = (
-            variance(&measured.du[range.clone()]),
-            variance(&measured.dv[range.clone()]),
-        );
         calibrate(
             self.nominal,
             effects,
-            target,
+            measured,
             range,
             &self.calibration_seeds,
         )
     }
 
-    /// KL of `measured[range]` against the model's flows over the same range, pooled over seeds.
+    /// KL of `measured[range]` against the model's flows over the same range, pooled over
+    /// [`KL_SIMULATIONS`] seeds: so many that the model's histogram is close to its expectation
+    /// and only the data's side carries a sampling floor.
     fn kl(
         &self,
         measured: &Flows,
         model: &Model,
-        seeds: impl Iterator<Item = u64>,
+        seed: impl Fn(usize) -> u64 + Sync,
         range: std::ops::Range<usize>,
     ) -> Result<(f64, f64), AuditError> {
         let s = model.scenario(self.nominal);
+        let runs: Vec<Flows> = (0..KL_SIMULATIONS)
+            .into_par_iter()
+            .map(|i| simulate(&s, seed(i), self.resolution_px))
+            .collect::<Result<_, _>>()?;
         let mut pooled = Flows::default();
-        for seed in seeds {
-            let f = simulate(&s, seed, self.resolution_px)?;
+        for f in &runs {
             pooled.du.extend_from_slice(&f.du[range.clone()]);
             pooled.dv.extend_from_slice(&f.dv[range.clone()]);
         }
@@ -296,12 +297,11 @@ pub fn audit_flows(
     progress.checkpoint(0.7).map_err(cancelled)?;
 
     // 5. The gain, in-sample and held out (fit on the first half, score on the second).
-    let kl_seeds = || (0..KL_SIMULATIONS).map(null_seed);
-    let (base_nats, base_paper) = ctx.kl(measured, &baseline, kl_seeds(), 0..n)?;
+    let (base_nats, base_paper) = ctx.kl(measured, &baseline, null_seed, 0..n)?;
     let (ext_nats, ext_paper) = if effects.is_empty() {
         (base_nats, base_paper)
     } else {
-        ctx.kl(measured, &extended, (0..KL_SIMULATIONS).map(ext_seed), 0..n)?
+        ctx.kl(measured, &extended, ext_seed, 0..n)?
     };
     let half = n / 2;
     let held_base = ctx.calibrate(measured, &[], 0..half)?;
@@ -321,16 +321,11 @@ pub fn audit_flows(
     let held_ext = ctx
         .calibrate(measured, &held_effects, 0..half)
         .unwrap_or_else(|_| extended.clone());
-    let (hb_nats, hb_paper) = ctx.kl(measured, &held_base, kl_seeds(), half..n)?;
+    let (hb_nats, hb_paper) = ctx.kl(measured, &held_base, null_seed, half..n)?;
     let (he_nats, he_paper) = if effects.is_empty() {
         (hb_nats, hb_paper)
     } else {
-        ctx.kl(
-            measured,
-            &held_ext,
-            (0..KL_SIMULATIONS).map(ext_seed),
-            half..n,
-        )?
+        ctx.kl(measured, &held_ext, ext_seed, half..n)?
     };
     progress.checkpoint(0.95).map_err(cancelled)?;
 

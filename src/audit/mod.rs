@@ -35,8 +35,10 @@ pub use illumination::audit_illumination;
 
 /// Smallest z-score at which a signature counts as evidence at all.
 pub const Z_CLAIM: f64 = 5.0;
-/// Seeds pooled into a model's histogram for KL.
-pub const KL_SIMULATIONS: usize = 4;
+/// Seeds pooled into a model's histogram for KL: 32 runs put about 32 model samples behind every
+/// data sample, so the model's sampling noise adds about 1/32 to the data's floor of about
+/// (K - 1) / 2N nats (K occupied bins, N data pairs), and the pseudo-count is negligible.
+pub const KL_SIMULATIONS: usize = 32;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
