@@ -294,15 +294,21 @@ fn covariance(x: &[f64], y: &[f64]) -> f64 {
         / (n - 1.0)
 }
 
-/// Scales for which the model's flow variances over `range` match the data's.
+/// Scales for which the model's flow variances over `range` match the data's there.
 ///
 /// The flows are linear in the vibration amplitudes to first order (small angles), so with the
 /// fitted axes off (F0) and at scale 1 (F1) the flows at scale k are F0 + k (F1 - F0) and the
 /// variance is a quadratic in k, solved exactly; two simulations per seed, no iteration.
+///
+/// An axis carrying road impulses is matched on its core variance instead (flows within the
+/// tail rule of `signatures`, model and data alike): the kicks' variance is set by a Poisson
+/// count of a handful of events, and matching the total would let the record's count rescale
+/// the whole Gaussian road term. The core is monotone in k; solved by bisection on the same
+/// F0 + k (F1 - F0).
 pub fn calibrate(
     nominal: &Scenario,
     effects: &[Effect],
-    target: (f64, f64),
+    measured: &Flows,
     range: std::ops::Range<usize>,
     seeds: &[u64],
 ) -> Result<Model, AuditError> {
@@ -312,38 +318,91 @@ pub fn calibrate(
         effects: effects.to_vec(),
     };
     let (s0, s1) = (at(0.0).scenario(nominal), at(1.0).scenario(nominal));
-    let mut quad = [[0.0; 3]; 2];
+    let mut runs = Vec::with_capacity(seeds.len());
     for &seed in seeds {
-        let (f0, f1) = (simulate(&s0, seed, 0.0)?, simulate(&s1, seed, 0.0)?);
-        for (q, axis) in quad.iter_mut().zip([ImageAxis::U, ImageAxis::V]) {
-            let x0 = &axis.flows(&f0)[range.clone()];
-            let d: Vec<f64> = axis.flows(&f1)[range.clone()]
-                .iter()
-                .zip(x0)
-                .map(|(a, b)| a - b)
-                .collect();
-            q[0] += variance(&d);
-            q[1] += 2.0 * covariance(x0, &d);
-            q[2] += variance(x0);
-        }
+        runs.push((simulate(&s0, seed, 0.0)?, simulate(&s1, seed, 0.0)?));
     }
-    let n = seeds.len() as f64;
-    let solve = |q: [f64; 3], t: f64| {
-        let (a, b, c) = (q[0] / n, q[1] / n, q[2] / n - t);
-        if a <= 0.0 {
-            return 1.0;
+    let scale = |axis: ImageAxis| {
+        // Per seed: the series at scale 0 and its change per unit of scale.
+        let parts: Vec<(&[f64], Vec<f64>)> = runs
+            .iter()
+            .map(|(f0, f1)| {
+                let x0 = &axis.flows(f0)[range.clone()];
+                let d = axis.flows(f1)[range.clone()]
+                    .iter()
+                    .zip(x0)
+                    .map(|(a, b)| a - b)
+                    .collect();
+                (x0, d)
+            })
+            .collect();
+        let data = &axis.flows(measured)[range.clone()];
+        let kicked = effects
+            .iter()
+            .any(|e| matches!(e, Effect::RoadImpulses { axis: a, .. } if *a == axis));
+        if kicked {
+            solve_core(&parts, super::signatures::core_variance(data))
+        } else {
+            solve_variance(&parts, variance(data))
         }
-        let disc = b * b - 4.0 * a * c;
-        if disc < 0.0 {
-            return 0.0;
-        }
-        ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
     };
     Ok(Model {
-        scale_u: solve(quad[0], target.0),
-        scale_v: solve(quad[1], target.1),
+        scale_u: scale(ImageAxis::U),
+        scale_v: scale(ImageAxis::V),
         effects: effects.to_vec(),
     })
+}
+
+/// The k >= 0 at which the mean over seeds of var(x0 + k d) is `target` (exact quadratic).
+fn solve_variance(parts: &[(&[f64], Vec<f64>)], target: f64) -> f64 {
+    let n = parts.len() as f64;
+    let mut q = [0.0; 3];
+    for (x0, d) in parts {
+        q[0] += variance(d);
+        q[1] += 2.0 * covariance(x0, d);
+        q[2] += variance(x0);
+    }
+    let (a, b, c) = (q[0] / n, q[1] / n, q[2] / n - target);
+    if a <= 0.0 {
+        return 1.0;
+    }
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return 0.0;
+    }
+    ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
+}
+
+/// The k >= 0 at which the mean over seeds of the core variance of x0 + k d is `target`.
+fn solve_core(parts: &[(&[f64], Vec<f64>)], target: f64) -> f64 {
+    let core = |k: f64| {
+        parts
+            .iter()
+            .map(|(x0, d)| {
+                let x: Vec<f64> = x0.iter().zip(d).map(|(a, b)| a + k * b).collect();
+                super::signatures::core_variance(&x)
+            })
+            .sum::<f64>()
+            / parts.len() as f64
+    };
+    if core(0.0) >= target {
+        return 0.0;
+    }
+    let mut hi = 2.0;
+    while core(hi) < target && hi < 64.0 {
+        hi *= 2.0;
+    }
+    let mut lo = 0.0;
+    // 2^-24 of the bracket: far below the calibration's sampling error.
+    for _ in 0..24 {
+        let mid = (lo + hi) / 2.0;
+        if core(mid) < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (lo + hi) / 2.0
 }
 
 #[cfg(test)]

@@ -214,12 +214,7 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
     let mut tail_mean_abs_px = [0.0; 2];
     let mut robust_sd_px = [0.0; 2];
     for (i, x) in [&residual.du, &residual.dv].into_iter().enumerate() {
-        let mut v = x.clone();
-        let med = median(&mut v);
-        let mut dev: Vec<f64> = x.iter().map(|y| (y - med).abs()).collect();
-        let sd = 1.4826 * median(&mut dev);
-        // On a 0.1 px grid a tiny MAD rounds to 0: never let the threshold fall below a step.
-        let threshold = (TAIL_SDS * sd).max(0.3);
+        let (med, sd, threshold) = tail_rule(x);
         let tails: Vec<f64> = x
             .iter()
             .map(|y| (y - med).abs())
@@ -249,6 +244,28 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
         residual,
         psd,
     }
+}
+
+/// The tail rule: (median, robust sd = 1.4826 MAD, threshold) of a series; a flow further than
+/// the threshold from the median is a tail event.
+pub fn tail_rule(x: &[f64]) -> (f64, f64, f64) {
+    let med = median(&mut x.to_vec());
+    let mut dev: Vec<f64> = x.iter().map(|y| (y - med).abs()).collect();
+    let sd = 1.4826 * median(&mut dev);
+    // On a 0.1 px grid a tiny MAD rounds to 0: never let the threshold fall below a step.
+    (med, sd, (TAIL_SDS * sd).max(0.3))
+}
+
+/// Variance of the flows within the tail rule's threshold: the core a handful of impulse kicks
+/// leaves alone.
+pub fn core_variance(x: &[f64]) -> f64 {
+    let (med, _, threshold) = tail_rule(x);
+    let core: Vec<f64> = x
+        .iter()
+        .copied()
+        .filter(|y| (y - med).abs() <= threshold)
+        .collect();
+    super::model::variance(&core)
 }
 
 /// Correlation of ten chunk means of the flow with those of the drift regressor.
