@@ -8,6 +8,7 @@ use std::time::Instant;
 use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::progress::Progress;
+use occsim::stats::histogram::counts_2d;
 
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
@@ -33,6 +34,7 @@ fn main() {
             for hidden in Hidden::EFFECTS.into_iter().chain([Hidden::Nothing]) {
                 let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
                 let mut gains = Vec::new();
+                let mut floored_gains = Vec::new();
                 let mut seconds = Vec::new();
                 for c in 0..cases {
                     let case = flow_case(hidden, 1000 * hidden as u64 + c, quantised).expect("case");
@@ -52,6 +54,13 @@ fn main() {
                         let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
                         gains.push(g);
                         gain += (g >= 0.3) as u32;
+                        // In addition (not the acceptance): the gain once the data side's
+                        // sampling floor, about (K - 1) / 2N for K occupied bins, is taken off both.
+                        let half = case.measured.du.len() / 2;
+                        let held = (&case.measured.du[half..], &case.measured.dv[half..]);
+                        let bins = counts_2d(held.0, held.1).len() as f64;
+                        let floor = (bins - 1.0) / (2.0 * held.0.len() as f64);
+                        floored_gains.push(1.0 - (r.kl.held_out_extended_nats - floor) / (r.kl.held_out_baseline_nats - floor));
                         if top.is_none_or(|f| f.effect != truth.name()) || !params_within_tolerance(truth, &top.unwrap().params) {
                             println!("   miss case {c}: truth {:?} findings {}", truth, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.z, &f.params)).collect::<Vec<_>>()).unwrap());
                         }
@@ -61,13 +70,14 @@ fn main() {
                 }
                 let pct = |k: u32| 100.0 * k as f64 / cases as f64;
                 seconds.sort_by(f64::total_cmp);
-                let median_gain = if gains.is_empty() { f64::NAN } else {
-                    gains.sort_by(f64::total_cmp);
-                    gains[gains.len() / 2]
+                let median = |x: &mut Vec<f64>| if x.is_empty() { f64::NAN } else {
+                    x.sort_by(f64::total_cmp);
+                    x[x.len() / 2]
                 };
+                let (median_gain, median_floored) = (median(&mut gains), median(&mut floored_gains));
                 println!(
-                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3}",
-                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1]
+                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %, above the data's floor {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3}",
+                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, 100.0 * median_floored, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1]
                 );
             }
         }
