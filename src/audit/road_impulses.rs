@@ -1,7 +1,8 @@
 //! `road_impulses` {rate_hz, amplitude_px, axis}: bumps that kick the image by a fixed size,
 //! seen as flows far in the tails (beyond `signatures::TAIL_SDS` robust sds) that the Gaussian
-//! road term almost never produces. The rate is the excess count over the null's per second;
-//! the amplitude the mean size of the tail flows.
+//! road term almost never produces. A run of consecutive tail flows counts as one event (one
+//! kick, however many frames it spans). The rate is the excess event count over the null's per
+//! second; the amplitude the events' mean size.
 
 use super::flows::{Candidate, Evidence};
 use super::model::{Effect, ImageAxis};
@@ -37,7 +38,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
         unreachable!("fit returns impulses")
     };
     let evidence = format!(
-        "{} d{} flows beyond {} robust sds ({:.2} px) where the calibrated model gives {m:.1} (z = {z:.1}): \
+        "{} runs of d{} flows beyond {} robust sds ({:.2} px) where the calibrated model gives {m:.1} (z = {z:.1}): \
          road impulses of about {amplitude_px:.2} px at {rate_hz:.1} per second",
         ev.data.tail_count[i],
         axis.name(),

@@ -79,7 +79,8 @@ pub struct Stats {
     pub mean_px: [f64; 2],
     /// Variance of the per-frame roll increment from the du dv cross-moment, rad^2.
     pub roll_step_var_rad2: f64,
-    /// Tail events (beyond [`TAIL_SDS`]) per axis, their mean size and the robust sd, px.
+    /// Tail events (runs of flows beyond [`TAIL_SDS`]) per axis, their mean size (summed
+    /// excursion of a run) and the robust sd, px.
     pub tail_count: [f64; 2],
     pub tail_mean_abs_px: [f64; 2],
     pub robust_sd_px: [f64; 2],
@@ -215,16 +216,12 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
     let mut robust_sd_px = [0.0; 2];
     for (i, x) in [&residual.du, &residual.dv].into_iter().enumerate() {
         let (med, sd, threshold) = tail_rule(x);
-        let tails: Vec<f64> = x
-            .iter()
-            .map(|y| (y - med).abs())
-            .filter(|d| *d > threshold)
-            .collect();
-        tail_count[i] = tails.len() as f64;
-        tail_mean_abs_px[i] = if tails.is_empty() {
+        let events = tail_events(x, med, threshold);
+        tail_count[i] = events.len() as f64;
+        tail_mean_abs_px[i] = if events.is_empty() {
             0.0
         } else {
-            tails.iter().sum::<f64>() / tails.len() as f64
+            events.iter().sum::<f64>() / events.len() as f64
         };
         robust_sd_px[i] = sd;
     }
@@ -254,6 +251,25 @@ pub fn tail_rule(x: &[f64]) -> (f64, f64, f64) {
     let sd = 1.4826 * median(&mut dev);
     // On a 0.1 px grid a tiny MAD rounds to 0: never let the threshold fall below a step.
     (med, sd, (TAIL_SDS * sd).max(0.3))
+}
+
+/// Sizes of the tail events of `x`: a run of consecutive flows further than `threshold` from
+/// `centre` is one event, its size the run's summed excursion. A bump spread over several
+/// frames (or a source that interpolates, as an IMU resampled to the frame rate does) is one
+/// kick, not several independent ones.
+pub fn tail_events(x: &[f64], centre: f64, threshold: f64) -> Vec<f64> {
+    let mut events: Vec<f64> = Vec::new();
+    let mut in_run = false;
+    for y in x {
+        let d = (y - centre).abs();
+        match (d > threshold, in_run) {
+            (true, true) => *events.last_mut().expect("in a run") += d,
+            (true, false) => events.push(d),
+            _ => {}
+        }
+        in_run = d > threshold;
+    }
+    events
 }
 
 /// Variance of the flows within the tail rule's threshold: the core a handful of impulse kicks
@@ -372,6 +388,12 @@ mod tests {
         assert!((s.offset_m[0] - 1.2).abs() < 1e-9, "{:?}", s.offset_m);
         assert!((s.offset_m[1] + 0.4).abs() < 1e-9, "{:?}", s.offset_m);
         assert!(s.drift_r[0] > 0.999);
+    }
+
+    #[test]
+    fn a_run_of_tail_flows_is_one_event() {
+        let x = [0.0, 2.0, 0.0, 1.5, 1.5, -1.0, 0.1, -3.0];
+        assert_eq!(tail_events(&x, 0.0, 0.5), vec![2.0, 4.0, 3.0]);
     }
 
     #[test]
