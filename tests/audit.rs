@@ -268,3 +268,18 @@ fn real_posture_wander_is_not_blamed_on_a_transmitter_offset() {
         );
     }
 }
+
+#[test]
+fn an_axis_with_road_impulses_is_calibrated_on_its_core() {
+    // Matching the total variance let the record's Poisson count of kicks rescale the Gaussian
+    // road term (0.79 for this case's first half, whose true scale is 1).
+    use occsim::audit::model::{calibrate, split_seed};
+    let c = flow_case(Hidden::RoadImpulses, 4001, false).unwrap();
+    let truth = c.truth.clone().unwrap();
+    let seeds: Vec<u64> = (0..4).map(|i| split_seed(c.nominal.seed, i)).collect();
+    let half = c.measured.du.len() / 2;
+    let m = calibrate(&c.nominal, &[truth], &c.measured, 0..half, &seeds).unwrap();
+    for k in [m.scale_u, m.scale_v] {
+        assert!((k - 1.0).abs() < 0.1, "{m:?}");
+    }
+}
