@@ -6,12 +6,30 @@
 use std::time::Instant;
 
 use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
+use occsim::audit::model::{calibrate, detect_resolution_px, simulate, split_seed};
+use occsim::audit::KL_SIMULATIONS;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
+use occsim::physics::motion::Flows;
 use occsim::progress::Progress;
 use occsim::stats::histogram::counts_2d;
+use occsim::stats::kl_flows;
 
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
+}
+
+/// CPU time of the calling thread (Linux schedstat), s: the machine is shared, so wall time
+/// alone overstates what one audit costs on one core. NaN where unavailable.
+fn thread_cpu_s() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(f64::NAN, |ns| ns * 1e-9)
+}
+
+/// The audit's calibration seeds (`FlowAuditOptions::default`: 4 split from the scenario seed).
+fn calibration_seeds(case: &occsim::audit::blind::FlowCase) -> Vec<u64> {
+    (0..4).map(|i| split_seed(case.nominal.seed, i)).collect()
 }
 
 fn main() {
@@ -35,13 +53,16 @@ fn main() {
                 let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
                 let mut gains = Vec::new();
                 let mut floored_gains = Vec::new();
+                let mut true_gains = Vec::new();
                 let mut seconds = Vec::new();
+                let mut cpu_seconds = Vec::new();
                 for c in 0..cases {
                     let case = flow_case(hidden, 1000 * hidden as u64 + c, quantised).expect("case");
-                    let t = Instant::now();
+                    let (t, cpu) = (Instant::now(), thread_cpu_s());
                     let r = audit_flows(&case.nominal, &case.measured, FlowAuditOptions::default(), &progress)
                         .expect("audit");
                     seconds.push(t.elapsed().as_secs_f64());
+                    cpu_seconds.push(thread_cpu_s() - cpu);
                     consistent += (r.verdict == Verdict::Consistent) as u32;
                     if let Some(truth) = &case.truth {
                         let top = r.findings.first();
@@ -60,6 +81,22 @@ fn main() {
                         let held = (&case.measured.du[half..], &case.measured.dv[half..]);
                         let bins = counts_2d(held.0, held.1).len() as f64;
                         let floor = (bins - 1.0) / (2.0 * held.0.len() as f64);
+                        // The true effect, calibrated on the first half like the audit's own
+                        // refit and scored the same way: what the figure allows at best.
+                        let true_ext = calibrate(&case.nominal, std::slice::from_ref(truth), &case.measured, 0..half, &calibration_seeds(&case)).expect("calibrate");
+                        let s = true_ext.scenario(&case.nominal);
+                        let res = detect_resolution_px(&case.measured);
+                        let mut pooled = Flows::default();
+                        for i in 0..KL_SIMULATIONS {
+                            let f = simulate(&s, split_seed(case.nominal.seed, 3000 + i as u64), res).expect("simulate");
+                            pooled.du.extend_from_slice(&f.du[half..]);
+                            pooled.dv.extend_from_slice(&f.dv[half..]);
+                        }
+                        let true_kl = kl_flows(held, (&pooled.du, &pooled.dv)).kl_nats;
+                        true_gains.push(1.0 - true_kl / r.kl.held_out_baseline_nats);
+                        if g < 0.3 {
+                            println!("   held-out KL gain {:.1} % in case {c}: truth {truth:?}", 100.0 * g);
+                        }
                         floored_gains.push(1.0 - (r.kl.held_out_extended_nats - floor) / (r.kl.held_out_baseline_nats - floor));
                         if top.is_none_or(|f| f.effect != truth.name()) || !params_within_tolerance(truth, &top.unwrap().params) {
                             println!("   miss case {c}: truth {:?} findings {}", truth, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.z, &f.params)).collect::<Vec<_>>()).unwrap());
@@ -70,14 +107,18 @@ fn main() {
                 }
                 let pct = |k: u32| 100.0 * k as f64 / cases as f64;
                 seconds.sort_by(f64::total_cmp);
+                cpu_seconds.sort_by(f64::total_cmp);
                 let median = |x: &mut Vec<f64>| if x.is_empty() { f64::NAN } else {
                     x.sort_by(f64::total_cmp);
                     x[x.len() / 2]
                 };
                 let (median_gain, median_floored) = (median(&mut gains), median(&mut floored_gains));
+                let true_pass = true_gains.iter().filter(|g| **g >= 0.3).count() as u32;
+                let median_true = median(&mut true_gains);
                 println!(
-                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %, above the data's floor {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3}",
-                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, 100.0 * median_floored, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1]
+                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %, above the data's floor {:>5.1} %; true effect: >= 30 % in {:>5.1} %, median {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3} (cpu median {:.3} max {:.3})",
+                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, 100.0 * median_floored, pct(true_pass), 100.0 * median_true, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1],
+                    cpu_seconds[cpu_seconds.len() / 2], cpu_seconds[cpu_seconds.len() - 1]
                 );
             }
         }
