@@ -40,12 +40,18 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             );
             assert!(top.confidence > 0.9 && top.confidence < 1.0);
             assert_eq!(r.verdict, Verdict::Discrepant);
-            // A mode's variance is absorbed by the calibration, so the histogram KL barely sees
-            // it (docs/audit.md); every other effect must improve the held-out fit.
+            // A mode changes only the histogram's shape, below the KL's sampling floor
+            // (docs/audit_results.md); every other effect must improve the held-out fit, and an
+            // offset or impulses by the 30 % (met in >= 90 % of the blind cases).
+            let gain = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
+            let least = match hidden {
+                Hidden::VibrationMode => f64::NEG_INFINITY,
+                Hidden::TransmitterOffset | Hidden::RoadImpulses => 0.3,
+                _ => 0.0,
+            };
             assert!(
-                hidden == Hidden::VibrationMode
-                    || r.kl.held_out_extended_nats < r.kl.held_out_baseline_nats,
-                "{hidden:?} case {case}: {:?}",
+                gain > least,
+                "{hidden:?} case {case}: gain {gain:.3}, {:?}",
                 r.kl
             );
         }
