@@ -59,8 +59,8 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
     if !ev.geometry.closes {
         return None;
     }
-    // z against the model's null, and against the record's own noise (the slope's sd were the
-    // residual's spectrum kept with random phases): the null knows only the model's slow
+    // z against the model's null, and against the record's own noise (the slope's sd if the
+    // residual kept its spectrum but had random phases): the null knows only the model's slow
     // wander, so a trend counts as an offset only if it also stands out from the record's.
     let (mut z2, mut z2_self) = (0.0, 0.0);
     let mut z_axis = [0.0; 2];
