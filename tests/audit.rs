@@ -40,12 +40,18 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             );
             assert!(top.confidence > 0.9 && top.confidence < 1.0);
             assert_eq!(r.verdict, Verdict::Discrepant);
-            // A mode's variance is absorbed by the calibration, so the histogram KL barely sees
-            // it (docs/audit.md); every other effect must improve the held-out fit.
+            // A mode changes only the histogram's shape, below the KL's sampling floor
+            // (docs/audit_results.md); every other effect must improve the held-out fit, and an
+            // offset or impulses by the 30 % (met in >= 90 % of the blind cases).
+            let gain = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
+            let least = match hidden {
+                Hidden::VibrationMode => f64::NEG_INFINITY,
+                Hidden::TransmitterOffset | Hidden::RoadImpulses => 0.3,
+                _ => 0.0,
+            };
             assert!(
-                hidden == Hidden::VibrationMode
-                    || r.kl.held_out_extended_nats < r.kl.held_out_baseline_nats,
-                "{hidden:?} case {case}: {:?}",
+                gain > least,
+                "{hidden:?} case {case}: gain {gain:.3}, {:?}",
                 r.kl
             );
         }
@@ -240,4 +246,46 @@ fn jobs_read_files_and_name_the_offending_field() {
     let ext = run_job(json!({"kind": "illumination", "distances_m": [5, 20], "pixel_model": {"fill_factor": 0.5}})).unwrap();
     assert!(ext["rows"][1]["extended_peak_sd"].as_f64().unwrap() > 0.0);
     let _ = ImageAxis::U;
+}
+
+#[test]
+fn real_posture_wander_is_not_blamed_on_a_transmitter_offset() {
+    // The dashcam IMU windows (docs/real_data.md) have no transmitter at all; their slow posture
+    // wander trends against the 1/z^2 regressor far beyond the model's null, but not beyond the
+    // record's own noise, so the trend must stay unexplained.
+    for (window, speed_kmh) in [(5, 64.7), (50, 62.7)] {
+        let out = run_job(json!({
+            "kind": "audit",
+            "scenario": {"link": "i2v", "speed_kmh": speed_kmh, "distance_m": 120, "seed": 1},
+            "measured": {"file": format!("tests/data/comma2k19_flows_{window}s.csv")},
+        }))
+        .unwrap();
+        let findings = out["findings"].as_array().unwrap();
+        assert!(
+            findings.iter().all(|f| f["effect"] != "transmitter_offset"),
+            "{window} s: {findings:?}"
+        );
+        let unexplained = out["unexplained"].as_array().unwrap();
+        assert!(
+            unexplained
+                .iter()
+                .any(|u| u["signature"] == "mean_flow_trend"),
+            "{window} s: {unexplained:?}"
+        );
+    }
+}
+
+#[test]
+fn an_axis_with_road_impulses_is_calibrated_on_its_core() {
+    // Matching the total variance let the record's Poisson count of kicks rescale the Gaussian
+    // road term (0.79 for this case's first half, whose true scale is 1).
+    use occsim::audit::model::{calibrate, split_seed};
+    let c = flow_case(Hidden::RoadImpulses, 4001, false).unwrap();
+    let truth = c.truth.clone().unwrap();
+    let seeds: Vec<u64> = (0..4).map(|i| split_seed(c.nominal.seed, i)).collect();
+    let half = c.measured.du.len() / 2;
+    let m = calibrate(&c.nominal, &[truth], &c.measured, 0..half, &seeds).unwrap();
+    for k in [m.scale_u, m.scale_v] {
+        assert!((k - 1.0).abs() < 0.1, "{m:?}");
+    }
 }
