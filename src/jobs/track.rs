@@ -78,7 +78,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
     .map_err(|e| match e {
         _ if ctx.progress.is_cancelled() => JobError::Cancelled,
         TrackError::Read(e) => SpecError::new(frames_field.clone(), e.to_string()).into(),
-        TrackError::Input { field, message } => SpecError::new(join(at, &field), message).into(),
+        TrackError::Input { field, message } => SpecError::new(join(at, field), message).into(),
     })?;
     let flows = result.flows;
     let (simulated, kl) = match simulated {
