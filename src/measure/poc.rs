@@ -7,8 +7,9 @@
 //! cross spectrum R = W conj(F_k) F_(k+1) ~ W |F_k|^2 exp(-2 pi i (f_u du / width + f_v dv /
 //! height)), so its inverse DFT peaks at (du, dv).
 //!
-//! FFT normalisation: forward unnormalised, inverse unnormalised (only the argmax and the shape
-//! of the peak matter).
+//! FFT normalisation: forward scaled by 1 / sqrt(pixels) (so squared cross-spectrum
+//! magnitudes of 16-bit full frames stay inside f32), inverse unnormalised (only the argmax
+//! and the shape of the peak matter).
 //!
 //! Two sub-pixel estimators:
 //! - [`Subpixel::Continuous`] (default): the weighted cross spectrum is the exact
@@ -21,12 +22,15 @@
 //!   3 x 3 neighbourhood, as Yamazato et al. (after Takita et al.) did.
 //!
 //! Only the non-negative horizontal frequencies are kept (the frames are real, so the other
-//! half is the complex conjugate); spectra are reused: each frame is transformed once even
-//! though it takes part in two pairs. All buffers are allocated in [`Poc::new`].
+//! half is the complex conjugate): rows go through real-to-complex FFTs (`realfft`), a
+//! transpose in cache-sized strips, then complex FFTs along the columns. Spectra are reused:
+//! each frame is transformed once even though it takes part in two pairs. All buffers are
+//! allocated in [`Poc::new`]; pushing a frame allocates nothing.
 
 use std::f64::consts::PI;
 use std::sync::Arc;
 
+use realfft::{RealFftPlanner, RealToComplex};
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
@@ -114,38 +118,52 @@ pub struct Poc {
     height: usize,
     /// Kept horizontal frequencies 0..=width/2.
     half: usize,
-    fwd_row: Arc<dyn Fft<f32>>,
+    fwd_row: Arc<dyn RealToComplex<f32>>,
     fwd_col: Arc<dyn Fft<f32>>,
     inv_row: Arc<dyn Fft<f32>>,
     inv_col: Arc<dyn Fft<f32>>,
     scratch: Vec<Complex32>,
-    window: Vec<f32>,
-    /// Rows of the image (height x width), also the inverse's output plane.
+    row_scratch: Vec<Complex32>,
+    /// Per-pixel factor applied after removing the mean: the Hann window (none: `scale`)
+    /// times `scale`.
+    window: Option<Vec<f32>>,
+    /// 1 / sqrt(pixels): keeps squared cross-spectrum magnitudes of 16-bit full frames in f32.
+    scale: f32,
+    /// One row of the mean-free frame: the real FFT's input (which it overwrites).
+    line: Vec<f32>,
+    /// The full complex plane: the correlation surface of the unbounded search.
     rows: Vec<Complex32>,
     /// Half spectra, transposed: index f_u * height + f_v.
     prev: Vec<Complex32>,
     cur: Vec<Complex32>,
-    cross: Vec<Complex32>,
+    /// Row spectra before the transpose; the unbounded search's cross spectrum.
     work: Vec<Complex32>,
     has_prev: bool,
     /// Signed frequencies, cycles per image, of each storage index.
     freq_u: Vec<f64>,
     freq_v: Vec<f64>,
-    /// Per-row phasors of the Newton sums (length height).
-    phasor_v: Vec<(f64, f64)>,
+    /// exp(i 2 pi f d / n) per storage index at the current Newton point.
+    phasor_u: Vec<(f64, f64)>,
+    phasor_v: Vec<[f32; 2]>,
     /// The cross-spectrum bins that carry weight, row by row: (f_u index, start, end) into
-    /// `bins` of (f_v index, value). Bins below 1e-5 of the strongest change c(d) by far less
-    /// than the noise and are skipped, which makes large frames cheap.
+    /// the `bin_*` arrays (f_v index, signed f_v, value). Bins below 1e-5 of the strongest
+    /// change c(d) by far less than the noise and are skipped, which makes large frames cheap.
     rows_used: Vec<(usize, usize, usize)>,
-    bins: Vec<(usize, Complex32)>,
-    /// exp(2 pi i m / n) for m in 0..n, per axis: phasors at integer shifts without trig.
-    twiddle_u: Vec<(f64, f64)>,
-    twiddle_v: Vec<(f64, f64)>,
+    /// Largest squared magnitude per block of `BLOCK_BINS` bins of each f_u row.
+    block_max: Vec<f32>,
+    bin_kv: Vec<u32>,
+    bin_fv: Vec<f32>,
+    bin_re: Vec<f32>,
+    bin_im: Vec<f32>,
     /// c(d) at the integer shifts |du|, |dv| <= grid_radius, row-major by dv.
     grid: Vec<f64>,
     grid_radius: i64,
+    /// The bounded search's radius (`None`: search the whole plane) and its phasor tables
+    /// exp(2 pi i k d / n) for the grid's shifts d: by f_v index then shift, and by shift
+    /// then f_u index.
+    bound: Option<i64>,
+    grid_phasor_v: Vec<[f32; 2]>,
     grid_phasor_u: Vec<(f64, f64)>,
-    grid_phasor_v: Vec<(f64, f64)>,
     lowpass: Vec<f32>,
 }
 
@@ -162,28 +180,45 @@ fn is_nyquist(k: usize, n: usize) -> bool {
     n.is_multiple_of(2) && 2 * k == n
 }
 
+/// exp(2 pi i m / n) for m in 0..n.
+fn twiddles(n: usize) -> Vec<(f64, f64)> {
+    (0..n)
+        .map(|m| (2.0 * PI * m as f64 / n as f64).sin_cos())
+        .map(|(s, c)| (c, s))
+        .collect()
+}
+
+/// Rows per strip of the forward transform (16 rows of 513 bins: 66 kB).
+const STRIP_ROWS: usize = 16;
+
+/// Bins per block of the pruning bound.
+const BLOCK_BINS: usize = 8;
+
 impl Poc {
     /// Plans the FFTs and allocates every buffer for `width x height` px ROIs.
     pub fn new(width: usize, height: usize, config: PocConfig) -> Self {
         assert!(width >= 4 && height >= 4, "POC needs at least 4 x 4 px");
         let mut planner = FftPlanner::<f32>::new();
-        let fwd_row = planner.plan_fft_forward(width);
+        let fwd_row = RealFftPlanner::<f32>::new().plan_fft_forward(width);
         let fwd_col = planner.plan_fft_forward(height);
         let inv_row = planner.plan_fft_inverse(width);
         let inv_col = planner.plan_fft_inverse(height);
-        let scratch_len = [&fwd_row, &fwd_col, &inv_row, &inv_col]
+        let scratch_len = [&fwd_col, &inv_row, &inv_col]
             .iter()
             .map(|f| f.get_inplace_scratch_len())
             .max()
             .unwrap_or(0);
         let half = width / 2 + 1;
+        let scale = 1.0 / ((width * height) as f64).sqrt();
         let hann = |i: usize, n: usize| 0.5 - 0.5 * (2.0 * PI * i as f64 / n as f64).cos();
-        let window = (0..width * height)
-            .map(|i| match config.window {
-                Window::None => 1.0,
-                Window::Hann => (hann(i % width, width) * hann(i / width, height)) as f32,
-            })
-            .collect();
+        let window = match config.window {
+            Window::None => None,
+            Window::Hann => Some(
+                (0..width * height)
+                    .map(|i| (scale * hann(i % width, width) * hann(i / width, height)) as f32)
+                    .collect(),
+            ),
+        };
         let freq_u: Vec<f64> = (0..half).map(|k| signed_freq(k, width)).collect();
         let freq_v: Vec<f64> = (0..height).map(|k| signed_freq(k, height)).collect();
         let lowpass = (0..half * height)
@@ -203,41 +238,61 @@ impl Poc {
                 }
             })
             .collect();
+        // A small search bound: evaluate c(d) at the integer shifts directly from the kept
+        // bins instead of inverting the whole plane.
+        let bound = config
+            .max_shift_px
+            .map(|b| b.ceil().max(0.0) as i64)
+            .filter(|&b| b <= 4 && 2 * (b + 2) < width.min(height) as i64);
+        let (mut grid_phasor_u, mut grid_phasor_v) = (Vec::new(), Vec::new());
+        if let Some(b) = bound {
+            let r = b + 1;
+            let (tu, tv) = (twiddles(width), twiddles(height));
+            let (w, h) = (width as i64, height as i64);
+            grid_phasor_v = (0..h)
+                .flat_map(|k| (-r..=r).map(move |d| (k * d).rem_euclid(h) as usize))
+                .map(|m| [tv[m].0 as f32, tv[m].1 as f32])
+                .collect();
+            grid_phasor_u = (-r..=r)
+                .flat_map(|d| (0..half as i64).map(move |k| (k * d).rem_euclid(w) as usize))
+                .map(|m| tu[m])
+                .collect();
+        }
         let zero = Complex32::new(0.0, 0.0);
         Self {
             config,
             width,
             height,
             half,
+            scratch: vec![zero; scratch_len],
+            row_scratch: fwd_row.make_scratch_vec(),
             fwd_row,
             fwd_col,
             inv_row,
             inv_col,
-            scratch: vec![zero; scratch_len],
             window,
+            scale: scale as f32,
+            line: vec![0.0; width],
             rows: vec![zero; width * height],
             prev: vec![zero; half * height],
             cur: vec![zero; half * height],
-            cross: vec![zero; half * height],
             work: vec![zero; half * height],
             has_prev: false,
             freq_u,
             freq_v,
-            phasor_v: vec![(0.0, 0.0); height],
-            twiddle_u: (0..width)
-                .map(|m| (2.0 * PI * m as f64 / width as f64).sin_cos())
-                .map(|(s, c)| (c, s))
-                .collect(),
-            twiddle_v: (0..height)
-                .map(|m| (2.0 * PI * m as f64 / height as f64).sin_cos())
-                .map(|(s, c)| (c, s))
-                .collect(),
+            phasor_u: vec![(0.0, 0.0); half],
+            phasor_v: vec![[0.0; 2]; height],
+            rows_used: Vec::with_capacity(half),
+            block_max: vec![0.0; half * height.div_ceil(BLOCK_BINS)],
+            bin_kv: Vec::with_capacity(half * height),
+            bin_fv: Vec::with_capacity(half * height),
+            bin_re: Vec::with_capacity(half * height),
+            bin_im: Vec::with_capacity(half * height),
             grid: Vec::with_capacity(121),
             grid_radius: 0,
-            grid_phasor_u: Vec::new(),
-            grid_phasor_v: Vec::new(),
-            rows_used: Vec::with_capacity(half),
-            bins: Vec::with_capacity(half * height),
+            bound,
+            grid_phasor_u,
+            grid_phasor_v,
             lowpass,
         }
     }
@@ -256,7 +311,7 @@ impl Poc {
     pub fn push(&mut self, frame: &[f32]) -> Option<Shift> {
         assert_eq!(frame.len(), self.width * self.height);
         let w = self.width;
-        self.push_with(|x, y| frame[y * w + x])
+        self.push_with(|y, line| line.copy_from_slice(&frame[y * w..(y + 1) * w]))
     }
 
     /// As [`Poc::push`], reading the ROI with top-left (x0, y0) from a larger frame of
@@ -270,7 +325,13 @@ impl Poc {
     ) -> Option<Shift> {
         assert!(x0 + self.width <= frame_width);
         assert!((y0 + self.height) * frame_width <= frame.len());
-        self.push_with(|x, y| frame[(y0 + y) * frame_width + x0 + x] as f32)
+        let w = self.width;
+        self.push_with(|y, line| {
+            let start = (y0 + y) * frame_width + x0;
+            for (d, &s) in line.iter_mut().zip(&frame[start..start + w]) {
+                *d = s as f32;
+            }
+        })
     }
 
     /// The shift between two frames, independent of any earlier push.
@@ -280,9 +341,9 @@ impl Poc {
         self.push(b)
     }
 
-    fn push_with(&mut self, pixel: impl Fn(usize, usize) -> f32) -> Option<Shift> {
+    fn push_with(&mut self, fill: impl Fn(usize, &mut [f32])) -> Option<Shift> {
         std::mem::swap(&mut self.prev, &mut self.cur);
-        let flat = self.transform(pixel);
+        let flat = self.transform(fill);
         let had_prev = std::mem::replace(&mut self.has_prev, true);
         if !had_prev || flat {
             return None;
@@ -290,67 +351,131 @@ impl Poc {
         self.correlate()
     }
 
-    /// Windowed, mean-free forward 2-D DFT of one frame into `cur`; true when it is flat.
-    fn transform(&mut self, pixel: impl Fn(usize, usize) -> f32) -> bool {
-        let (w, h) = (self.width, self.height);
-        let mut sum = 0.0f64;
-        for y in 0..h {
-            for x in 0..w {
-                sum += pixel(x, y) as f64;
+    /// Forward 2-D DFT (scaled by `scale`) of one frame into `cur`: rows by real FFTs,
+    /// transposed strip by strip, then the columns; true when the frame is flat (`cur` is
+    /// then zero, so the next pair gives no estimate either). `fill(y, line)` writes row y of
+    /// the frame. With a window the mean goes first (the window would leak it into every
+    /// bin); without one the mean only sets the DC bin, which carries no weight, so it stays.
+    fn transform(&mut self, fill: impl Fn(usize, &mut [f32])) -> bool {
+        let (w, h, half) = (self.width, self.height, self.half);
+        let mean = match self.window {
+            Some(_) => {
+                let mut sum = 0.0f64;
+                for y in 0..h {
+                    fill(y, &mut self.line);
+                    sum += self.line.iter().map(|&p| p as f64).sum::<f64>();
+                }
+                (sum / (w * h) as f64) as f32
+            }
+            None => 0.0,
+        };
+        let (mut flat, mut first) = (true, None);
+        // Strips of rows: their spectra stay in cache while being transposed into `cur`.
+        for y0 in (0..h).step_by(STRIP_ROWS) {
+            let rows = STRIP_ROWS.min(h - y0);
+            for r in 0..rows {
+                let y = y0 + r;
+                fill(y, &mut self.line);
+                if flat {
+                    // Stops at the first pixel that differs: free on any real frame.
+                    let f = *first.get_or_insert(self.line[0]);
+                    flat = self.line.iter().all(|&p| p == f);
+                }
+                match &self.window {
+                    Some(win) => {
+                        for (p, &f) in self.line.iter_mut().zip(&win[y * w..(y + 1) * w]) {
+                            *p = (*p - mean) * f;
+                        }
+                    }
+                    None => self.line.iter_mut().for_each(|p| *p *= self.scale),
+                }
+                self.fwd_row
+                    .process_with_scratch(
+                        &mut self.line,
+                        &mut self.work[r * half..(r + 1) * half],
+                        &mut self.row_scratch,
+                    )
+                    .expect("buffer lengths follow the plan");
+            }
+            for ku in 0..half {
+                let column = &mut self.cur[ku * h + y0..ku * h + y0 + rows];
+                for (r, out) in column.iter_mut().enumerate() {
+                    *out = self.work[r * half + ku];
+                }
             }
         }
-        let mean = (sum / (w * h) as f64) as f32;
-        let mut energy = 0.0f32;
-        for y in 0..h {
-            for x in 0..w {
-                let v = (pixel(x, y) - mean) * self.window[y * w + x];
-                energy += v * v;
-                self.rows[y * w + x] = Complex32::new(v, 0.0);
-            }
-        }
-        self.fwd_row
-            .process_with_scratch(&mut self.rows, &mut self.scratch);
-        for ku in 0..self.half {
-            for y in 0..h {
-                self.cur[ku * h + y] = self.rows[y * w + ku];
-            }
+        if flat {
+            self.cur.fill(Complex32::new(0.0, 0.0));
+            return true;
         }
         self.fwd_col
             .process_with_scratch(&mut self.cur, &mut self.scratch);
-        energy == 0.0
+        false
+    }
+
+    /// The weighted cross-spectrum bin W conj(a) b, with lowpass g.
+    fn cross_bin(phase_only: bool, a: Complex32, b: Complex32, g: f32) -> Complex32 {
+        let c = a.conj() * b;
+        if !phase_only {
+            return c * g;
+        }
+        let m = c.norm_sqr().sqrt();
+        if m > 1e-20 {
+            c * (g / m)
+        } else {
+            Complex32::new(0.0, 0.0)
+        }
+    }
+
+    /// |W conj(a) b g|^2 without forming the product: |a|^2 |b|^2 g^2 (phase only: g^2, or 0
+    /// where `cross_bin` is 0).
+    fn weight_sq(phase_only: bool, a: &Complex32, b: &Complex32, g: f32) -> f32 {
+        if phase_only {
+            g * g
+        } else {
+            a.norm_sqr() * b.norm_sqr() * (g * g)
+        }
+    }
+
+    /// The largest squared magnitude of the weighted cross spectrum; fills `block_max` with
+    /// it per block of `BLOCK_BINS` bins of a row, so `prune` skips the empty blocks.
+    fn strongest(&mut self, phase_only: bool) -> f32 {
+        let (h, nb) = (self.height, self.height.div_ceil(BLOCK_BINS));
+        let mut top = 0.0f32;
+        for ku in 0..self.half {
+            let range = ku * h..(ku + 1) * h;
+            let blocks = self.prev[range.clone()]
+                .chunks(BLOCK_BINS)
+                .zip(self.cur[range.clone()].chunks(BLOCK_BINS))
+                .zip(self.lowpass[range].chunks(BLOCK_BINS));
+            for (out, ((a, b), g)) in self.block_max[ku * nb..(ku + 1) * nb]
+                .iter_mut()
+                .zip(blocks)
+            {
+                // Straight-line over a whole block so it vectorises.
+                let mut lanes = [0.0f32; BLOCK_BINS];
+                for (k, l) in lanes.iter_mut().enumerate().take(a.len()) {
+                    *l = Self::weight_sq(phase_only, &a[k], &b[k], g[k]);
+                }
+                let m = lanes.iter().fold(0.0f32, |m, &v| if v > m { v } else { m });
+                *out = m;
+                top = top.max(m);
+            }
+        }
+        top
     }
 
     fn correlate(&mut self) -> Option<Shift> {
         let phase_only = matches!(self.config.weighting, Weighting::PhaseOnly { .. });
-        let mut norm = 0.0f64;
-        for i in 0..self.cross.len() {
-            let c = self.prev[i].conj() * self.cur[i];
-            let c = if phase_only {
-                let m = c.norm();
-                if m > 1e-20 {
-                    c / m
-                } else {
-                    Complex32::new(0.0, 0.0)
-                }
-            } else {
-                c
-            };
-            let c = c * self.lowpass[i];
-            norm += if i < self.height { 1.0 } else { 2.0 } * c.norm() as f64;
-            self.cross[i] = c;
+        let strongest = self.strongest(phase_only);
+        if !strongest.is_finite() || strongest <= 0.0 {
+            return None;
         }
+        let norm = self.prune(strongest, phase_only);
         if norm <= 0.0 {
             return None;
         }
-        self.prune();
-        // A small search bound: evaluate c(d) at the integer shifts directly from the kept
-        // bins instead of inverting the whole plane.
-        let bound = self
-            .config
-            .max_shift_px
-            .map(|b| b.ceil().max(0.0) as i64)
-            .filter(|&b| b <= 4 && 2 * (b + 2) < self.width.min(self.height) as i64);
-        let (iu, iv) = match bound {
+        let (iu, iv) = match self.bound {
             Some(b) => self.grid_peak(b),
             None => {
                 self.grid_radius = -1;
@@ -368,7 +493,7 @@ impl Poc {
                 s.rows[y * s.width + x].re as f64
             }
         };
-        let (du, dv) = match self.config.subpixel {
+        let (du, dv, top) = match self.config.subpixel {
             Subpixel::Continuous => {
                 // Start from a three-point parabola through the plane: close enough to the
                 // top for Newton to be inside the concave part even on a fine LED pitch.
@@ -393,14 +518,14 @@ impl Poc {
                     }
                 }
                 let (a, b) = paper_grid_fit(&near, self.width, self.height);
-                (iu as f64 + a, iv as f64 + b)
+                let (du, dv) = (iu as f64 + a, iv as f64 + b);
+                (du, dv, self.surface(du, dv))
             }
         };
-        let peak = self.surface(du, dv) / norm;
         Some(Shift {
             du_px: du,
             dv_px: dv,
-            peak,
+            peak: top / norm,
         })
     }
 
@@ -408,8 +533,16 @@ impl Poc {
     /// argmax within the search bound, as signed shifts.
     fn integer_peak(&mut self) -> (i64, i64) {
         let (w, h) = (self.width, self.height);
-        // The inverse along v runs on a copy so `cross` stays for the sub-pixel step.
-        self.work.copy_from_slice(&self.cross);
+        let phase_only = matches!(self.config.weighting, Weighting::PhaseOnly { .. });
+        for (((r, &a), &b), &g) in self
+            .work
+            .iter_mut()
+            .zip(&self.prev)
+            .zip(&self.cur)
+            .zip(&self.lowpass)
+        {
+            *r = Self::cross_bin(phase_only, a, b, g);
+        }
         self.inv_col
             .process_with_scratch(&mut self.work, &mut self.scratch);
         for y in 0..h {
@@ -445,51 +578,68 @@ impl Poc {
         (best.1, best.2)
     }
 
-    /// c(d), its gradient and Hessian, from the half spectrum.
-    fn surface_derivatives(&mut self, du: f64, dv: f64) -> (f64, [f64; 2], [f64; 3]) {
-        let (w, h) = (self.width as f64, self.height as f64);
-        let (au, av) = (2.0 * PI / w, 2.0 * PI / h);
-        for (k, p) in self.phasor_v.iter_mut().enumerate() {
-            let t = av * self.freq_v[k] * dv;
-            *p = (t.cos(), t.sin());
+    /// Fills `phasor_u`, `phasor_v` with exp(i a f d) at the shift (du, dv): one sincos per
+    /// axis and a recurrence over the frequencies (negative ones are conjugates).
+    fn fill_phasors(&mut self, du: f64, dv: f64) {
+        let (w, h) = (self.width, self.height);
+        let (s, c) = (2.0 * PI * du / w as f64).sin_cos();
+        let (mut pr, mut pi) = (1.0f64, 0.0f64);
+        for (p, &f) in self.phasor_u.iter_mut().zip(&self.freq_u) {
+            *p = if f < 0.0 { (pr, -pi) } else { (pr, pi) };
+            (pr, pi) = (pr * c - pi * s, pr * s + pi * c);
         }
-        // S_pq = sum c(f_u) f_u^p f_v^q R exp(i theta).
-        let mut s = [[0.0f64; 2]; 6]; // 00, 10, 01, 20, 02, 11 as (re, im)
+        let (s, c) = (2.0 * PI * dv / h as f64).sin_cos();
+        let (mut pr, mut pi) = (1.0f64, 0.0f64);
+        for m in 0..=h / 2 {
+            if 2 * m < h {
+                self.phasor_v[m] = [pr as f32, pi as f32];
+            }
+            if m > 0 {
+                self.phasor_v[h - m] = [pr as f32, -pi as f32];
+            }
+            (pr, pi) = (pr * c - pi * s, pr * s + pi * c);
+        }
+    }
+
+    /// c(d), its gradient and Hessian, from the kept bins of the half spectrum: per f_u row
+    /// the sums over f_v run in f32, the rows add up in f64.
+    fn surface_derivatives(&mut self, du: f64, dv: f64) -> (f64, [f64; 2], [f64; 3]) {
+        let (au, av) = (2.0 * PI / self.width as f64, 2.0 * PI / self.height as f64);
+        self.fill_phasors(du, dv);
+        // Sums over the plane of: Re z, f_u Im z, f_v Im z, f_u^2 Re z, f_v^2 Re z, f_u f_v Re z
+        // with z = R exp(i theta).
+        let mut s = [0.0f64; 6];
         for &(ku, start, end) in &self.rows_used {
-            let (mut t0, mut t1, mut t2) = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0));
-            for &(kv, c) in &self.bins[start..end] {
-                let (pc, ps) = self.phasor_v[kv];
-                let fv = self.freq_v[kv];
-                let (re, im) = (c.re as f64, c.im as f64);
+            // t = sum over f_v of (1, f_v, f_v^2) R exp(i av f_v dv), (re, im) pairs.
+            let mut t = [0.0f32; 6];
+            for i in start..end {
+                let [pc, ps] = self.phasor_v[self.bin_kv[i] as usize];
+                let (re, im, fv) = (self.bin_re[i], self.bin_im[i], self.bin_fv[i]);
                 let (zr, zi) = (re * pc - im * ps, re * ps + im * pc);
-                t0.0 += zr;
-                t0.1 += zi;
-                t1.0 += fv * zr;
-                t1.1 += fv * zi;
-                t2.0 += fv * fv * zr;
-                t2.1 += fv * fv * zi;
+                t[0] += zr;
+                t[1] += zi;
+                t[2] += fv * zr;
+                t[3] += fv * zi;
+                t[4] += fv * fv * zr;
+                t[5] += fv * fv * zi;
             }
             let fu = self.freq_u[ku];
             let weight = if ku == 0 { 1.0 } else { 2.0 };
-            let t = au * fu * du;
-            let (ec, es) = (weight * t.cos(), weight * t.sin());
-            let mul = |(a, b): (f64, f64)| (a * ec - b * es, a * es + b * ec);
-            let (z0, z1, z2) = (mul(t0), mul(t1), mul(t2));
-            let add = |acc: &mut [f64; 2], (a, b): (f64, f64), k: f64| {
-                acc[0] += k * a;
-                acc[1] += k * b;
-            };
-            add(&mut s[0], z0, 1.0);
-            add(&mut s[1], z0, fu);
-            add(&mut s[2], z1, 1.0);
-            add(&mut s[3], z0, fu * fu);
-            add(&mut s[4], z2, 1.0);
-            add(&mut s[5], z1, fu);
+            let (ec, es) = self.phasor_u[ku];
+            let re = |a: f32, b: f32| weight * (a as f64 * ec - b as f64 * es);
+            let im = |a: f32, b: f32| weight * (a as f64 * es + b as f64 * ec);
+            let (z0r, z0i) = (re(t[0], t[1]), im(t[0], t[1]));
+            let (z1r, z1i) = (re(t[2], t[3]), im(t[2], t[3]));
+            s[0] += z0r;
+            s[1] += fu * z0i;
+            s[2] += z1i;
+            s[3] += fu * fu * z0r;
+            s[4] += re(t[4], t[5]);
+            s[5] += fu * z1r;
         }
-        let value = s[0][0];
-        let grad = [-au * s[1][1], -av * s[2][1]];
-        let hess = [-au * au * s[3][0], -av * av * s[4][0], -au * av * s[5][0]];
-        (value, grad, hess)
+        let grad = [-au * s[1], -av * s[2]];
+        let hess = [-au * au * s[3], -av * av * s[4], -au * av * s[5]];
+        (s[0], grad, hess)
     }
 
     fn surface(&mut self, du: f64, dv: f64) -> f64 {
@@ -501,35 +651,29 @@ impl Poc {
     fn grid_peak(&mut self, b: i64) -> (i64, i64) {
         let r = b + 1;
         let n = (2 * r + 1) as usize;
-        let (w, h) = (self.width as i64, self.height as i64);
         self.grid_radius = r;
         self.grid.clear();
         self.grid.resize(n * n, 0.0);
-        // Phasor tables exp(2 pi i k d / n) for each shift d of the grid, built once per size.
-        if self.grid_phasor_v.len() != n * self.height {
-            self.grid_phasor_v = (-r..=r)
-                .flat_map(|d| (0..h).map(move |k| (k * d).rem_euclid(h) as usize))
-                .map(|m| self.twiddle_v[m])
-                .collect();
-            self.grid_phasor_u = (-r..=r)
-                .flat_map(|d| (0..self.half as i64).map(move |k| (k * d).rem_euclid(w) as usize))
-                .map(|m| self.twiddle_u[m])
-                .collect();
-        }
+        // Partial inverse DFT along f_v at the n shifts (f32), then along f_u (f64).
+        let mut acc = [[0.0f32; 2]; 11];
         for &(ku, start, end) in &self.rows_used {
-            let weight = if ku == 0 { 1.0 } else { 2.0 };
-            for j in 0..n {
-                let (mut tr, mut ti) = (0.0f64, 0.0f64);
-                let table = &self.grid_phasor_v[j * self.height..(j + 1) * self.height];
-                for &(kv, c) in &self.bins[start..end] {
-                    let (pc, ps) = table[kv];
-                    let (re, im) = (c.re as f64, c.im as f64);
-                    tr += re * pc - im * ps;
-                    ti += re * ps + im * pc;
+            acc[..n].fill([0.0; 2]);
+            for i in start..end {
+                let (re, im) = (self.bin_re[i], self.bin_im[i]);
+                let k = self.bin_kv[i] as usize;
+                for (a, &[pc, ps]) in acc[..n]
+                    .iter_mut()
+                    .zip(&self.grid_phasor_v[k * n..(k + 1) * n])
+                {
+                    a[0] += re * pc - im * ps;
+                    a[1] += re * ps + im * pc;
                 }
+            }
+            let weight = if ku == 0 { 1.0 } else { 2.0 };
+            for (j, &[tr, ti]) in acc[..n].iter().enumerate() {
                 for i in 0..n {
                     let (ec, es) = self.grid_phasor_u[i * self.half + ku];
-                    self.grid[j * n + i] += weight * (tr * ec - ti * es);
+                    self.grid[j * n + i] += weight * (tr as f64 * ec - ti as f64 * es);
                 }
             }
         }
@@ -545,46 +689,69 @@ impl Poc {
         (best.1, best.2)
     }
 
-    /// Lists the bins of `cross` that carry weight (see `rows_used`).
-    fn prune(&mut self) {
-        let strongest = self.cross.iter().fold(0.0f32, |m, c| m.max(c.norm_sqr()));
+    /// Lists the bins of the weighted cross spectrum that carry weight (see `rows_used`);
+    /// `strongest` is the largest squared magnitude. Returns sum |R| over them (each f_u > 0
+    /// row counted twice, for its conjugate half): the normalisation of `Shift::peak`.
+    fn prune(&mut self, strongest: f32, phase_only: bool) -> f64 {
         let floor = strongest * 1e-10; // (1e-5)^2 on squared magnitudes
         self.rows_used.clear();
-        self.bins.clear();
+        self.bin_kv.clear();
+        self.bin_fv.clear();
+        self.bin_re.clear();
+        self.bin_im.clear();
+        let (h, nb) = (self.height, self.height.div_ceil(BLOCK_BINS));
+        let mut norm = 0.0f64;
         for ku in 0..self.half {
-            let start = self.bins.len();
-            let row = &self.cross[ku * self.height..(ku + 1) * self.height];
-            for (kv, c) in row.iter().enumerate() {
-                if c.norm_sqr() > floor {
-                    self.bins.push((kv, *c));
+            let start = self.bin_kv.len();
+            let mut row_norm = 0.0f32;
+            for j in 0..nb {
+                if self.block_max[ku * nb + j] <= floor {
+                    continue;
+                }
+                for kv in j * BLOCK_BINS..((j + 1) * BLOCK_BINS).min(h) {
+                    let i = ku * h + kv;
+                    let (a, b, g) = (self.prev[i], self.cur[i], self.lowpass[i]);
+                    let m2 = Self::weight_sq(phase_only, &a, &b, g);
+                    let c = Self::cross_bin(phase_only, a, b, g);
+                    if m2 > floor && (c.re != 0.0 || c.im != 0.0) {
+                        self.bin_kv.push(kv as u32);
+                        self.bin_fv.push(self.freq_v[kv] as f32);
+                        self.bin_re.push(c.re);
+                        self.bin_im.push(c.im);
+                        row_norm += m2.sqrt();
+                    }
                 }
             }
-            if self.bins.len() > start {
-                self.rows_used.push((ku, start, self.bins.len()));
+            if self.bin_kv.len() > start {
+                self.rows_used.push((ku, start, self.bin_kv.len()));
+                norm += if ku == 0 { 1.0 } else { 2.0 } * row_norm as f64;
             }
         }
+        norm
     }
 
     /// Newton ascent of c(d) from the integer peak; falls back to the best point reached when
-    /// the surface is not concave there (a flat or noisy plane).
-    fn newton(&mut self, u0: f64, v0: f64) -> (f64, f64) {
+    /// the surface is not concave there (a flat or noisy plane). Returns the point and c
+    /// there (at convergence: c at the last evaluation, under 1e-4 px away, which differs
+    /// only in second order).
+    fn newton(&mut self, u0: f64, v0: f64) -> (f64, f64, f64) {
         let (mut u, mut v) = (u0, v0);
         for _ in 0..6 {
-            let (_, g, [huu, hvv, huv]) = self.surface_derivatives(u, v);
+            let (c, g, [huu, hvv, huv]) = self.surface_derivatives(u, v);
             let det = huu * hvv - huv * huv;
             if !(huu < 0.0 && det > 0.0) {
-                break;
+                return (u, v, c);
             }
             let su = -(hvv * g[0] - huv * g[1]) / det;
             let sv = -(huu * g[1] - huv * g[0]) / det;
-            // Damped: never jump further than half a pixel from where the peak was found.
+            // Damped: never jump further than 0.75 px from the start.
             u = (u + su).clamp(u0 - 0.75, u0 + 0.75);
             v = (v + sv).clamp(v0 - 0.75, v0 + 0.75);
             if su.abs() < 1e-4 && sv.abs() < 1e-4 {
-                break;
+                return (u, v, c);
             }
         }
-        (u, v)
+        (u, v, self.surface(u, v))
     }
 }
 
@@ -725,10 +892,71 @@ mod tests {
                 want += (r * rustfft::num_complex::Complex64::from_polar(1.0, t)).re;
             }
         }
-        let got = poc.surface(du, dv);
+        // The forward transform is scaled by 1 / sqrt(pixels), so R by 1 / pixels.
+        let got = poc.surface(du, dv) * (w * h) as f64;
         assert!(
             (got - want).abs() < 1e-3 * want.abs().max(1.0),
             "{got} vs {want}"
+        );
+    }
+
+    #[test]
+    fn half_spectrum_matches_a_naive_dft() {
+        // Without a window the mean stays in (it only sets the DC bin, of zero weight).
+        // Odd width (realfft's odd path) and heights that leave a partial strip.
+        for (w, h) in [(37, 20), (24, 33)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let a: Vec<f32> = (0..w * h).map(|_| rng.gen_range(0.0..255.0)).collect();
+            let mut poc = Poc::new(w, h, PocConfig::default());
+            assert!(poc.push(&a).is_none());
+            let scale = 1.0 / ((w * h) as f64).sqrt();
+            for ku in 0..w / 2 + 1 {
+                for kv in 0..h {
+                    let mut z = rustfft::num_complex::Complex64::new(0.0, 0.0);
+                    for y in 0..h {
+                        for x in 0..w {
+                            let t = -2.0 * PI * (ku * x) as f64 / w as f64
+                                - 2.0 * PI * (kv * y) as f64 / h as f64;
+                            z += a[y * w + x] as f64
+                                * rustfft::num_complex::Complex64::from_polar(scale, t);
+                        }
+                    }
+                    let got = poc.cur[ku * h + kv];
+                    let tol = 1e-5 * a.len() as f64 * 255.0 * scale;
+                    assert!(
+                        (got.re as f64 - z.re).abs() < tol && (got.im as f64 - z.im).abs() < tol,
+                        "{w}x{h} bin ({ku}, {kv}): {got} vs {z}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bright_16_bit_full_frames_do_not_overflow() {
+        // A 400 px square at 65,000 DN: unscaled, its squared cross-spectrum magnitudes
+        // exceed f32.
+        let (w, h) = (1024, 512);
+        let square = |u: f64, v: f64| -> Vec<f32> {
+            spot_image(w, h, u, v, 400.0, 1.0, 65_000.0)
+                .into_iter()
+                .map(|p| p.min(65_535.0))
+                .collect()
+        };
+        let mut poc = Poc::new(
+            w,
+            h,
+            PocConfig {
+                max_shift_px: Some(2.0),
+                ..Default::default()
+            },
+        );
+        let s = poc
+            .estimate(&square(500.0, 250.0), &square(500.6, 249.3))
+            .unwrap();
+        assert!(
+            (s.du_px - 0.6).abs() < 0.01 && (s.dv_px + 0.7).abs() < 0.01,
+            "{s:?}"
         );
     }
 
