@@ -58,6 +58,19 @@ pub trait FrameSource {
     /// Decodes the next frame into `out` (resized to `info().pixels()`); `Ok(false)` after the
     /// last frame.
     fn next_frame(&mut self, out: &mut Vec<u16>) -> Result<bool, FrameError>;
+
+    /// As [`FrameSource::next_frame`] but only rows `rows` must be decoded; the other rows of
+    /// `out` may hold anything. A tracker that needs only its window's band calls this, so a
+    /// reader that can seek skips the rest of the frame; by default the whole frame is
+    /// decoded.
+    fn next_frame_rows(
+        &mut self,
+        out: &mut Vec<u16>,
+        rows: std::ops::Range<usize>,
+    ) -> Result<bool, FrameError> {
+        let _ = rows;
+        self.next_frame(out)
+    }
 }
 
 /// Checks that a header's geometry is sane before anything is allocated from it.

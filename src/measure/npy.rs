@@ -16,6 +16,9 @@ pub struct NpyReader<R> {
     big_endian: bool,
     next: usize,
     raw: Vec<u8>,
+    /// Bytes between the stream position and the start of frame `next` (a band read stops
+    /// inside a frame).
+    behind: u64,
 }
 
 /// The value of `'key': value` in the header dict, up to the next top-level comma or brace.
@@ -133,6 +136,7 @@ impl<R: Read + Seek> NpyReader<R> {
             big_endian,
             next: 0,
             raw: vec![0; frame_bytes as usize],
+            behind: 0,
         })
     }
 }
@@ -143,23 +147,48 @@ impl<R: Read + Seek> FrameSource for NpyReader<R> {
     }
 
     fn next_frame(&mut self, out: &mut Vec<u16>) -> Result<bool, FrameError> {
+        self.next_frame_rows(out, 0..self.info.height_px)
+    }
+
+    /// Seeks past the rows outside `rows` (no reading, no decoding).
+    fn next_frame_rows(
+        &mut self,
+        out: &mut Vec<u16>,
+        rows: std::ops::Range<usize>,
+    ) -> Result<bool, FrameError> {
         if self.next >= self.info.frames {
             return Ok(false);
         }
-        read_frame_bytes(&mut self.inner, &mut self.raw, &self.file, self.next)?;
-        out.clear();
+        let (w, h) = (self.info.width_px, self.info.height_px);
+        let rows = rows.start.min(h)..rows.end.min(h);
+        let row_bytes = (w * self.bytes_per_pixel) as u64;
+        let skip = self.behind + rows.start as u64 * row_bytes;
+        if skip > 0 {
+            self.inner.seek_relative(skip as i64).map_err(|e| {
+                FrameError::new(
+                    &self.file,
+                    format!("cannot seek to frame {}: {e}", self.next),
+                )
+            })?;
+        }
+        let band = &mut self.raw[..rows.len() * row_bytes as usize];
+        read_frame_bytes(&mut self.inner, band, &self.file, self.next)?;
+        self.behind = (h - rows.end) as u64 * row_bytes;
+        out.resize(w * h, 0);
+        let out = &mut out[rows.start * w..rows.end * w];
         match (self.bytes_per_pixel, self.big_endian) {
-            (1, _) => out.extend(self.raw.iter().map(|&b| b as u16)),
-            (_, false) => out.extend(
-                self.raw
-                    .chunks_exact(2)
-                    .map(|c| u16::from_le_bytes([c[0], c[1]])),
-            ),
-            (_, true) => out.extend(
-                self.raw
-                    .chunks_exact(2)
-                    .map(|c| u16::from_be_bytes([c[0], c[1]])),
-            ),
+            (1, _) => out
+                .iter_mut()
+                .zip(band.iter())
+                .for_each(|(o, &b)| *o = b as u16),
+            (_, false) => out
+                .iter_mut()
+                .zip(band.chunks_exact(2))
+                .for_each(|(o, c)| *o = u16::from_le_bytes([c[0], c[1]])),
+            (_, true) => out
+                .iter_mut()
+                .zip(band.chunks_exact(2))
+                .for_each(|(o, c)| *o = u16::from_be_bytes([c[0], c[1]])),
         }
         self.next += 1;
         Ok(true)
@@ -225,6 +254,23 @@ mod tests {
                 assert_eq!(&buf, f);
             }
             assert!(!r.next_frame(&mut buf).unwrap());
+        }
+    }
+
+    #[test]
+    fn band_reads_decode_their_rows_and_keep_the_stream_in_step() {
+        for (depth, scale) in [(8, 1), (16, 257)] {
+            let fs = frames(5, 5, 4, scale);
+            let mut r = NpyReader::new(Cursor::new(write_npy(5, 4, depth, &fs)), "x.npy").unwrap();
+            let mut buf = Vec::new();
+            // Bands, a whole frame after a band, an empty band, and a band past the bottom.
+            for (f, rows) in fs.iter().zip([1..3, 0..4, 2..4, 3..3, 3..9]) {
+                assert!(r.next_frame_rows(&mut buf, rows.clone()).unwrap());
+                assert_eq!(buf.len(), 20);
+                let rows = rows.start * 5..rows.end.min(4) * 5;
+                assert_eq!(&buf[rows.clone()], &f[rows]);
+            }
+            assert!(!r.next_frame_rows(&mut buf, 0..1).unwrap());
         }
     }
 

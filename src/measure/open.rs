@@ -3,7 +3,6 @@
 //! directory of `.png`/`.pgm` frames in name order.
 
 use std::fs::File;
-use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use super::frames::{FrameError, FrameInfo, FrameSource};
@@ -22,10 +21,10 @@ fn ext_lower(path: &Path) -> String {
         .to_ascii_lowercase()
 }
 
-fn open_file(path: &Path) -> Result<BufReader<File>, FrameError> {
-    File::open(path)
-        .map(|f| BufReader::with_capacity(1 << 20, f))
-        .map_err(|e| FrameError::new(&shown(path), format!("cannot open: {e}")))
+/// Unbuffered: the readers read whole frames (or a tracker's band of rows, seeking past the
+/// rest) in one call each, where a buffer would only add a copy and read the skipped rows.
+fn open_file(path: &Path) -> Result<File, FrameError> {
+    File::open(path).map_err(|e| FrameError::new(&shown(path), format!("cannot open: {e}")))
 }
 
 /// Opens any supported record.

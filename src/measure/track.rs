@@ -119,8 +119,8 @@ pub fn track(
     let margin = (opts.max_flow_px.ceil() as usize + 2).max(3);
     let mut warnings = Vec::new();
     let mut frame = Vec::with_capacity(info.pixels());
-    let mut next = |frame: &mut Vec<u16>, k: usize| -> Result<(), TrackError> {
-        if !src.next_frame(frame)? {
+    let mut next = |frame: &mut Vec<u16>, k: usize, rows| -> Result<(), TrackError> {
+        if !src.next_frame_rows(frame, rows)? {
             return Err(input(
                 "frames",
                 format!(
@@ -134,12 +134,12 @@ pub fn track(
         }
         Ok(())
     };
-    next(&mut frame, 0)?;
+    next(&mut frame, 0, 0..h)?;
     // Detection looks at the first frames when a blink sequence must be matched.
     let detect_frames = opts.blink.as_ref().map_or(1, |c| c.len().min(info.frames));
     let mut held: Vec<Vec<u16>> = vec![frame.clone()];
     while held.len() < detect_frames {
-        next(&mut frame, held.len())?;
+        next(&mut frame, held.len(), 0..h)?;
         held.push(frame.clone());
     }
     let (mut roi, follow) = match opts.roi {
@@ -200,11 +200,15 @@ pub fn track(
     // Sub-pixel drift of the transmitter since the window was last placed.
     let (mut drift_u, mut drift_v) = (0.0f64, 0.0f64);
     let mut prev_on = true;
+    // Only the band of rows the window can reach in this frame is decoded (seekable readers
+    // skip the rest): the window's rows plus the farthest one move can take it.
+    let reach = margin + config.max_shift_px.map_or(h, |b| b.ceil() as usize + 1);
     for k in 0..info.frames {
+        let band = roi.y_px.saturating_sub(reach)..(roi.y_px + roi.height_px + reach).min(h);
         if k < held.len() {
             frame.clone_from(&held[k]);
         } else {
-            next(&mut frame, k)?;
+            next(&mut frame, k, band.clone())?;
         }
         let on = !check_lit || lit(&frame, roi);
         let shift = if on {
@@ -233,9 +237,13 @@ pub fn track(
             let move_by = |p: usize, d: f64, size: usize, n: usize| -> usize {
                 (p as f64 + d.round()).clamp(0.0, (n - size) as f64) as usize
             };
+            // Within the decoded band (a move stays inside it unless the window was pinned
+            // at a frame edge while the drift grew; it then finishes on later frames).
+            let y_px = move_by(roi.y_px, drift_v, roi.height_px, h)
+                .clamp(band.start, band.end - roi.height_px);
             let moved = Roi {
                 x_px: move_by(roi.x_px, drift_u, roi.width_px, w),
-                y_px: move_by(roi.y_px, drift_v, roi.height_px, h),
+                y_px,
                 ..roi
             };
             drift_u -= moved.x_px as f64 - roi.x_px as f64;
@@ -365,6 +373,28 @@ mod tests {
             );
         }
         assert!(r.warnings.is_empty());
+    }
+
+    #[test]
+    fn band_reads_from_a_file_give_the_flows_of_whole_frames() {
+        // The .npy reader decodes only the window's band; the flows must not change.
+        let (n, w, h) = (40, 96, 64);
+        let mut whole = moving_spot(n, w, h, (0.9, 0.6), None);
+        let mut frames = Vec::new();
+        let mut buf = Vec::new();
+        let mut copy = moving_spot(n, w, h, (0.9, 0.6), None);
+        while copy.next_frame(&mut buf).unwrap() {
+            frames.push(buf.clone());
+        }
+        let bytes = crate::measure::npy::write_npy(w, h, 8, &frames);
+        let mut file =
+            crate::measure::npy::NpyReader::new(std::io::Cursor::new(bytes), "x.npy").unwrap();
+        let opts = TrackOptions::default();
+        let a = track(&mut whole, &opts, |_| true).unwrap();
+        let b = track(&mut file, &opts, |_| true).unwrap();
+        assert_eq!(a, b);
+        // The spot crossed rows 30..54: the window moved, so the band moved with it.
+        assert!((b.flows.dv.iter().sum::<f64>() - 0.6 * 39.0).abs() < 0.1);
     }
 
     #[test]
