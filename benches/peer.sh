@@ -8,15 +8,16 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 peer="${PEER_SCRIPT:-$here/../shared/bench/poc_peer.py}"
-venv="${1:-$here/target/venv-peer}"
-work="$here/target/peer-frames"
+target="${CARGO_TARGET_DIR:-$here/target}"
+venv="${1:-$target/venv-peer}"
+work="$target/peer-frames"
 if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
   "$venv/bin/pip" install -q numpy scipy scikit-image opencv-python-headless
 fi
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 cargo bench --bench poc --no-run -q 2>/dev/null || cargo bench --bench poc --no-run
-bench="$(ls -t "$here"/target/release/deps/poc-* | grep -v '\.d$' | head -1)"
+bench="$(ls -t "$target"/release/deps/poc-* | grep -v '\.d$' | head -1)"
 for case in "array 64x64 1001" "blob 32x32 1001" "array 512x1024 101"; do
   set -- $case
   dir="$work/$1-$2"

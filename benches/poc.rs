@@ -8,6 +8,7 @@
 //!     cargo bench --bench poc                 # own scenes
 //!     cargo bench --bench poc -- --peer DIR   # the peer's dumped frames
 //!     cargo bench --bench poc -- --e2e        # the 5000-frame record (writes 2.6 GB to /tmp)
+//!     cargo bench --bench poc -- --only "array 64x64"   # own scenes whose label matches
 //!
 //! Pairs/s counts each frame transformed once (frames stream: each frame's spectrum serves two
 //! pairs), reading the 8-bit pixels included; RMSE is over both axes, as the peer reports it.
@@ -220,7 +221,8 @@ fn paper() -> PocConfig {
     }
 }
 
-fn own() {
+/// Own scenes; `only` keeps those whose label contains it (e.g. "array 64x64").
+fn own(only: Option<&str>) {
     for (scene, w, h, n, seed) in [
         ("array", 64, 64, 1001, 1),
         ("blob", 32, 32, 1001, 2),
@@ -230,8 +232,11 @@ fn own() {
         ("array", 1024, 512, 101, 6),
         ("blob", 1024, 512, 101, 7),
     ] {
-        let seq = sequence(scene, w, h, n, seed);
         let label = format!("own {scene} {h}x{w}");
+        if only.is_some_and(|o| !label.contains(o)) {
+            continue;
+        }
+        let seq = sequence(scene, w, h, n, seed);
         report(&label, "continuous", &score(&seq, bounded(), 0.5));
         report(&label, "paper_grid", &score(&seq, paper(), 0.2));
     }
@@ -332,10 +337,9 @@ fn e2e() {
         f.flush().unwrap();
     }
     let start = Instant::now();
-    let file = std::fs::File::open(&path).unwrap();
-    let mut src =
-        NpyReader::new(std::io::BufReader::with_capacity(1 << 20, file), "e2e.npy").unwrap();
-    let r = track(&mut src, &TrackOptions::default(), |_| true).unwrap();
+    // The track job's own path: `open_frames`, then `track`.
+    let mut src = occsim::measure::open::open_frames(&path).unwrap();
+    let r = track(src.as_mut(), &TrackOptions::default(), |_| true).unwrap();
     let elapsed = start.elapsed().as_secs_f64();
     let ok = r.flows.du.iter().filter(|d| d.is_finite()).count();
     let rmse = {
@@ -365,6 +369,7 @@ fn main() {
     } else if args.iter().any(|a| a == "--e2e") {
         e2e();
     } else {
-        own();
+        let only = args.iter().position(|a| a == "--only");
+        own(only.map(|i| args[i + 1].as_str()));
     }
 }
