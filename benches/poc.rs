@@ -9,6 +9,7 @@
 //!     cargo bench --bench poc -- --peer DIR   # the peer's dumped frames
 //!     cargo bench --bench poc -- --e2e        # the 5000-frame record (writes 2.6 GB to /tmp)
 //!     cargo bench --bench poc -- --only "array 64x64"   # own scenes whose label matches
+//!     cargo bench --bench poc -- --peer DIR --only continuous   # without paper_grid
 //!
 //! Pairs/s counts each frame transformed once (frames stream: each frame's spectrum serves two
 //! pairs), reading the 8-bit pixels included; RMSE is over both axes, as the peer reports it.
@@ -248,7 +249,8 @@ fn read_truth(path: &str) -> (Vec<f64>, Vec<f64>) {
     (flows.du, flows.dv)
 }
 
-fn peer(dir: &str) {
+/// The peer's dumped frames; `only == Some("continuous")` skips `paper_grid`.
+fn peer(dir: &str, only: Option<&str>) {
     let path = format!("{dir}/frames.npy");
     let file = std::fs::File::open(&path).expect("frames.npy");
     let mut r = NpyReader::new(std::io::BufReader::new(file), &path).expect("an npy");
@@ -268,7 +270,9 @@ fn peer(dir: &str) {
     };
     let label = format!("peer {}x{}", info.height_px, info.width_px);
     report(&label, "continuous", &score(&seq, bounded(), 1.0));
-    report(&label, "paper_grid", &score(&seq, paper(), 0.3));
+    if only != Some("continuous") {
+        report(&label, "paper_grid", &score(&seq, paper(), 0.3));
+    }
 }
 
 fn peak_rss_mb() -> f64 {
@@ -364,12 +368,15 @@ fn e2e() {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    let only = args
+        .iter()
+        .position(|a| a == "--only")
+        .map(|i| args[i + 1].as_str());
     if let Some(i) = args.iter().position(|a| a == "--peer") {
-        peer(&args[i + 1]);
+        peer(&args[i + 1], only);
     } else if args.iter().any(|a| a == "--e2e") {
         e2e();
     } else {
-        let only = args.iter().position(|a| a == "--only");
-        own(only.map(|i| args[i + 1].as_str()));
+        own(only);
     }
 }

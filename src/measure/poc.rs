@@ -149,7 +149,7 @@ pub struct Poc {
     /// the `bin_*` arrays (f_v index, signed f_v, value). Bins below 1e-5 of the strongest
     /// change c(d) by far less than the noise and are skipped, which makes large frames cheap.
     rows_used: Vec<(usize, usize, usize)>,
-    /// Largest squared magnitude per block of `BLOCK_BINS` bins of each f_u row.
+    /// Largest squared magnitude per block of `BLOCK_BINS` consecutive bins.
     block_max: Vec<f32>,
     bin_kv: Vec<u32>,
     bin_fv: Vec<f32>,
@@ -283,7 +283,7 @@ impl Poc {
             phasor_u: vec![(0.0, 0.0); half],
             phasor_v: vec![[0.0; 2]; height],
             rows_used: Vec::with_capacity(half),
-            block_max: vec![0.0; half * height.div_ceil(BLOCK_BINS)],
+            block_max: vec![0.0; (half * height).div_ceil(BLOCK_BINS)],
             bin_kv: Vec::with_capacity(half * height),
             bin_fv: Vec::with_capacity(half * height),
             bin_re: Vec::with_capacity(half * height),
@@ -311,7 +311,11 @@ impl Poc {
     pub fn push(&mut self, frame: &[f32]) -> Option<Shift> {
         assert_eq!(frame.len(), self.width * self.height);
         let w = self.width;
-        self.push_with(|y, line| line.copy_from_slice(&frame[y * w..(y + 1) * w]))
+        self.push_with(|y, line, k| {
+            for (d, &s) in line.iter_mut().zip(&frame[y * w..(y + 1) * w]) {
+                *d = s * k;
+            }
+        })
     }
 
     /// As [`Poc::push`], reading the ROI with top-left (x0, y0) from a larger frame of
@@ -326,10 +330,10 @@ impl Poc {
         assert!(x0 + self.width <= frame_width);
         assert!((y0 + self.height) * frame_width <= frame.len());
         let w = self.width;
-        self.push_with(|y, line| {
+        self.push_with(|y, line, k| {
             let start = (y0 + y) * frame_width + x0;
             for (d, &s) in line.iter_mut().zip(&frame[start..start + w]) {
-                *d = s as f32;
+                *d = s as f32 * k;
             }
         })
     }
@@ -341,7 +345,7 @@ impl Poc {
         self.push(b)
     }
 
-    fn push_with(&mut self, fill: impl Fn(usize, &mut [f32])) -> Option<Shift> {
+    fn push_with(&mut self, fill: impl Fn(usize, &mut [f32], f32)) -> Option<Shift> {
         std::mem::swap(&mut self.prev, &mut self.cur);
         let flat = self.transform(fill);
         let had_prev = std::mem::replace(&mut self.has_prev, true);
@@ -353,16 +357,17 @@ impl Poc {
 
     /// Forward 2-D DFT (scaled by `scale`) of one frame into `cur`: rows by real FFTs,
     /// transposed strip by strip, then the columns; true when the frame is flat (`cur` is
-    /// then zero, so the next pair gives no estimate either). `fill(y, line)` writes row y of
-    /// the frame. With a window the mean goes first (the window would leak it into every
-    /// bin); without one the mean only sets the DC bin, which carries no weight, so it stays.
-    fn transform(&mut self, fill: impl Fn(usize, &mut [f32])) -> bool {
+    /// then zero, so the next pair gives no estimate either). `fill(y, line, k)` writes row y
+    /// of the frame times k. With a window the mean goes first (the window would leak it into
+    /// every bin); without one the mean only sets the DC bin, which carries no weight, so it
+    /// stays.
+    fn transform(&mut self, fill: impl Fn(usize, &mut [f32], f32)) -> bool {
         let (w, h, half) = (self.width, self.height, self.half);
         let mean = match self.window {
             Some(_) => {
                 let mut sum = 0.0f64;
                 for y in 0..h {
-                    fill(y, &mut self.line);
+                    fill(y, &mut self.line, 1.0);
                     sum += self.line.iter().map(|&p| p as f64).sum::<f64>();
                 }
                 (sum / (w * h) as f64) as f32
@@ -375,19 +380,21 @@ impl Poc {
             let rows = STRIP_ROWS.min(h - y0);
             for r in 0..rows {
                 let y = y0 + r;
-                fill(y, &mut self.line);
+                let factor = if self.window.is_some() {
+                    1.0
+                } else {
+                    self.scale
+                };
+                fill(y, &mut self.line, factor);
                 if flat {
                     // Stops at the first pixel that differs: free on any real frame.
                     let f = *first.get_or_insert(self.line[0]);
                     flat = self.line.iter().all(|&p| p == f);
                 }
-                match &self.window {
-                    Some(win) => {
-                        for (p, &f) in self.line.iter_mut().zip(&win[y * w..(y + 1) * w]) {
-                            *p = (*p - mean) * f;
-                        }
+                if let Some(win) = &self.window {
+                    for (p, &f) in self.line.iter_mut().zip(&win[y * w..(y + 1) * w]) {
+                        *p = (*p - mean) * f;
                     }
-                    None => self.line.iter_mut().for_each(|p| *p *= self.scale),
                 }
                 self.fwd_row
                     .process_with_scratch(
@@ -397,10 +404,13 @@ impl Poc {
                     )
                     .expect("buffer lengths follow the plan");
             }
-            for ku in 0..half {
-                let column = &mut self.cur[ku * h + y0..ku * h + y0 + rows];
-                for (r, out) in column.iter_mut().enumerate() {
-                    *out = self.work[r * half + ku];
+            let strip = &self.work[..rows * half];
+            for (ku, column) in self.cur.chunks_exact_mut(h).enumerate() {
+                for (out, row) in column[y0..y0 + rows]
+                    .iter_mut()
+                    .zip(strip.chunks_exact(half))
+                {
+                    *out = row[ku];
                 }
             }
         }
@@ -438,29 +448,35 @@ impl Poc {
     }
 
     /// The largest squared magnitude of the weighted cross spectrum; fills `block_max` with
-    /// it per block of `BLOCK_BINS` bins of a row, so `prune` skips the empty blocks.
+    /// it per block of `BLOCK_BINS` consecutive bins, so `prune` skips the empty blocks.
     fn strongest(&mut self, phase_only: bool) -> f32 {
-        let (h, nb) = (self.height, self.height.div_ceil(BLOCK_BINS));
+        let blocks = self
+            .prev
+            .chunks(BLOCK_BINS)
+            .zip(self.cur.chunks(BLOCK_BINS))
+            .zip(self.lowpass.chunks(BLOCK_BINS));
         let mut top = 0.0f32;
-        for ku in 0..self.half {
-            let range = ku * h..(ku + 1) * h;
-            let blocks = self.prev[range.clone()]
-                .chunks(BLOCK_BINS)
-                .zip(self.cur[range.clone()].chunks(BLOCK_BINS))
-                .zip(self.lowpass[range].chunks(BLOCK_BINS));
-            for (out, ((a, b), g)) in self.block_max[ku * nb..(ku + 1) * nb]
-                .iter_mut()
-                .zip(blocks)
-            {
-                // Straight-line over a whole block so it vectorises.
+        for (out, ((a, b), g)) in self.block_max.iter_mut().zip(blocks) {
+            let m = if let (Ok(a), Ok(b), Ok(g)) = (
+                <&[Complex32; BLOCK_BINS]>::try_from(a),
+                <&[Complex32; BLOCK_BINS]>::try_from(b),
+                <&[f32; BLOCK_BINS]>::try_from(g),
+            ) {
+                // A whole block, straight-line so it vectorises.
                 let mut lanes = [0.0f32; BLOCK_BINS];
-                for (k, l) in lanes.iter_mut().enumerate().take(a.len()) {
-                    *l = Self::weight_sq(phase_only, &a[k], &b[k], g[k]);
+                for k in 0..BLOCK_BINS {
+                    lanes[k] = Self::weight_sq(phase_only, &a[k], &b[k], g[k]);
                 }
-                let m = lanes.iter().fold(0.0f32, |m, &v| if v > m { v } else { m });
-                *out = m;
-                top = top.max(m);
-            }
+                lanes.iter().fold(0.0f32, |m, &v| if v > m { v } else { m })
+            } else {
+                a.iter()
+                    .zip(b)
+                    .zip(g)
+                    .map(|((a, b), &g)| Self::weight_sq(phase_only, a, b, g))
+                    .fold(0.0f32, f32::max)
+            };
+            *out = m;
+            top = top.max(m);
         }
         top
     }
@@ -699,17 +715,19 @@ impl Poc {
         self.bin_fv.clear();
         self.bin_re.clear();
         self.bin_im.clear();
-        let (h, nb) = (self.height, self.height.div_ceil(BLOCK_BINS));
+        let h = self.height;
         let mut norm = 0.0f64;
         for ku in 0..self.half {
             let start = self.bin_kv.len();
             let mut row_norm = 0.0f32;
-            for j in 0..nb {
-                if self.block_max[ku * nb + j] <= floor {
+            let row = ku * h..(ku + 1) * h;
+            for j in row.start / BLOCK_BINS..row.end.div_ceil(BLOCK_BINS) {
+                if self.block_max[j] <= floor {
                     continue;
                 }
-                for kv in j * BLOCK_BINS..((j + 1) * BLOCK_BINS).min(h) {
-                    let i = ku * h + kv;
+                let block = (j * BLOCK_BINS).max(row.start)..((j + 1) * BLOCK_BINS).min(row.end);
+                for i in block {
+                    let kv = i - row.start;
                     let (a, b, g) = (self.prev[i], self.cur[i], self.lowpass[i]);
                     let m2 = Self::weight_sq(phase_only, &a, &b, g);
                     let c = Self::cross_bin(phase_only, a, b, g);
