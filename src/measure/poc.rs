@@ -136,6 +136,9 @@ pub struct Poc {
     /// Half spectra, transposed: index f_u * height + f_v.
     prev: Vec<Complex32>,
     cur: Vec<Complex32>,
+    /// Their power spectra |F|^2, for the pruning bound.
+    power_prev: Vec<f32>,
+    power_cur: Vec<f32>,
     /// Row spectra before the transpose; the unbounded search's cross spectrum.
     work: Vec<Complex32>,
     has_prev: bool,
@@ -276,6 +279,8 @@ impl Poc {
             rows: vec![zero; width * height],
             prev: vec![zero; half * height],
             cur: vec![zero; half * height],
+            power_prev: vec![0.0; half * height],
+            power_cur: vec![0.0; half * height],
             work: vec![zero; half * height],
             has_prev: false,
             freq_u,
@@ -347,6 +352,7 @@ impl Poc {
 
     fn push_with(&mut self, fill: impl Fn(usize, &mut [f32], f32)) -> Option<Shift> {
         std::mem::swap(&mut self.prev, &mut self.cur);
+        std::mem::swap(&mut self.power_prev, &mut self.power_cur);
         let flat = self.transform(fill);
         let had_prev = std::mem::replace(&mut self.has_prev, true);
         if !had_prev || flat {
@@ -416,10 +422,14 @@ impl Poc {
         }
         if flat {
             self.cur.fill(Complex32::new(0.0, 0.0));
+            self.power_cur.fill(0.0);
             return true;
         }
         self.fwd_col
             .process_with_scratch(&mut self.cur, &mut self.scratch);
+        for (p, c) in self.power_cur.iter_mut().zip(&self.cur) {
+            *p = c.norm_sqr();
+        }
         false
     }
 
@@ -437,46 +447,22 @@ impl Poc {
         }
     }
 
-    /// |W conj(a) b g|^2 without forming the product: |a|^2 |b|^2 g^2 (phase only: g^2, or 0
-    /// where `cross_bin` is 0).
-    fn weight_sq(phase_only: bool, a: &Complex32, b: &Complex32, g: f32) -> f32 {
-        if phase_only {
-            g * g
-        } else {
-            a.norm_sqr() * b.norm_sqr() * (g * g)
-        }
-    }
-
-    /// The largest squared magnitude of the weighted cross spectrum; fills `block_max` with
-    /// it per block of `BLOCK_BINS` consecutive bins, so `prune` skips the empty blocks.
+    /// The largest squared magnitude of the weighted cross spectrum, |R|^2 = |F_k|^2
+    /// |F_(k+1)|^2 g^2 (phase only: g^2), from the frames' power spectra; fills `block_max`
+    /// with it per block of `BLOCK_BINS` consecutive bins, so `prune` skips the empty blocks.
     fn strongest(&mut self, phase_only: bool) -> f32 {
-        let blocks = self
-            .prev
+        let max = |m: f32, v: f32| if v > m { v } else { m };
+        let bins = self
+            .power_prev
             .chunks(BLOCK_BINS)
-            .zip(self.cur.chunks(BLOCK_BINS))
+            .zip(self.power_cur.chunks(BLOCK_BINS))
             .zip(self.lowpass.chunks(BLOCK_BINS));
         let mut top = 0.0f32;
-        for (out, ((a, b), g)) in self.block_max.iter_mut().zip(blocks) {
-            let m = if let (Ok(a), Ok(b), Ok(g)) = (
-                <&[Complex32; BLOCK_BINS]>::try_from(a),
-                <&[Complex32; BLOCK_BINS]>::try_from(b),
-                <&[f32; BLOCK_BINS]>::try_from(g),
-            ) {
-                // A whole block, straight-line so it vectorises.
-                let mut lanes = [0.0f32; BLOCK_BINS];
-                for k in 0..BLOCK_BINS {
-                    lanes[k] = Self::weight_sq(phase_only, &a[k], &b[k], g[k]);
-                }
-                lanes.iter().fold(0.0f32, |m, &v| if v > m { v } else { m })
-            } else {
-                a.iter()
-                    .zip(b)
-                    .zip(g)
-                    .map(|((a, b), &g)| Self::weight_sq(phase_only, a, b, g))
-                    .fold(0.0f32, f32::max)
-            };
-            *out = m;
-            top = top.max(m);
+        for (out, ((a, b), g)) in self.block_max.iter_mut().zip(bins) {
+            *out = a.iter().zip(b).zip(g).fold(0.0, |m, ((&a, &b), &g)| {
+                max(m, if phase_only { g * g } else { a * b * (g * g) })
+            });
+            top = max(top, *out);
         }
         top
     }
@@ -728,9 +714,13 @@ impl Poc {
                 let block = (j * BLOCK_BINS).max(row.start)..((j + 1) * BLOCK_BINS).min(row.end);
                 for i in block {
                     let kv = i - row.start;
-                    let (a, b, g) = (self.prev[i], self.cur[i], self.lowpass[i]);
-                    let m2 = Self::weight_sq(phase_only, &a, &b, g);
-                    let c = Self::cross_bin(phase_only, a, b, g);
+                    let g = self.lowpass[i];
+                    let m2 = if phase_only {
+                        g * g
+                    } else {
+                        self.power_prev[i] * self.power_cur[i] * (g * g)
+                    };
+                    let c = Self::cross_bin(phase_only, self.prev[i], self.cur[i], g);
                     if m2 > floor && (c.re != 0.0 || c.im != 0.0) {
                         self.bin_kv.push(kv as u32);
                         self.bin_fv.push(self.freq_v[kv] as f32);
