@@ -7,3 +7,6 @@ CREATE TABLE sweep_progress (
     points_total  INTEGER NOT NULL,
     points_done   INTEGER NOT NULL
 ) WITHOUT ROWID;
+
+-- From this version on results are written to the bulk database (`<db stem>.bulk.db`,
+-- migrations/bulk/), out of this file's write lock; `jobs.result` stays NULL.

@@ -232,8 +232,13 @@ impl Queue {
                 };
                 let log = point_log.as_ref().map(|l| l as &dyn PointLog);
                 // A panic is a bug in a model: fail this job, keep the worker.
-                let outcome =
-                    std::panic::catch_unwind(AssertUnwindSafe(|| execute_logged(&spec, &ctx, log)));
+                let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    // Serialised here, on the pool: a big sweep's result is megabytes of
+                    // JSON, and writing it on a tokio thread would stall the requests
+                    // that thread serves.
+                    execute_logged(&spec, &ctx, log)
+                        .map(|value| (value.to_string(), KeyFigures::of(&value)))
+                }));
                 let _ = tx.send(outcome);
             });
         }
@@ -303,10 +308,7 @@ impl Queue {
             return;
         };
         let outcome = match result {
-            Ok(value) => Outcome::Succeeded {
-                result: value.to_string(),
-                figures: KeyFigures::of(&value),
-            },
+            Ok((result, figures)) => Outcome::Succeeded { result, figures },
             Err(JobError::Cancelled) if released => {
                 match self.store.release(&job.id, job.attempt).await {
                     Ok(_) => info!("shutting down: job put back in the queue"),

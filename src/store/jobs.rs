@@ -231,10 +231,21 @@ impl Store {
 
     /// The job's status and its result JSON (present once it succeeded).
     pub async fn job_result(&self, id: &str) -> sqlx::Result<Option<(String, Option<String>)>> {
-        sqlx::query_as("SELECT status, result FROM jobs WHERE id = ?1")
+        let status: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?1")
             .bind(id)
             .fetch_optional(&self.pool)
-            .await
+            .await?;
+        let Some(status) = status else {
+            return Ok(None);
+        };
+        if status != "succeeded" {
+            return Ok(Some((status, None)));
+        }
+        let result = sqlx::query_scalar("SELECT result FROM results WHERE job_id = ?1")
+            .bind(id)
+            .fetch_optional(&self.bulk)
+            .await?;
+        Ok(Some((status, result)))
     }
 
     /// The job's spec as submitted.
@@ -357,8 +368,9 @@ impl Store {
         .await
     }
 
-    /// Records how a run ended, in one statement (a result is never half written). `false`
-    /// when this run no longer holds the job.
+    /// Records how a run ended: a result in the bulk database, then the status in one
+    /// statement (a result is never half written, and a job reads succeeded only once its
+    /// result is committed). `false` when this run no longer holds the job.
     pub async fn finish(&self, id: &str, attempt: i64, outcome: &Outcome) -> sqlx::Result<bool> {
         let (status, result, figures, code, message, field) = match outcome {
             Outcome::Succeeded { result, figures } => (
@@ -390,17 +402,39 @@ impl Store {
                 None,
             ),
         };
+        if let Some(result) = result {
+            // The result first, in the bulk file (its lock, not the jobs file's): once the
+            // job reads succeeded below, its result is there. Fenced by a check, not by the
+            // write itself; a run that lost the job writes the same deterministic bytes.
+            let held: Option<i64> = sqlx::query_scalar(
+                "SELECT 1 FROM jobs WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
+            )
+            .bind(id)
+            .bind(attempt)
+            .fetch_optional(&self.pool)
+            .await?;
+            if held.is_none() {
+                return Ok(false);
+            }
+            sqlx::query(
+                "INSERT INTO results (job_id, result) VALUES (?1, ?2) \
+                 ON CONFLICT (job_id) DO UPDATE SET result = excluded.result",
+            )
+            .bind(id)
+            .bind(result)
+            .execute(&self.bulk)
+            .await?;
+        }
         let done = sqlx::query(
-            "UPDATE jobs SET status = ?3, result = ?4, kl_nats = ?5, du_variance_px2 = ?6, \
-               dv_variance_px2 = ?7, p_exceed_1px = ?8, error_code = ?9, error_message = ?10, \
-               error_field = ?11, finished_at = ?12, lease_until = NULL, \
+            "UPDATE jobs SET status = ?3, kl_nats = ?4, du_variance_px2 = ?5, \
+               dv_variance_px2 = ?6, p_exceed_1px = ?7, error_code = ?8, error_message = ?9, \
+               error_field = ?10, finished_at = ?11, lease_until = NULL, \
                progress = CASE WHEN ?3 = 'succeeded' THEN 1 ELSE progress END \
              WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
         )
         .bind(id)
         .bind(attempt)
         .bind(status)
-        .bind(result)
         .bind(figures.kl_nats)
         .bind(figures.du_variance_px2)
         .bind(figures.dv_variance_px2)

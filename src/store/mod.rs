@@ -21,9 +21,9 @@ pub struct Store {
     /// (FIFO in the pool) is far faster under load than letting connections race for the
     /// lock and back off in SQLite's busy handler.
     writer: SqlitePool,
-    /// The points database (sweeps' finished points): its own file, so its heavy writes
-    /// never hold the lock the job writes need. One connection; see `sweeps.rs`.
-    points: SqlitePool,
+    /// The bulk database (results, sweeps' finished points): its own file, so its big writes
+    /// never hold the lock that submissions and heartbeats need (`migrations/bulk/`).
+    bulk: SqlitePool,
     /// Job submissions for the group-commit task (`jobs::group_commit`), which owns the
     /// batching; a bounded channel, so a stalled disk pushes back on submitters.
     submissions: tokio::sync::mpsc::Sender<jobs::Submission>,
@@ -60,40 +60,40 @@ impl Store {
             .connect_with(options)
             .await
             .with_context(|| format!("cannot open the database {}", path.display()))?;
-        let points_path = points_path(path);
-        let points = SqlitePoolOptions::new()
-            .max_connections(1)
+        let bulk_path = bulk_path(path);
+        let bulk = SqlitePoolOptions::new()
+            .max_connections(2)
             .acquire_timeout(Duration::from_secs(30))
             .connect_with(
                 SqliteConnectOptions::new()
-                    .filename(&points_path)
+                    .filename(&bulk_path)
                     .create_if_missing(true)
                     .journal_mode(SqliteJournalMode::Wal)
-                    // A point lost to a power cut is recomputed; no fsync per batch.
-                    .synchronous(SqliteSynchronous::Normal)
+                    // FULL too: a job marked succeeded must find its result after a power cut.
+                    .synchronous(SqliteSynchronous::Full)
                     .busy_timeout(Duration::from_secs(10)),
             )
             .await
-            .with_context(|| format!("cannot open the database {}", points_path.display()))?;
-        sqlx::migrate!("./migrations/points")
-            .run(&points)
+            .with_context(|| format!("cannot open the database {}", bulk_path.display()))?;
+        sqlx::migrate!("./migrations/bulk")
+            .run(&bulk)
             .await
-            .context("cannot migrate the points database")?;
+            .context("cannot migrate the bulk database")?;
         let (submissions, inbox) = tokio::sync::mpsc::channel(4096);
         tokio::spawn(jobs::group_commit(writer.clone(), pool.clone(), inbox));
         Ok(Self {
             pool,
             writer,
-            points,
+            bulk,
             submissions,
         })
     }
 }
 
-/// The points database beside the jobs database `db`: `occsim.db` -> `occsim.points.db`.
-pub fn points_path(db: &Path) -> std::path::PathBuf {
+/// The bulk database beside the jobs database `db`: `occsim.db` -> `occsim.bulk.db`.
+pub fn bulk_path(db: &Path) -> std::path::PathBuf {
     let stem = db.file_stem().unwrap_or_default().to_string_lossy();
-    db.with_file_name(format!("{stem}.points.db"))
+    db.with_file_name(format!("{stem}.bulk.db"))
 }
 
 /// Now, in Unix milliseconds (the store's time unit).

@@ -1,5 +1,5 @@
-//! A sweep's finished points, stored as they finish in the points database
-//! (`migrations/points/`), and its per-point progress in the jobs database
+//! A sweep's finished points, stored as they finish in the bulk database
+//! (`migrations/bulk/`), and its per-point progress in the jobs database
 //! (`migrations/0002_sweep_progress.sql`).
 
 use sqlx::{QueryBuilder, Row, Sqlite};
@@ -38,7 +38,7 @@ impl Store {
     async fn points_stored(&self, id: &str) -> sqlx::Result<i64> {
         sqlx::query_scalar("SELECT COUNT(*) FROM sweep_points WHERE job_id = ?1")
             .bind(id)
-            .fetch_one(&self.points)
+            .fetch_one(&self.bulk)
             .await
     }
 
@@ -68,7 +68,7 @@ impl Store {
         if !self.holds(id, attempt).await? {
             return Ok(false);
         }
-        let mut tx = self.points.begin().await?;
+        let mut tx = self.bulk.begin().await?;
         for chunk in points.chunks(POINTS_PER_STATEMENT) {
             let mut q: QueryBuilder<Sqlite> = QueryBuilder::new(
                 "INSERT INTO sweep_points (job_id, point_index, attempt, result) ",
@@ -106,7 +106,7 @@ impl Store {
              ORDER BY point_index",
         )
         .bind(id)
-        .fetch_all(&self.points)
+        .fetch_all(&self.bulk)
         .await
     }
 
