@@ -2,7 +2,7 @@
 # Load benchmark of the job service: submit and GET latency at 64 concurrent clients while
 # every worker computes. Needs `wrk` (apt-get install wrk) and a release build.
 #
-#     bash benches/load.sh [seconds per phase, default 15]
+#     [SATURATE=sweep|simulate] bash benches/load.sh [seconds per phase, default 15]
 #
 # Prints wrk's latency distributions; docs/service.md records a run.
 set -euo pipefail
@@ -19,13 +19,23 @@ server=$!
 trap 'kill $server; wait $server 2>/dev/null; rm -rf "$tmp"' EXIT
 until curl -sf "$base/healthz" >/dev/null; do sleep 0.2; done
 
-# Saturate the pool: sweeps that keep every worker busy for the whole run.
-seeds=$(python3 -c 'print(list(range(20000)))')
-for _ in $(seq 8); do
-    curl -sf -H 'content-type: application/json' \
-        -d "{\"kind\":\"sweep\",\"base\":{\"link\":\"v2v\",\"frames\":1000},\"axes\":{\"seed\":$seeds}}" \
-        "$base/v1/jobs" >/dev/null
-done
+# Saturate the pool for the whole run. SATURATE=sweep (default): 8 sweeps of 20,000 points
+# (each stores thousands of points a second and ends with an 8 MB result); SATURATE=simulate:
+# 60 simulate jobs of 10^6 frames.
+if [ "${SATURATE:-sweep}" = simulate ]; then
+    for _ in $(seq 60); do
+        curl -sf -H 'content-type: application/json' \
+            -d '{"kind":"simulate","scenario":{"link":"v2v","frames":1000000}}' \
+            "$base/v1/jobs" >/dev/null
+    done
+else
+    seeds=$(python3 -c 'print(list(range(20000)))')
+    for _ in $(seq 8); do
+        curl -sf -H 'content-type: application/json' \
+            -d "{\"kind\":\"sweep\",\"base\":{\"link\":\"v2v\",\"frames\":1000},\"axes\":{\"seed\":$seeds}}" \
+            "$base/v1/jobs" >/dev/null
+    done
+fi
 sleep 1
 echo "workers busy: $(curl -s "$base/metrics" | grep 'status="running"')"
 
