@@ -186,17 +186,26 @@ impl Queue {
 
     /// One run of a claimed job: compute, heartbeat meanwhile, finish fenced by attempt.
     async fn run_claimed(&self, job: Claimed, mut phase: watch::Receiver<Phase>) {
-        let spec = match serde_json::from_str::<Value>(&job.spec)
-            .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))
-            .and_then(|v| parse_job(&v))
-        {
-            Ok(spec) => spec,
-            Err(e) => {
+        // Off the async threads: a big sweep's spec resolves tens of thousands of scenarios.
+        let text = job.spec.clone();
+        let parsed = tokio::task::spawn_blocking(move || {
+            let value = serde_json::from_str::<Value>(&text)
+                .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))?;
+            Ok::<_, SpecError>((parse_job(&value)?, dataset_ids(&value)))
+        })
+        .await;
+        let (spec, dataset_ids) = match parsed {
+            Ok(Ok(parsed)) => parsed,
+            Ok(Err(e)) => {
                 self.finish(&job, failed(&JobError::Invalid(e))).await;
                 return;
             }
+            Err(e) => {
+                warn!(error = %e, "the spec parser panicked; leaving the job to its lease");
+                return;
+            }
         };
-        let sources = match self.server_sources(&job.spec).await {
+        let sources = match self.server_sources(&dataset_ids).await {
             Ok(s) => s,
             Err(e) => {
                 warn!(error = %e, "cannot look up the job's datasets; leaving it to its lease");
@@ -394,16 +403,8 @@ impl Queue {
         true
     }
 
-    async fn server_sources(&self, spec: &str) -> sqlx::Result<ServerSources> {
-        let value: Value = serde_json::from_str(spec).unwrap_or(Value::Null);
-        let ids: Vec<String> = sources_in(&value)
-            .into_iter()
-            .filter_map(|(_, s)| match s {
-                Source::Dataset(id) => Some(id),
-                Source::File(_) => None,
-            })
-            .collect();
-        let paths = self.store.dataset_paths(&ids).await?;
+    async fn server_sources(&self, ids: &[String]) -> sqlx::Result<ServerSources> {
+        let paths = self.store.dataset_paths(ids).await?;
         Ok(ServerSources {
             datasets: paths
                 .into_iter()
@@ -411,6 +412,17 @@ impl Queue {
                 .collect(),
         })
     }
+}
+
+/// The dataset ids a spec names.
+fn dataset_ids(spec: &Value) -> Vec<String> {
+    sources_in(spec)
+        .into_iter()
+        .filter_map(|(_, s)| match s {
+            Source::Dataset(id) => Some(id),
+            Source::File(_) => None,
+        })
+        .collect()
 }
 
 /// Niceness of the model threads: when the API and the models want the same cores, the
