@@ -50,6 +50,11 @@ async fn get(client: &reqwest::Client, url: String) -> Option<Value> {
     resp.json().await.ok()
 }
 
+/// The body of a GET that must succeed.
+async fn text(client: &reqwest::Client, url: String) -> String {
+    client.get(url).send().await.unwrap().text().await.unwrap()
+}
+
 async fn wait_healthy(client: &reqwest::Client, base: &str) {
     let deadline = Instant::now() + Duration::from_secs(20);
     while get(client, format!("{base}/healthz")).await.is_none() {
@@ -135,14 +140,7 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
             assert_eq!(attempts, 1, "{job}");
         }
         // Compared as text: the server sends the bytes it stored.
-        let result = client
-            .get(format!("{}/v1/jobs/{id}/result", server.base))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let result = text(&client, format!("{}/v1/jobs/{id}/result", server.base)).await;
         let parsed = occsim::spec::parse_job(s).unwrap();
         let uninterrupted = execute(
             &parsed,
@@ -235,14 +233,7 @@ async fn a_sweep_killed_halfway_resumes_without_recomputing_its_finished_points(
                 rows as i64 >= done && rows < 1000,
                 "{rows} rows, {done} done"
             );
-            let page = client
-                .get(format!("{}/v1/jobs/{id}/report", server.base))
-                .send()
-                .await
-                .unwrap()
-                .text()
-                .await
-                .unwrap();
+            let page = text(&client, format!("{}/v1/jobs/{id}/report", server.base)).await;
             assert!(page.contains("points done of 1000"), "{page}");
             let points = get(&client, format!("{}/v1/jobs/{id}/points", server.base))
                 .await
@@ -305,27 +296,13 @@ async fn a_sweep_killed_halfway_resumes_without_recomputing_its_finished_points(
         stored_before_kill.len()
     );
 
-    let csv = client
-        .get(format!("{}/v1/jobs/{id}/result.csv", server.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let csv = text(&client, format!("{}/v1/jobs/{id}/result.csv", server.base)).await;
     assert_eq!(
         csv.lines().count(),
         1 + 1000,
         "a header and one row per point"
     );
-    let result = client
-        .get(format!("{}/v1/jobs/{id}/result", server.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let result = text(&client, format!("{}/v1/jobs/{id}/result", server.base)).await;
     let uninterrupted = execute(
         &occsim::spec::parse_job(&spec).unwrap(),
         &JobContext {
