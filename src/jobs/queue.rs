@@ -364,20 +364,24 @@ impl Queue {
         tx: tokio::sync::mpsc::UnboundedSender<(usize, String)>,
     ) -> sqlx::Result<ServerPointLog> {
         self.store.start_sweep(&job.id, points_total).await?;
-        let finished = self
-            .store
-            .sweep_points(&job.id)
-            .await?
-            .into_iter()
-            .filter_map(|p| match serde_json::from_str::<PointResult>(&p.result) {
-                Ok(point) => Some(point),
-                Err(e) => {
-                    // Recomputing a point is always safe; a wrong one never is.
-                    warn!(index = p.point_index, error = %e, "ignoring an unreadable stored point");
-                    None
-                }
-            })
-            .collect();
+        let stored = self.store.sweep_points(&job.id).await?;
+        // Off the async threads, like the spec: a resumed sweep may hold many thousands.
+        let parse = move || {
+            stored
+                .into_iter()
+                .filter_map(|p| match serde_json::from_str::<PointResult>(&p.result) {
+                    Ok(point) => Some(point),
+                    Err(e) => {
+                        // Recomputing a point is always safe; a wrong one never is.
+                        warn!(index = p.point_index, error = %e, "ignoring an unreadable stored point");
+                        None
+                    }
+                })
+                .collect()
+        };
+        let finished = tokio::task::spawn_blocking(parse)
+            .await
+            .map_err(|e| sqlx::Error::Protocol(format!("reading stored points: {e}")))?;
         Ok(ServerPointLog { finished, tx })
     }
 

@@ -406,14 +406,7 @@ impl Store {
             // The result first, in the bulk file (its lock, not the jobs file's): once the
             // job reads succeeded below, its result is there. Fenced by a check, not by the
             // write itself; a run that lost the job writes the same deterministic bytes.
-            let held: Option<i64> = sqlx::query_scalar(
-                "SELECT 1 FROM jobs WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
-            )
-            .bind(id)
-            .bind(attempt)
-            .fetch_optional(&self.pool)
-            .await?;
-            if held.is_none() {
+            if !self.holds(id, attempt).await? {
                 return Ok(false);
             }
             sqlx::query(

@@ -43,7 +43,7 @@ impl Store {
     }
 
     /// Whether run `attempt` still holds the job.
-    async fn holds(&self, id: &str, attempt: i64) -> sqlx::Result<bool> {
+    pub(super) async fn holds(&self, id: &str, attempt: i64) -> sqlx::Result<bool> {
         let row: Option<i64> = sqlx::query_scalar(
             "SELECT 1 FROM jobs WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
         )
