@@ -52,3 +52,5 @@ id=$(curl -sf -H 'content-type: application/json' \
 echo "== GET /v1/jobs/{id}, 64 connections, ${secs}s"
 wrk -t 2 -c 64 -d "${secs}s" --latency "$base/v1/jobs/$id"
 echo "workers still busy: $(curl -s "$base/metrics" | grep 'status="running"')"
+echo "database files after the run:"
+ls -l "$tmp" | grep -v '\.lua$'

@@ -152,7 +152,7 @@ pub struct JobPage {
     ),
     security((), ("bearer" = [])))]
 pub async fn submit_job(State(state): State<AppState>, ApiJson(spec): ApiJson) -> Result<Response> {
-    let (id, kind) = state.queue.submit(&spec).await?;
+    let (id, kind) = state.queue.submit(spec).await?;
     tracing::info!(job_id = %id, kind, "job queued");
     let location = format!("/v1/jobs/{id}");
     let body = Submitted {

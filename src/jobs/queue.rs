@@ -70,8 +70,8 @@ impl Queue {
     }
 
     /// Validates and enqueues a job spec; returns its id.
-    pub async fn submit(&self, spec: &Value) -> Result<(String, &'static str), SubmitError> {
-        let sources = sources_in(spec);
+    pub async fn submit(&self, spec: Value) -> Result<(String, &'static str), SubmitError> {
+        let sources = sources_in(&spec);
         if let Some((field, _)) = sources.iter().find(|(_, s)| matches!(s, Source::File(_))) {
             return Err(SubmitError::Invalid(SpecError::new(
                 field.clone(),
@@ -79,7 +79,20 @@ impl Queue {
                  POST /v1/datasets and name it as {\"dataset\": \"<id>\"}",
             )));
         }
-        let parsed = parse_job(spec).map_err(SubmitError::Invalid)?;
+        // A sweep's spec resolves every point, a few hundred ms for a big one: not on an
+        // async thread, where it would stall the other requests that thread serves.
+        let (spec, parsed) = if spec.get("kind").and_then(Value::as_str) == Some("sweep") {
+            tokio::task::spawn_blocking(move || {
+                let parsed = parse_job(&spec);
+                (spec, parsed)
+            })
+            .await
+            .map_err(|e| sqlx::Error::Protocol(format!("checking the spec failed: {e}")))?
+        } else {
+            let parsed = parse_job(&spec);
+            (spec, parsed)
+        };
+        let parsed = parsed.map_err(SubmitError::Invalid)?;
         let (field, frames) = cost_frames(&parsed);
         if frames > self.config.max_job_frames {
             return Err(SubmitError::Invalid(SpecError::new(
@@ -186,14 +199,16 @@ impl Queue {
 
     /// One run of a claimed job: compute, heartbeat meanwhile, finish fenced by attempt.
     async fn run_claimed(&self, job: Claimed, mut phase: watch::Receiver<Phase>) {
-        // Off the async threads: a big sweep's spec resolves tens of thousands of scenarios.
+        // On the model pool: a big sweep's spec resolves tens of thousands of scenarios
+        // (a few hundred ms), which at normal priority took a core from the API.
         let text = job.spec.clone();
-        let parsed = tokio::task::spawn_blocking(move || {
-            let value = serde_json::from_str::<Value>(&text)
-                .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))?;
-            Ok::<_, SpecError>((parse_job(&value)?, dataset_ids(&value)))
-        })
-        .await;
+        let parsed = self
+            .on_pool(move || {
+                let value = serde_json::from_str::<Value>(&text)
+                    .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))?;
+                Ok::<_, SpecError>((parse_job(&value)?, dataset_ids(&value)))
+            })
+            .await;
         let (spec, dataset_ids) = match parsed {
             Ok(Ok(parsed)) => parsed,
             Ok(Err(e)) => {
@@ -242,11 +257,19 @@ impl Queue {
                 let log = point_log.as_ref().map(|l| l as &dyn PointLog);
                 // A panic is a bug in a model: fail this job, keep the worker.
                 let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| {
-                    // Serialised here, on the pool: a big sweep's result is megabytes of
-                    // JSON, and writing it on a tokio thread would stall the requests
-                    // that thread serves.
-                    execute_logged(&spec, &ctx, log)
-                        .map(|value| (value.to_string(), KeyFigures::of(&value)))
+                    execute_logged(&spec, &ctx, log).map(|value| {
+                        let figures = KeyFigures::of(&value);
+                        // Serialised here, on the pool: a result can be megabytes of JSON,
+                        // and writing it on a tokio thread would stall the requests that
+                        // thread serves. A sweep's points are stored already (the log sent
+                        // each one): its result is kept without them and read back with them.
+                        if log.is_some() {
+                            let (head, points) = crate::jobs::sweep::without_points(value);
+                            (head, figures, Some(points))
+                        } else {
+                            (value.to_string(), figures, None)
+                        }
+                    })
                 }));
                 let _ = tx.send(outcome);
             });
@@ -317,7 +340,11 @@ impl Queue {
             return;
         };
         let outcome = match result {
-            Ok((result, figures)) => Outcome::Succeeded { result, figures },
+            Ok((result, figures, sweep_points)) => Outcome::Succeeded {
+                result,
+                figures,
+                sweep_points,
+            },
             Err(JobError::Cancelled) if released => {
                 match self.store.release(&job.id, job.attempt).await {
                     Ok(_) => info!("shutting down: job put back in the queue"),
@@ -379,10 +406,29 @@ impl Queue {
                 })
                 .collect()
         };
-        let finished = tokio::task::spawn_blocking(parse)
+        let finished = self
+            .on_pool(parse)
             .await
             .map_err(|e| sqlx::Error::Protocol(format!("reading stored points: {e}")))?;
         Ok(ServerPointLog { finished, tx })
+    }
+
+    /// Runs `f` on the model pool, whose threads run below the API's priority: for a job's
+    /// CPU-heavy work outside the model (parsing a big spec, reading stored points). `Err`
+    /// when `f` panicked.
+    async fn on_pool<T: Send + 'static>(
+        &self,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, String> {
+        let (tx, rx) = oneshot::channel();
+        self.pool.spawn(move || {
+            let _ = tx.send(std::panic::catch_unwind(AssertUnwindSafe(f)));
+        });
+        match rx.await {
+            Ok(Ok(t)) => Ok(t),
+            Ok(Err(_)) => Err("panicked".into()),
+            Err(_) => Err("the worker pool dropped the task".into()),
+        }
     }
 
     /// Stores and clears `points`, retrying a busy database a few times (on failure they

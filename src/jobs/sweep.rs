@@ -36,6 +36,37 @@ pub struct SweepResult {
     pub points: Vec<PointResult>,
 }
 
+/// A sweep result (as JSON) split into its JSON without `points` and the number of points:
+/// the service stores the points one by one as they finish, and the rest once.
+pub fn without_points(mut result: Value) -> (String, usize) {
+    let points = result
+        .as_object_mut()
+        .and_then(|o| o.shift_remove("points"))
+        .and_then(|p| p.as_array().map(Vec::len))
+        .unwrap_or(0);
+    (result.to_string(), points)
+}
+
+/// A sweep result's JSON from [`without_points`]'s `head` and the points' JSON in index
+/// order: the same bytes as serialising the whole result (`points` is its last field).
+pub fn with_points<'a>(head: &str, points: impl Iterator<Item = &'a str>) -> String {
+    let open = head.strip_suffix('}').unwrap_or(head);
+    let mut out = String::with_capacity(head.len() + 64);
+    out.push_str(open);
+    if open != "{" {
+        out.push(',');
+    }
+    out.push_str("\"points\":[");
+    for (i, p) in points.enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        out.push_str(p);
+    }
+    out.push_str("]}");
+    out
+}
+
 pub fn run_point(index: usize, point: &SweepPoint) -> Result<PointResult, JobError> {
     let flows = scenario_flows(&point.scenario, "base").map_err(|e| match e {
         JobError::Invalid(s) => JobError::Invalid(SpecError::new(
@@ -226,5 +257,26 @@ mod tests {
             assert_eq!(serde_json::to_string(&back).unwrap(), text);
             assert_eq!(back, p);
         }
+    }
+
+    #[test]
+    fn a_result_joined_from_its_stored_points_is_the_whole_result_byte_for_byte() {
+        let progress = Progress::new();
+        let ctx = JobContext {
+            sources: &LocalFiles,
+            progress: &progress,
+        };
+        let result = run(&spec(), &ctx).unwrap();
+        let points: Vec<String> = result
+            .points
+            .iter()
+            .map(|p| serde_json::to_string(p).unwrap())
+            .collect();
+        let value = serde_json::to_value(&result).unwrap();
+        let whole = value.to_string();
+        let (head, n) = without_points(value);
+        assert_eq!(n, 10);
+        assert!(!head.contains("\"points\""));
+        assert_eq!(with_points(&head, points.iter().map(String::as_str)), whole);
     }
 }

@@ -148,8 +148,11 @@ pub struct Claimed {
 
 pub enum Outcome {
     Succeeded {
+        /// The result JSON; for a sweep whose points are stored (`sweep_points: Some(n)`),
+        /// the result without its `points`, which are the job's `n` stored points.
         result: String,
         figures: KeyFigures,
+        sweep_points: Option<usize>,
     },
     Failed {
         code: String,
@@ -241,10 +244,26 @@ impl Store {
         if status != "succeeded" {
             return Ok(Some((status, None)));
         }
-        let result = sqlx::query_scalar("SELECT result FROM results WHERE job_id = ?1")
-            .bind(id)
-            .fetch_optional(&self.bulk)
-            .await?;
+        let row: Option<(String, bool)> = sqlx::query_as(
+            "SELECT result, points_from_sweep_points FROM results WHERE job_id = ?1",
+        )
+        .bind(id)
+        .fetch_optional(&self.bulk)
+        .await?;
+        let result = match row {
+            Some((head, true)) => {
+                let points = self.sweep_points(id).await?;
+                // Megabytes for a big sweep: joined off the async threads.
+                let joined = tokio::task::spawn_blocking(move || {
+                    crate::jobs::sweep::with_points(&head, points.iter().map(|p| p.result.as_str()))
+                })
+                .await
+                .map_err(|e| sqlx::Error::Protocol(format!("joining a sweep's points: {e}")))?;
+                Some(joined)
+            }
+            Some((whole, false)) => Some(whole),
+            None => None,
+        };
         Ok(Some((status, result)))
     }
 
@@ -373,9 +392,13 @@ impl Store {
     /// result is committed). `false` when this run no longer holds the job.
     pub async fn finish(&self, id: &str, attempt: i64, outcome: &Outcome) -> sqlx::Result<bool> {
         let (status, result, figures, code, message, field) = match outcome {
-            Outcome::Succeeded { result, figures } => (
+            Outcome::Succeeded {
+                result,
+                figures,
+                sweep_points,
+            } => (
                 "succeeded",
-                Some(result.as_str()),
+                Some((result.as_str(), *sweep_points)),
                 *figures,
                 None,
                 None,
@@ -402,21 +425,36 @@ impl Store {
                 None,
             ),
         };
-        if let Some(result) = result {
+        if let Some((result, sweep_points)) = result {
             // The result first, in the bulk file (its lock, not the jobs file's): once the
             // job reads succeeded below, its result is there. Fenced by a check, not by the
             // write itself; a run that lost the job writes the same deterministic bytes.
             if !self.holds(id, attempt).await? {
                 return Ok(false);
             }
+            let mut tx = self.bulk.begin().await?;
+            if let Some(expected) = sweep_points {
+                let stored = super::sweeps::points_stored_in(&mut tx, id).await?;
+                if stored != expected as i64 {
+                    // Not marked succeeded with points missing: the lease expires and the
+                    // next run computes them.
+                    return Err(sqlx::Error::Protocol(format!(
+                        "the sweep has {stored} of its {expected} points stored"
+                    )));
+                }
+            }
             sqlx::query(
-                "INSERT INTO results (job_id, result) VALUES (?1, ?2) \
-                 ON CONFLICT (job_id) DO UPDATE SET result = excluded.result",
+                "INSERT INTO results (job_id, result, points_from_sweep_points) \
+                 VALUES (?1, ?2, ?3) ON CONFLICT (job_id) DO UPDATE SET \
+                 result = excluded.result, \
+                 points_from_sweep_points = excluded.points_from_sweep_points",
             )
             .bind(id)
             .bind(result)
-            .execute(&self.bulk)
+            .bind(sweep_points.is_some())
+            .execute(&mut *tx)
             .await?;
+            tx.commit().await?;
         }
         let done = sqlx::query(
             "UPDATE jobs SET status = ?3, kl_nats = ?4, du_variance_px2 = ?5, \
@@ -539,16 +577,22 @@ const CHECKPOINT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(
 /// Group commit: every submission waiting when the writer is free goes into one transaction,
 /// so many concurrent clients share one fsync (`synchronous=FULL` keeps every 202 durable)
 /// instead of queueing behind one fsync each. Each waiter is answered after the commit.
-/// Between groups it checkpoints the WAL. The writer does not
-/// checkpoint inside its commits (that stalls the submissions of that group for the whole
-/// copy): a PASSIVE checkpoint from a reading connection copies what no reader still needs
-/// without the write lock. Ends when every [`Store`] (every sender) is gone.
+///
+/// Checkpoints in two steps. Every [`CHECKPOINT_INTERVAL`] a PASSIVE checkpoint from a
+/// reading connection copies the WAL back into the database file beside the writer, not in
+/// its way (inside the writer's commits it stalled their submissions for the whole copy).
+/// Under a steady stream of commits that copy never catches up with the WAL's end, and
+/// SQLite starts the WAL over only once every frame is copied: it grew without bound
+/// (200 MB in 15 s of load), each commit appending to a growing file. So when the reader's
+/// copy is done, the writer copies the few frames committed meanwhile, between two groups;
+/// the next commit then starts the WAL over. Ends when every [`Store`] (every sender) is gone.
 pub(super) async fn group_commit(
     writer: sqlx::SqlitePool,
     reader: sqlx::SqlitePool,
     mut inbox: mpsc::Receiver<Submission>,
 ) {
     let mut checkpoint = tokio::time::interval(CHECKPOINT_INTERVAL);
+    let (copied, mut reader_copied) = mpsc::channel::<()>(1);
     loop {
         let first = tokio::select! {
             s = inbox.recv() => match s {
@@ -557,12 +601,25 @@ pub(super) async fn group_commit(
             },
             _ = checkpoint.tick() => {
                 let reader = reader.clone();
+                let copied = copied.clone();
                 // Beside the writer, not in its way: the next group need not wait for it.
                 tokio::spawn(async move {
-                    if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&reader).await {
-                        tracing::warn!(error = %e, "WAL checkpoint failed; the next one retries");
+                    match sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&reader).await {
+                        Ok(_) => {
+                            let _ = copied.try_send(());
+                        }
+                        Err(e) => {
+                            tracing::warn!(error = %e, "WAL checkpoint failed; the next one retries")
+                        }
                     }
                 });
+                continue;
+            }
+            Some(()) = reader_copied.recv() => {
+                // Only what was committed during the reader's copy is left: a short stop.
+                if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&writer).await {
+                    tracing::warn!(error = %e, "WAL checkpoint failed; the next one retries");
+                }
                 continue;
             }
         };

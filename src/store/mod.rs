@@ -118,14 +118,33 @@ pub fn parse_rfc3339(text: &str) -> Option<i64> {
         .map(|d| d.as_millis() as i64)
 }
 
-/// A fresh opaque id: 128 random bits in hex.
+/// A fresh opaque id, 32 hex digits: the time in ms (48 bits), then 80 random bits. Ids in
+/// time order are inserted at the end of the id index; random ones landed on a random page
+/// of it each, so every group commit of n jobs wrote about n pages (tens of MB/s at full
+/// submission rate, and the fsyncs that submissions wait for grew with it).
 pub fn new_id() -> String {
-    format!("{:032x}", rand::random::<u128>())
+    let ms = (now_ms() as u128) & ((1 << 48) - 1);
+    let random = rand::random::<u128>() >> 48;
+    format!("{:032x}", (ms << 80) | random)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ids_are_unique_hex_and_in_time_order() {
+        let first = new_id();
+        std::thread::sleep(std::time::Duration::from_millis(2));
+        let ids: Vec<String> = (0..1000).map(|_| new_id()).collect();
+        let unique: std::collections::HashSet<&String> = ids.iter().collect();
+        assert_eq!(unique.len(), ids.len());
+        for id in &ids {
+            assert_eq!(id.len(), 32);
+            assert!(id.bytes().all(|b| b.is_ascii_hexdigit()));
+            assert!(*id > first, "{id} is not after {first}");
+        }
+    }
 
     #[test]
     fn times_round_trip_through_rfc3339() {

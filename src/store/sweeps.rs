@@ -36,10 +36,8 @@ impl Store {
     }
 
     async fn points_stored(&self, id: &str) -> sqlx::Result<i64> {
-        sqlx::query_scalar("SELECT COUNT(*) FROM sweep_points WHERE job_id = ?1")
-            .bind(id)
-            .fetch_one(&self.bulk)
-            .await
+        let mut conn = self.bulk.acquire().await?;
+        points_stored_in(&mut conn, id).await
     }
 
     /// Whether run `attempt` still holds the job.
@@ -82,10 +80,7 @@ impl Store {
             q.push(" ON CONFLICT DO NOTHING");
             q.build().execute(&mut *tx).await?;
         }
-        let done: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM sweep_points WHERE job_id = ?1")
-            .bind(id)
-            .fetch_one(&mut *tx)
-            .await?;
+        let done = points_stored_in(&mut tx, id).await?;
         tx.commit().await?;
         let held = sqlx::query(
             "UPDATE sweep_progress SET points_done = ?3 WHERE job_id = ?1 AND EXISTS \
@@ -119,4 +114,16 @@ impl Store {
                 .await?;
         Ok(row.map(|r| (r.get(0), r.get(1))))
     }
+}
+
+/// How many points of sweep `id` the bulk database holds, read on `conn` (inside a
+/// transaction, the count its writes see).
+pub(super) async fn points_stored_in(
+    conn: &mut sqlx::SqliteConnection,
+    id: &str,
+) -> sqlx::Result<i64> {
+    sqlx::query_scalar("SELECT COUNT(*) FROM sweep_points WHERE job_id = ?1")
+        .bind(id)
+        .fetch_one(conn)
+        .await
 }
