@@ -24,40 +24,52 @@ pub fn router(max_body_bytes: usize) -> OpenApiRouter<AppState> {
         .layer(DefaultBodyLimit::max(max_body_bytes))
 }
 
-/// The request body of `POST /v1/jobs`, documented by hand: the handler takes raw JSON and
-/// `spec::parse_job` validates it, naming the offending field.
+/// The request body of `POST /v1/jobs`: one schema per job kind, picked by `kind`, derived
+/// from the DTOs `spec::parse_job` reads (`spec::schema`). The handler takes raw JSON and the
+/// parser validates it, naming the offending field.
 pub struct JobSpecBody;
 
 impl utoipa::PartialSchema for JobSpecBody {
     fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
-        use utoipa::openapi::schema::{AdditionalProperties, ObjectBuilder, Type};
-        ObjectBuilder::new()
+        use utoipa::openapi::schema::{Discriminator, OneOfBuilder};
+        use utoipa::openapi::Ref;
+        let kinds = crate::spec::schema::kind_schemas();
+        let mut discriminator = Discriminator::new("kind");
+        let mut one_of = OneOfBuilder::new()
             .description(Some(
-                "A job spec (the same JSON as `occsim run` takes). `kind` picks the job; the \
-                 other fields are that kind's: `simulate` {scenario, method, measured, \
-                 include_flows}, `sweep` {base, axes}, `illumination` {camera, led, \
-                 distances_m}, `calibrate` {scenario, target | measured, fit_axes}, and the \
-                 kinds of CONVENTIONS.md. Data sources are `{\"dataset\": \"<id>\"}` of an \
-                 upload; the server refuses `{\"file\": ...}`.",
+                "A job spec (the same JSON as `occsim run` takes); `kind` picks the job. Data \
+                 sources are `{\"dataset\": \"<id>\"}` of an upload; the server refuses \
+                 `{\"file\": ...}`. Units are in field names.",
             ))
-            .property(
-                "kind",
-                ObjectBuilder::new()
-                    .schema_type(Type::String)
-                    .enum_values(Some(JOB_KINDS)),
-            )
-            .required("kind")
-            .additional_properties(Some(AdditionalProperties::FreeForm(true)))
             .examples([serde_json::json!({
                 "kind": "simulate",
                 "scenario": {"link": "i2v", "speed_kmh": 30, "frames": 500, "seed": 1},
                 "method": "analytic"
-            })])
-            .into()
+            })]);
+        for (kind, name, _) in &kinds {
+            let reference = format!("#/components/schemas/{name}");
+            discriminator
+                .mapping
+                .insert((*kind).into(), reference.clone());
+            one_of = one_of.item(Ref::new(reference));
+        }
+        one_of.discriminator(Some(discriminator)).into()
     }
 }
 
-impl utoipa::ToSchema for JobSpecBody {}
+impl utoipa::ToSchema for JobSpecBody {
+    fn schemas(
+        out: &mut Vec<(
+            String,
+            utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+        )>,
+    ) {
+        for (_, name, schema) in crate::spec::schema::kind_schemas() {
+            out.push((name.into(), schema));
+        }
+        crate::spec::schema::referenced_schemas(out);
+    }
+}
 
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct Submitted {

@@ -19,7 +19,7 @@ use crate::physics::camera::Camera;
 use crate::physics::illumination::Led;
 use crate::physics::scenario::Scenario;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Question {
     LedDiameter,
@@ -67,9 +67,11 @@ pub enum DesignSpec {
     },
 }
 
-#[derive(Deserialize)]
+/// `design`: the LED, focal length or pixel pitch for a projected area, the tracking window,
+/// or the frame rate for a motion limit.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct DesignDto {
+pub(super) struct DesignDto {
     #[allow(dead_code)]
     kind: String,
     question: Question,
@@ -80,6 +82,7 @@ struct DesignDto {
     diameter_range_mm: Option<[f64; 2]>,
     focal_length_range_mm: Option<[f64; 2]>,
     pixel_pitch_range_um: Option<[f64; 2]>,
+    #[schema(value_type = Option<super::ScenarioDto>)]
     scenario: Option<Value>,
     probability: Option<f64>,
     max_motion_px: Option<f64>,

@@ -7,6 +7,7 @@
 pub mod design;
 pub mod error;
 pub mod scenario;
+pub mod schema;
 
 use std::path::PathBuf;
 
@@ -43,7 +44,9 @@ pub enum Source {
     Dataset(String),
 }
 
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// Measured data: `{"dataset": "<id>"}` of an upload (`{"file": "path"}` only in `occsim run`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = DataSource)]
 #[serde(deny_unknown_fields)]
 struct SourceDto {
     file: Option<String>,
@@ -62,7 +65,7 @@ fn parse_source(value: &Value, path: &str) -> Result<Source, SpecError> {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// Flows from the exact projection of the transmitter's reference point.
@@ -104,7 +107,8 @@ pub struct IlluminationSpec {
     pub pixel_model: Option<PixelModel>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Flow variances to calibrate to.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VarianceTarget {
     pub du_variance_px2: f64,
@@ -249,15 +253,25 @@ pub fn parse_job(value: &Value) -> Result<JobSpec, SpecError> {
     }
 }
 
-#[derive(Deserialize)]
+/// `simulate`: flows of one scenario, their statistics and histograms; KL against measured
+/// flows when given.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct SimulateDto {
     #[allow(dead_code)]
     kind: String,
+    #[schema(value_type = ScenarioDto)]
     scenario: Value,
+    /// `analytic` (default) or `image` (render frames and measure them with POC).
     method: Option<Method>,
+    /// Measured flows (CSV `frame,du,dv`) to compare with.
+    #[schema(value_type = Option<SourceDto>)]
     measured: Option<Value>,
     include_flows: Option<bool>,
+    /// How `method: image` renders frames: `bit_depth`, `plateau_fraction`, `blur_sigma_px`,
+    /// `fill_factor`, `sky_fraction`, `sun`, `street_lights_px`, `shot_noise_dn_per_e`,
+    /// `read_noise_dn`, `blink`.
+    #[schema(value_type = Option<Object>)]
     render: Option<Value>,
 }
 
@@ -292,7 +306,9 @@ fn parse_chips(text: &str, path: &str) -> Result<Vec<bool>, SpecError> {
     Ok(text.chars().map(|c| c == '1').collect())
 }
 
-#[derive(Deserialize)]
+/// A window of the frames: top-left column and row, width and height, in pixels.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[schema(as = Roi)]
 #[serde(deny_unknown_fields)]
 struct RoiDto {
     x_px: u32,
@@ -301,18 +317,25 @@ struct RoiDto {
     height_px: u32,
 }
 
-#[derive(Deserialize)]
+/// `track`: frames in (`.npy`, Photron, PNG/PGM folder), flows out.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct TrackDto {
     /// Present at the top level; absent where tracking is part of another job (an audit's
     /// `measured`).
     kind: Option<String>,
+    #[schema(value_type = Option<SourceDto>)]
     frames: Option<Value>,
     fps: Option<f64>,
     roi: Option<RoiDto>,
+    /// A scenario to compare the tracked flows with.
+    #[schema(value_type = Option<ScenarioDto>)]
     scenario: Option<Value>,
+    /// Detection threshold in DN (default: from the frames).
     threshold: Option<u16>,
+    #[schema(schema_with = schema::subpixel)]
     subpixel: Option<crate::measure::poc::Subpixel>,
+    /// The transmitter's on/off chips, e.g. "11100010010" (a Barker code).
     blink: Option<String>,
 }
 
@@ -405,12 +428,17 @@ fn parse_simulate(value: &Value) -> Result<SimulateSpec, SpecError> {
 /// Most points one sweep may have.
 pub const SWEEP_POINTS_MAX: usize = 100_000;
 
-#[derive(Deserialize)]
+/// `sweep`: scenario fields varied over a grid, one point per combination.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct SweepDto {
     #[allow(dead_code)]
     kind: String,
+    /// A scenario; fields that are axes may be left out.
+    #[schema(value_type = Object)]
     base: Value,
+    /// Field name (dotted for nested ones, e.g. `camera.focal_length_mm`) -> list of values.
+    #[schema(value_type = Object)]
     axes: serde_json::Map<String, Value>,
 }
 
@@ -503,14 +531,16 @@ fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
     Ok(SweepSpec { axes, points })
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, utoipa::ToSchema)]
+#[schema(as = Led)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct LedDto {
     pub(crate) diameter_mm: Option<f64>,
     pub(crate) half_angle_deg: Option<f64>,
 }
 
-#[derive(Deserialize)]
+/// `illumination`: the DC gain and the brightest pixel's value against distance (eqs. 25-26).
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct IlluminationDto {
     #[allow(dead_code)]
@@ -525,7 +555,8 @@ struct IlluminationDto {
 
 /// The extended pixel model's options (see `physics::pixel_aperture`); levels are fractions of
 /// the signal plateau.
-#[derive(Deserialize)]
+#[derive(Deserialize, utoipa::ToSchema)]
+#[schema(as = PixelModel)]
 #[serde(deny_unknown_fields)]
 struct PixelModelDto {
     random_position: Option<bool>,
@@ -571,12 +602,18 @@ fn parse_led(dto: Option<LedDto>) -> Result<Led, SpecError> {
     })
 }
 
-#[derive(Deserialize)]
+/// `audit`: what the model gets wrong in measured flows, why, and the gain of the fix.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct AuditDto {
     #[allow(dead_code)]
     kind: String,
+    /// The nominal scenario, as the experimenters believe it.
+    #[schema(value_type = ScenarioDto)]
     scenario: Value,
+    /// Measured flows (`{"dataset": id}` of a CSV `frame,du,dv`), or frames to track:
+    /// `{"frames": source, "roi", "threshold", "subpixel", "blink", "fps"}`.
+    #[schema(value_type = Object)]
     measured: Value,
     null_simulations: Option<usize>,
 }
@@ -614,13 +651,16 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     })
 }
 
-#[derive(Deserialize)]
+/// `illumination_audit`: measured brightest-pixel values against the pixel model.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct IlluminationAuditDto {
     #[allow(dead_code)]
     kind: String,
     camera: Option<scenario::CameraDto>,
     led: Option<LedDto>,
+    /// CSV `distance_m,peak`.
+    #[schema(value_type = SourceDto)]
     measured: Value,
     bit_depth: Option<u32>,
 }
@@ -695,14 +735,20 @@ fn parse_illumination(value: &Value) -> Result<IlluminationSpec, SpecError> {
     })
 }
 
-#[derive(Deserialize)]
+/// `calibrate`: vibration amplitudes scaled to target variances or to measured flows.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct CalibrateDto {
     #[allow(dead_code)]
     kind: String,
+    #[schema(value_type = ScenarioDto)]
     scenario: Value,
+    /// Either `target` or `measured`.
+    #[schema(value_type = Option<VarianceTarget>)]
     target: Option<Value>,
+    #[schema(value_type = Option<SourceDto>)]
     measured: Option<Value>,
+    /// Degrees of freedom to scale, e.g. `camera.pitch` (default: every vibrating one).
     fit_axes: Option<Vec<String>>,
 }
 

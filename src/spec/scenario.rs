@@ -36,7 +36,9 @@ pub mod limits {
     pub const PHASE_DEG: Range = Range::closed(-360_000.0, 360_000.0);
 }
 
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// The camera (defaults: the paper's).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = Camera)]
 #[serde(deny_unknown_fields)]
 pub struct CameraDto {
     pub focal_length_mm: Option<f64>,
@@ -46,7 +48,7 @@ pub struct CameraDto {
     pub f_number: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TransmitterType {
     Array,
@@ -54,7 +56,9 @@ pub enum TransmitterType {
     Headlight,
 }
 
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// The transmitter (defaults: the link's).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = Transmitter)]
 #[serde(deny_unknown_fields)]
 pub struct TransmitterDto {
     #[serde(rename = "type")]
@@ -67,9 +71,12 @@ pub struct TransmitterDto {
     pub spacing_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// A link scenario; every field but `link` has the link's calibrated default.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = Scenario)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioDto {
+    #[schema(schema_with = super::schema::link)]
     pub link: Link,
     pub speed_kmh: Option<f64>,
     pub fps: Option<f64>,
@@ -80,6 +87,7 @@ pub struct ScenarioDto {
     pub camera: Option<CameraDto>,
     pub transmitter: Option<TransmitterDto>,
     /// A JSON merge patch (RFC 7386) onto the link's calibrated default vibration.
+    #[schema(value_type = Option<Object>)]
     pub vibration: Option<Value>,
 }
 
