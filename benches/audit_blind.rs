@@ -54,6 +54,7 @@ fn main() {
                 let mut gains = Vec::new();
                 let mut floored_gains = Vec::new();
                 let mut true_gains = Vec::new();
+                let mut spectral_gains = Vec::new();
                 let mut seconds = Vec::new();
                 let mut cpu_seconds = Vec::new();
                 for c in 0..cases {
@@ -75,6 +76,10 @@ fn main() {
                         let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
                         gains.push(g);
                         gain += (g >= 0.3) as u32;
+                        // In addition (not the acceptance): the same gain in the divergence of
+                        // the spectral shapes, which sees what a histogram cannot.
+                        let sp = r.kl.spectral.expect("flow audits score spectra");
+                        spectral_gains.push(1.0 - sp.held_out_extended_nats / sp.held_out_baseline_nats);
                         // In addition (not the acceptance): the gain once the data side's
                         // sampling floor, about (K - 1) / 2N for K occupied bins, is taken off both.
                         let half = case.measured.du.len() / 2;
@@ -115,6 +120,14 @@ fn main() {
                 let (median_gain, median_floored) = (median(&mut gains), median(&mut floored_gains));
                 let true_pass = true_gains.iter().filter(|g| **g >= 0.3).count() as u32;
                 let median_true = median(&mut true_gains);
+                let spectral_pass = spectral_gains.iter().filter(|g| **g >= 0.3).count() as u32;
+                let median_spectral = median(&mut spectral_gains);
+                if hidden != Hidden::Nothing {
+                    println!(
+                        "{:<18} held-out spectral-shape gain >= 30 % in {:>5.1} % (median {:>5.1} %)",
+                        format!("{hidden:?}"), pct(spectral_pass), 100.0 * median_spectral
+                    );
+                }
                 println!(
                     "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %, above the data's floor {:>5.1} %; true effect: >= 30 % in {:>5.1} %, median {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3} (cpu median {:.3} max {:.3})",
                     format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, 100.0 * median_floored, pct(true_pass), 100.0 * median_true, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1],

@@ -7,16 +7,19 @@ use serde_json::json;
 use super::model::{
     calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Model,
 };
-use super::signatures::{null_moments, peak, shape_slope, stats, Geometry, Peak, Stats};
+use super::signatures::{
+    band, null_moments, peak, segment_len, shape_slope, stats, Geometry, Peak, Stats,
+};
 use super::{
     camera_roll, confidence, road_impulses, sort_findings, transmitter_offset, vibration_mode,
-    z_threshold, AuditError, AuditReport, Finding, KlSummary, Unexplained, Verdict, KL_SIMULATIONS,
-    Z_CLAIM,
+    z_threshold, AuditError, AuditReport, Finding, KlSummary, SpectralKl, Unexplained, Verdict,
+    KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
 use crate::progress::Progress;
 use crate::stats::kl::kl_flows;
+use crate::stats::spectrum::{shape_divergence_nats, welch};
 use crate::stats::Histogram1d;
 
 /// Fewest flow pairs an audit accepts: four Welch segments of 64 and a usable null.
@@ -119,14 +122,15 @@ impl Context<'_> {
 
     /// KL of `measured[range]` against the model's flows over the same range, pooled over
     /// [`KL_SIMULATIONS`] seeds: so many that the model's histogram is close to its expectation
-    /// and only the data's side carries a sampling floor.
+    /// and only the data's side carries a sampling floor. Also the divergence of the spectral
+    /// shapes over the search band, du's and dv's summed, against the runs' mean spectra.
     fn kl(
         &self,
         measured: &Flows,
         model: &Model,
         seed: impl Fn(usize) -> u64 + Sync,
         range: std::ops::Range<usize>,
-    ) -> Result<(f64, f64), AuditError> {
+    ) -> Result<Scores, AuditError> {
         let s = model.scenario(self.nominal);
         let runs: Vec<Flows> = (0..KL_SIMULATIONS)
             .into_par_iter()
@@ -141,8 +145,37 @@ impl Context<'_> {
             (&measured.du[range.clone()], &measured.dv[range.clone()]),
             (&pooled.du, &pooled.dv),
         );
-        Ok((kl.kl_nats, kl.kl_paper))
+        let fps = self.nominal.fps;
+        let seg = segment_len(range.len());
+        let mut spectral_nats = 0.0;
+        for axis in [ImageAxis::U, ImageAxis::V] {
+            let pick = |f: &Flows| match axis {
+                ImageAxis::U => f.du[range.clone()].to_vec(),
+                ImageAxis::V => f.dv[range.clone()].to_vec(),
+            };
+            let data = welch(&pick(measured), fps, seg);
+            let mut mean = vec![0.0; data.psd.len()];
+            for f in &runs {
+                for (m, p) in mean.iter_mut().zip(welch(&pick(f), fps, seg).psd) {
+                    *m += p / runs.len() as f64;
+                }
+            }
+            spectral_nats += shape_divergence_nats(&data.psd, &mean, &band(&data, fps));
+        }
+        Ok(Scores {
+            nats: kl.kl_nats,
+            paper: kl.kl_paper,
+            spectral_nats,
+        })
     }
+}
+
+/// One model's scores against the data: the histogram KL (nats, paper convention) and the
+/// spectral-shape divergence (nats).
+struct Scores {
+    nats: f64,
+    paper: f64,
+    spectral_nats: f64,
 }
 
 /// Refits an effect's parameters on `stats` (a part of the record) for the held-out score.
@@ -297,12 +330,13 @@ pub fn audit_flows(
     progress.checkpoint(0.7).map_err(cancelled)?;
 
     // 5. The gain, in-sample and held out (fit on the first half, score on the second).
-    let (base_nats, base_paper) = ctx.kl(measured, &baseline, null_seed, 0..n)?;
-    let (ext_nats, ext_paper) = if effects.is_empty() {
-        (base_nats, base_paper)
+    let base = ctx.kl(measured, &baseline, null_seed, 0..n)?;
+    let ext = if effects.is_empty() {
+        None
     } else {
-        ctx.kl(measured, &extended, ext_seed, 0..n)?
+        Some(ctx.kl(measured, &extended, ext_seed, 0..n)?)
     };
+    let ext = ext.as_ref().unwrap_or(&base);
     let half = n / 2;
     let held_base = ctx.calibrate(measured, &[], 0..half)?;
     let held_geometry = Geometry::of(nominal, &held_base)?;
@@ -321,12 +355,13 @@ pub fn audit_flows(
     let held_ext = ctx
         .calibrate(measured, &held_effects, 0..half)
         .unwrap_or_else(|_| extended.clone());
-    let (hb_nats, hb_paper) = ctx.kl(measured, &held_base, null_seed, half..n)?;
-    let (he_nats, he_paper) = if effects.is_empty() {
-        (hb_nats, hb_paper)
+    let held_b = ctx.kl(measured, &held_base, null_seed, half..n)?;
+    let held_e = if effects.is_empty() {
+        None
     } else {
-        ctx.kl(measured, &held_ext, ext_seed, half..n)?
+        Some(ctx.kl(measured, &held_ext, ext_seed, half..n)?)
     };
+    let held_e = held_e.as_ref().unwrap_or(&held_b);
     progress.checkpoint(0.95).map_err(cancelled)?;
 
     // Histograms for figures: the data and one simulation of each model (the first KL seed).
@@ -361,14 +396,20 @@ pub fn audit_flows(
         findings,
         unexplained,
         kl: KlSummary {
-            baseline_nats: base_nats,
-            extended_nats: ext_nats,
-            held_out_baseline_nats: hb_nats,
-            held_out_extended_nats: he_nats,
-            baseline_paper: base_paper,
-            extended_paper: ext_paper,
-            held_out_baseline_paper: hb_paper,
-            held_out_extended_paper: he_paper,
+            baseline_nats: base.nats,
+            extended_nats: ext.nats,
+            held_out_baseline_nats: held_b.nats,
+            held_out_extended_nats: held_e.nats,
+            baseline_paper: base.paper,
+            extended_paper: ext.paper,
+            held_out_baseline_paper: held_b.paper,
+            held_out_extended_paper: held_e.paper,
+            spectral: Some(SpectralKl {
+                baseline_nats: base.spectral_nats,
+                extended_nats: ext.spectral_nats,
+                held_out_baseline_nats: held_b.spectral_nats,
+                held_out_extended_nats: held_e.spectral_nats,
+            }),
         },
         details: json!({
             "flow_pairs": n,

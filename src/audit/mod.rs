@@ -83,6 +83,20 @@ pub struct KlSummary {
     pub extended_paper: f64,
     pub held_out_baseline_paper: f64,
     pub held_out_extended_paper: f64,
+    /// Flow audits: how far the data's spectral shape is from each model's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spectral: Option<SpectralKl>,
+}
+
+/// The divergence (nats) of the data's flow spectra from the model's, shape only (each PSD
+/// normalised over the 1-60 Hz search band; du's and dv's summed): what the histogram KL
+/// cannot see, e.g. a vibration mode of the same variance as the motion it replaces.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SpectralKl {
+    pub baseline_nats: f64,
+    pub extended_nats: f64,
+    pub held_out_baseline_nats: f64,
+    pub held_out_extended_nats: f64,
 }
 
 /// The result of an audit.

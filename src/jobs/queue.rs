@@ -52,6 +52,9 @@ pub struct Queue {
     wake: Arc<Notify>,
     /// Separate from tokio's threads: models never block the runtime.
     pool: Arc<rayon::ThreadPool>,
+    /// One thread, below the API's priority like the model pool but not queued behind its
+    /// models: a claimed job's preparation (see [`Queue::prepare`]).
+    prepare: Arc<rayon::ThreadPool>,
 }
 
 impl Queue {
@@ -61,11 +64,17 @@ impl Queue {
             .thread_name(|i| format!("occsim-worker-{i}"))
             .start_handler(|_| lower_priority())
             .build()?;
+        let prepare = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(|_| "occsim-prepare".into())
+            .start_handler(|_| lower_priority())
+            .build()?;
         Ok(Self {
             store,
             config,
             wake: Arc::new(Notify::new()),
             pool: Arc::new(pool),
+            prepare: Arc::new(prepare),
         })
     }
 
@@ -199,11 +208,10 @@ impl Queue {
 
     /// One run of a claimed job: compute, heartbeat meanwhile, finish fenced by attempt.
     async fn run_claimed(&self, job: Claimed, mut phase: watch::Receiver<Phase>) {
-        // On the model pool: a big sweep's spec resolves tens of thousands of scenarios
-        // (a few hundred ms), which at normal priority took a core from the API.
+        // A big sweep's spec resolves tens of thousands of scenarios (a few hundred ms).
         let text = job.spec.clone();
         let parsed = self
-            .on_pool(move || {
+            .prepare(move || {
                 let value = serde_json::from_str::<Value>(&text)
                     .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))?;
                 Ok::<_, SpecError>((parse_job(&value)?, dataset_ids(&value)))
@@ -407,27 +415,29 @@ impl Queue {
                 .collect()
         };
         let finished = self
-            .on_pool(parse)
+            .prepare(parse)
             .await
             .map_err(|e| sqlx::Error::Protocol(format!("reading stored points: {e}")))?;
         Ok(ServerPointLog { finished, tx })
     }
 
-    /// Runs `f` on the model pool, whose threads run below the API's priority: for a job's
-    /// CPU-heavy work outside the model (parsing a big spec, reading stored points). `Err`
-    /// when `f` panicked.
-    async fn on_pool<T: Send + 'static>(
+    /// Runs `f`, a claimed job's CPU-heavy work before its model runs (parsing a big spec,
+    /// reading stored points), on the preparation thread: below the API's priority (at normal
+    /// priority a 20,000-point sweep's few hundred ms of parsing took a core from the API),
+    /// and not on the model pool, where it would wait behind running models while the job's
+    /// lease, not yet heartbeated, ran out. `Err` when `f` panicked.
+    async fn prepare<T: Send + 'static>(
         &self,
         f: impl FnOnce() -> T + Send + 'static,
     ) -> Result<T, String> {
         let (tx, rx) = oneshot::channel();
-        self.pool.spawn(move || {
+        self.prepare.spawn(move || {
             let _ = tx.send(std::panic::catch_unwind(AssertUnwindSafe(f)));
         });
         match rx.await {
             Ok(Ok(t)) => Ok(t),
             Ok(Err(_)) => Err("panicked".into()),
-            Err(_) => Err("the worker pool dropped the task".into()),
+            Err(_) => Err("the preparation thread dropped the task".into()),
         }
     }
 

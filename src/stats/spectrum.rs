@@ -73,6 +73,29 @@ pub fn welch(x: &[f64], fs_hz: f64, segment_len: usize) -> Spectrum {
     }
 }
 
+/// KL divergence (nats) of the spectral shape of `measured` from that of `model` over the
+/// bins `bins`: each PSD is normalised to sum to 1 over those bins, so only where the power
+/// sits counts, not how much there is. A histogram of flows cannot tell a vibration mode from
+/// Gaussian motion of the same variance; this can.
+pub fn shape_divergence_nats(measured: &[f64], model: &[f64], bins: &[usize]) -> f64 {
+    let total = |psd: &[f64]| bins.iter().map(|&k| psd[k].max(0.0)).sum::<f64>();
+    let (tp, tq) = (total(measured), total(model));
+    if tp <= 0.0 || tq <= 0.0 {
+        return 0.0;
+    }
+    bins.iter()
+        .map(|&k| {
+            let p = measured[k].max(0.0) / tp;
+            let q = (model[k].max(0.0) / tq).max(1e-300);
+            if p > 0.0 {
+                p * (p / q).ln()
+            } else {
+                0.0
+            }
+        })
+        .sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -105,5 +128,21 @@ mod tests {
         let s = welch(&x, 1000.0, 256);
         let mid: f64 = s.psd[10..100].iter().sum::<f64>() / 90.0;
         assert!((mid / (1.0 / 500.0) - 1.0).abs() < 0.05, "{mid}");
+    }
+
+    #[test]
+    fn shape_divergence_sees_where_the_power_is_not_how_much() {
+        let flat = vec![1.0; 50];
+        let bins: Vec<usize> = (0..50).collect();
+        let tripled: Vec<f64> = flat.iter().map(|p| 3.0 * p).collect();
+        assert!(shape_divergence_nats(&flat, &tripled, &bins).abs() < 1e-12);
+        let mut peaked = flat.clone();
+        peaked[20] = 50.0; // half the power in one bin
+        let d = shape_divergence_nats(&peaked, &flat, &bins);
+        // p = 50/99 at the peak, 1/99 elsewhere; q = 1/50 everywhere.
+        let expected = (50.0 / 99.0) * ((50.0 / 99.0) * 50.0f64).ln()
+            + 49.0 * (1.0 / 99.0) * ((1.0 / 99.0) * 50.0f64).ln();
+        assert!((d - expected).abs() < 1e-12, "{d} vs {expected}");
+        assert!(shape_divergence_nats(&flat, &peaked, &bins) > 0.0);
     }
 }
