@@ -33,7 +33,6 @@ impl utoipa::PartialSchema for JobSpecBody {
     fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
         use utoipa::openapi::schema::{Discriminator, OneOfBuilder};
         use utoipa::openapi::Ref;
-        let kinds = crate::spec::schema::kind_schemas();
         let mut discriminator = Discriminator::new("kind");
         let mut one_of = OneOfBuilder::new()
             .description(Some(
@@ -46,11 +45,9 @@ impl utoipa::PartialSchema for JobSpecBody {
                 "scenario": {"link": "i2v", "speed_kmh": 30, "frames": 500, "seed": 1},
                 "method": "analytic"
             })]);
-        for (kind, name, _) in &kinds {
+        for (kind, name) in crate::spec::schema::KIND_SCHEMAS {
             let reference = format!("#/components/schemas/{name}");
-            discriminator
-                .mapping
-                .insert((*kind).into(), reference.clone());
+            discriminator.mapping.insert(kind.into(), reference.clone());
             one_of = one_of.item(Ref::new(reference));
         }
         one_of.discriminator(Some(discriminator)).into()
@@ -64,10 +61,7 @@ impl utoipa::ToSchema for JobSpecBody {
             utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
         )>,
     ) {
-        for (_, name, schema) in crate::spec::schema::kind_schemas() {
-            out.push((name.into(), schema));
-        }
-        crate::spec::schema::referenced_schemas(out);
+        crate::spec::schema::add_schemas(out);
     }
 }
 

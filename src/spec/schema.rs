@@ -11,47 +11,38 @@ use super::{
     AuditDto, CalibrateDto, IlluminationAuditDto, IlluminationDto, SimulateDto, SweepDto, TrackDto,
 };
 
-/// One entry per job kind: its `kind`, the name of its spec's schema, and that schema, with
-/// `kind` required and fixed to the kind.
-pub fn kind_schemas() -> Vec<(&'static str, &'static str, RefOr<Schema>)> {
-    vec![
-        (
-            "simulate",
-            "SimulateSpec",
-            pinned::<SimulateDto>("simulate"),
-        ),
-        ("sweep", "SweepSpec", pinned::<SweepDto>("sweep")),
-        (
-            "illumination",
-            "IlluminationSpec",
-            pinned::<IlluminationDto>("illumination"),
-        ),
-        ("track", "TrackSpec", pinned::<TrackDto>("track")),
-        (
-            "calibrate",
-            "CalibrateSpec",
-            pinned::<CalibrateDto>("calibrate"),
-        ),
-        ("audit", "AuditSpec", pinned::<AuditDto>("audit")),
-        (
-            "illumination_audit",
-            "IlluminationAuditSpec",
-            pinned::<IlluminationAuditDto>("illumination_audit"),
-        ),
-        ("design", "DesignSpec", pinned::<DesignDto>("design")),
-    ]
+/// Every job kind with the name of its spec's schema.
+pub const KIND_SCHEMAS: [(&str, &str); 8] = [
+    ("simulate", "SimulateSpec"),
+    ("sweep", "SweepSpec"),
+    ("illumination", "IlluminationSpec"),
+    ("track", "TrackSpec"),
+    ("calibrate", "CalibrateSpec"),
+    ("audit", "AuditSpec"),
+    ("illumination_audit", "IlluminationAuditSpec"),
+    ("design", "DesignSpec"),
+];
+
+/// Adds each kind's spec schema (named as in [`KIND_SCHEMAS`], with `kind` required and fixed
+/// to the kind) and every named schema they refer to (scenario, camera, data source, ...).
+pub fn add_schemas(out: &mut Vec<(String, RefOr<Schema>)>) {
+    add::<SimulateDto>("simulate", out);
+    add::<SweepDto>("sweep", out);
+    add::<IlluminationDto>("illumination", out);
+    add::<TrackDto>("track", out);
+    add::<CalibrateDto>("calibrate", out);
+    add::<AuditDto>("audit", out);
+    add::<IlluminationAuditDto>("illumination_audit", out);
+    add::<DesignDto>("design", out);
 }
 
-/// The named schemas the kinds' schemas refer to (scenario, camera, data source, ...).
-pub fn referenced_schemas(out: &mut Vec<(String, RefOr<Schema>)>) {
-    SimulateDto::schemas(out);
-    SweepDto::schemas(out);
-    IlluminationDto::schemas(out);
-    TrackDto::schemas(out);
-    CalibrateDto::schemas(out);
-    AuditDto::schemas(out);
-    IlluminationAuditDto::schemas(out);
-    DesignDto::schemas(out);
+fn add<T: ToSchema>(kind: &str, out: &mut Vec<(String, RefOr<Schema>)>) {
+    let (_, name) = KIND_SCHEMAS
+        .iter()
+        .find(|(k, _)| *k == kind)
+        .expect("every kind is listed");
+    out.push(((*name).into(), pinned::<T>(kind)));
+    T::schemas(out);
 }
 
 fn pinned<T: PartialSchema>(kind: &str) -> RefOr<Schema> {
@@ -106,10 +97,13 @@ mod tests {
 
     #[test]
     fn every_kind_has_a_schema_with_its_kind_fixed() {
-        let kinds: Vec<&str> = kind_schemas().iter().map(|(k, _, _)| *k).collect();
+        let kinds: Vec<&str> = KIND_SCHEMAS.iter().map(|(k, _)| *k).collect();
         assert_eq!(kinds, JOB_KINDS);
-        for (kind, _, schema) in kind_schemas() {
-            let json = serde_json::to_value(&schema).unwrap();
+        let mut schemas = Vec::new();
+        add_schemas(&mut schemas);
+        for (kind, name) in KIND_SCHEMAS {
+            let (_, schema) = schemas.iter().find(|(n, _)| n == name).expect(name);
+            let json = serde_json::to_value(schema).unwrap();
             assert_eq!(
                 json["properties"]["kind"]["enum"],
                 serde_json::json!([kind])
