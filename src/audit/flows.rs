@@ -149,14 +149,13 @@ impl Context<'_> {
         let seg = segment_len(range.len());
         let mut spectral_nats = 0.0;
         for axis in [ImageAxis::U, ImageAxis::V] {
-            let pick = |f: &Flows| match axis {
-                ImageAxis::U => f.du[range.clone()].to_vec(),
-                ImageAxis::V => f.dv[range.clone()].to_vec(),
-            };
-            let data = welch(&pick(measured), fps, seg);
+            let data = welch(&axis.flows(measured)[range.clone()], fps, seg);
             let mut mean = vec![0.0; data.psd.len()];
             for f in &runs {
-                for (m, p) in mean.iter_mut().zip(welch(&pick(f), fps, seg).psd) {
+                for (m, p) in mean
+                    .iter_mut()
+                    .zip(welch(&axis.flows(f)[range.clone()], fps, seg).psd)
+                {
                     *m += p / runs.len() as f64;
                 }
             }

@@ -57,22 +57,16 @@ impl Store {
             .context("cannot migrate the database")?;
         let pool = SqlitePoolOptions::new()
             .max_connections(8)
-            .connect_with(options)
+            .connect_with(options.clone())
             .await
             .with_context(|| format!("cannot open the database {}", path.display()))?;
         let bulk_path = bulk_path(path);
         let bulk = SqlitePoolOptions::new()
             .max_connections(2)
             .acquire_timeout(Duration::from_secs(30))
-            .connect_with(
-                SqliteConnectOptions::new()
-                    .filename(&bulk_path)
-                    .create_if_missing(true)
-                    .journal_mode(SqliteJournalMode::Wal)
-                    // FULL too: a job marked succeeded must find its result after a power cut.
-                    .synchronous(SqliteSynchronous::Full)
-                    .busy_timeout(Duration::from_secs(10)),
-            )
+            // The jobs file's settings, FULL included: a job marked succeeded must find its
+            // result after a power cut.
+            .connect_with(options.clone().filename(&bulk_path))
             .await
             .with_context(|| format!("cannot open the database {}", bulk_path.display()))?;
         sqlx::migrate!("./migrations/bulk")
