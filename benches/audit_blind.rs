@@ -11,7 +11,6 @@ use occsim::audit::KL_SIMULATIONS;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::physics::motion::Flows;
 use occsim::progress::Progress;
-use occsim::stats::histogram::counts_2d;
 use occsim::stats::kl_flows;
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -80,12 +79,16 @@ fn main() {
                         // the spectral shapes, which sees what a histogram cannot.
                         let sp = r.kl.spectral.expect("flow audits score spectra");
                         spectral_gains.push(1.0 - sp.held_out_extended_nats / sp.held_out_baseline_nats);
-                        // In addition (not the acceptance): the gain once the data side's
-                        // sampling floor, about (K - 1) / 2N for K occupied bins, is taken off both.
+                        // In addition (not the acceptance): the gain above each model's simulated
+                        // sampling floor (what a record of the model itself scores). A baseline
+                        // within two sds of its floor is a misfit the histogram cannot show: no gain.
+                        let fl = r.kl.sampling_floor.expect("flow audits simulate the floor");
+                        let above_b = r.kl.held_out_baseline_nats - fl.held_out_baseline.mean_nats;
+                        let above_e = (r.kl.held_out_extended_nats - fl.held_out_extended.mean_nats).max(0.0);
+                        let shown = above_b > 2.0 * fl.held_out_baseline.sd_nats;
+                        floored_gains.push(if shown { 1.0 - above_e / above_b } else { f64::NAN });
                         let half = case.measured.du.len() / 2;
                         let held = (&case.measured.du[half..], &case.measured.dv[half..]);
-                        let bins = counts_2d(held.0, held.1).len() as f64;
-                        let floor = (bins - 1.0) / (2.0 * held.0.len() as f64);
                         // The true effect, calibrated on the first half like the audit's own
                         // refit and scored the same way: what the figure allows at best.
                         let true_ext = calibrate(&case.nominal, std::slice::from_ref(truth), &case.measured, 0..half, &calibration_seeds(&case)).expect("calibrate");
@@ -102,7 +105,6 @@ fn main() {
                         if g < 0.3 {
                             println!("   held-out KL gain {:.1} % in case {c}: truth {truth:?}", 100.0 * g);
                         }
-                        floored_gains.push(1.0 - (r.kl.held_out_extended_nats - floor) / (r.kl.held_out_baseline_nats - floor));
                         if top.is_none_or(|f| f.effect != truth.name()) || !params_within_tolerance(truth, &top.unwrap().params) {
                             println!("   miss case {c}: truth {:?} findings {}", truth, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.z, &f.params)).collect::<Vec<_>>()).unwrap());
                         }
@@ -117,7 +119,9 @@ fn main() {
                     x.sort_by(f64::total_cmp);
                     x[x.len() / 2]
                 };
-                let (median_gain, median_floored) = (median(&mut gains), median(&mut floored_gains));
+                let floored_pass = floored_gains.iter().filter(|g| **g >= 0.3).count() as u32;
+                let at_floor = floored_gains.iter().filter(|g| g.is_nan()).count() as u32;
+                let median_gain = median(&mut gains);
                 let true_pass = true_gains.iter().filter(|g| **g >= 0.3).count() as u32;
                 let median_true = median(&mut true_gains);
                 let spectral_pass = spectral_gains.iter().filter(|g| **g >= 0.3).count() as u32;
@@ -129,8 +133,8 @@ fn main() {
                     );
                 }
                 println!(
-                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %, above the data's floor {:>5.1} %; true effect: >= 30 % in {:>5.1} %, median {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3} (cpu median {:.3} max {:.3})",
-                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, 100.0 * median_floored, pct(true_pass), 100.0 * median_true, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1],
+                    "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %; above the sampling floor >= 30 % in {:>5.1} %, baseline within 2 sd of its floor in {:>5.1} %; true effect: >= 30 % in {:>5.1} %, median {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3} (cpu median {:.3} max {:.3})",
+                    format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, pct(floored_pass), pct(at_floor), pct(true_pass), 100.0 * median_true, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1],
                     cpu_seconds[cpu_seconds.len() / 2], cpu_seconds[cpu_seconds.len() - 1]
                 );
             }

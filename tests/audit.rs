@@ -54,6 +54,24 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 "{hidden:?} case {case}: gain {gain:.3}, {:?}",
                 r.kl
             );
+            // Above each model's simulated sampling floor, every effect but the mode gains 30 %
+            // (100 % of the blind cases); the mode's gain is in the spectrum (100 % too).
+            let floor = r.kl.sampling_floor.unwrap();
+            let above_b = r.kl.held_out_baseline_nats - floor.held_out_baseline.mean_nats;
+            let above_e = r.kl.held_out_extended_nats - floor.held_out_extended.mean_nats;
+            let spectral = r.kl.spectral.unwrap();
+            let (shown, kept) = match hidden {
+                Hidden::VibrationMode => (
+                    spectral.held_out_baseline_nats,
+                    spectral.held_out_extended_nats,
+                ),
+                _ => (above_b, above_e.max(0.0)),
+            };
+            assert!(
+                shown > 2.0 * floor.held_out_baseline.sd_nats.max(0.0) && kept <= 0.7 * shown,
+                "{hidden:?} case {case}: {:?}",
+                r.kl
+            );
         }
     }
 }
@@ -77,6 +95,15 @@ fn clean_data_is_consistent_and_the_audit_is_deterministic() {
             r.unexplained
         );
         assert_eq!(r.kl.extended_nats, r.kl.baseline_nats);
+        // Data from the model itself score its sampling floor, within its spread.
+        let floor = r.kl.sampling_floor.unwrap().baseline;
+        assert!(
+            floor.mean_nats > 0.0
+                && floor.sd_nats > 0.0
+                && (r.kl.baseline_nats - floor.mean_nats).abs() <= 3.0 * floor.sd_nats,
+            "case {case}: KL {} floor {floor:?}",
+            r.kl.baseline_nats
+        );
     }
     let c = flow_case(Hidden::RoadImpulses, 5, false).unwrap();
     let run = |threads| {

@@ -1,6 +1,8 @@
 //! The flow audit: calibrate the baseline, compare every signature with its null, fit the
 //! effects the signatures point to, select with the penalty of `super`, and measure the gain.
 
+use std::collections::BTreeMap;
+
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -12,13 +14,14 @@ use super::signatures::{
 };
 use super::{
     camera_roll, confidence, road_impulses, sort_findings, transmitter_offset, vibration_mode,
-    z_threshold, AuditError, AuditReport, Finding, KlSummary, SpectralKl, Unexplained, Verdict,
-    KL_SIMULATIONS, Z_CLAIM,
+    z_threshold, AuditError, AuditReport, Finding, KlSummary, ModelScores, SamplingFloors,
+    Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
 use crate::progress::Progress;
-use crate::stats::kl::kl_flows;
+use crate::stats::histogram::{counts_2d, BIN_PX};
+use crate::stats::kl::{kl_counts_nats, sampling_floor, KlPair, SamplingFloor};
 use crate::stats::spectrum::{shape_divergence_nats, welch};
 use crate::stats::Histogram1d;
 
@@ -136,15 +139,15 @@ impl Context<'_> {
             .into_par_iter()
             .map(|i| simulate(&s, seed(i), self.resolution_px))
             .collect::<Result<_, _>>()?;
-        let mut pooled = Flows::default();
-        for f in &runs {
-            pooled.du.extend_from_slice(&f.du[range.clone()]);
-            pooled.dv.extend_from_slice(&f.dv[range.clone()]);
+        let joint = |f: &Flows| counts_2d(&f.du[range.clone()], &f.dv[range.clone()]);
+        let run_counts: Vec<_> = runs.iter().map(joint).collect();
+        let mut pooled = BTreeMap::new();
+        for counts in &run_counts {
+            for (&bin, &c) in counts {
+                *pooled.entry(bin).or_insert(0u64) += c;
+            }
         }
-        let kl = kl_flows(
-            (&measured.du[range.clone()], &measured.dv[range.clone()]),
-            (&pooled.du, &pooled.dv),
-        );
+        let kl = KlPair::from_nats(kl_counts_nats(&joint(measured), &pooled), BIN_PX * BIN_PX);
         let fps = self.nominal.fps;
         let seg = segment_len(range.len());
         let mut spectral_nats = 0.0;
@@ -164,16 +167,19 @@ impl Context<'_> {
         Ok(Scores {
             nats: kl.kl_nats,
             paper: kl.kl_paper,
+            floor: sampling_floor(&run_counts),
             spectral_nats,
         })
     }
 }
 
-/// One model's scores against the data: the histogram KL (nats, paper convention) and the
-/// spectral-shape divergence (nats).
+/// One model's scores against the data: the histogram KL (nats, paper convention), the KL a
+/// record of the model itself scores (the estimate's sampling floor) and the spectral-shape
+/// divergence (nats).
 struct Scores {
     nats: f64,
     paper: f64,
+    floor: SamplingFloor,
     spectral_nats: f64,
 }
 
@@ -403,7 +409,13 @@ pub fn audit_flows(
             extended_paper: ext.paper,
             held_out_baseline_paper: held_b.paper,
             held_out_extended_paper: held_e.paper,
-            spectral: Some(SpectralKl {
+            sampling_floor: Some(SamplingFloors {
+                baseline: base.floor,
+                extended: ext.floor,
+                held_out_baseline: held_b.floor,
+                held_out_extended: held_e.floor,
+            }),
+            spectral: Some(ModelScores {
                 baseline_nats: base.spectral_nats,
                 extended_nats: ext.spectral_nats,
                 held_out_baseline_nats: held_b.spectral_nats,

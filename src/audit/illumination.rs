@@ -468,6 +468,7 @@ pub fn audit_illumination(
             extended_paper: e_nll / bits,
             held_out_baseline_paper: hb / bits,
             held_out_extended_paper: he / bits,
+            sampling_floor: None,
             spectral: None,
         },
         details: json!({

@@ -30,6 +30,8 @@ pub mod vibration_mode;
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::stats::kl::SamplingFloor;
+
 pub use flows::{audit_flows, FlowAuditOptions};
 pub use illumination::audit_illumination;
 
@@ -83,16 +85,32 @@ pub struct KlSummary {
     pub extended_paper: f64,
     pub held_out_baseline_paper: f64,
     pub held_out_extended_paper: f64,
-    /// Flow audits: how far the data's spectral shape is from each model's.
+    /// Flow audits: the KL a record as long as the data, drawn from each model itself, scores
+    /// ([`crate::stats::kl::sampling_floor`] over the KL runs). KL minus this floor is the
+    /// misfit the record can show; within about two sds of it the histogram cannot tell that
+    /// model from the data.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub spectral: Option<SpectralKl>,
+    pub sampling_floor: Option<SamplingFloors>,
+    /// Flow audits: the divergence (nats) of the data's flow spectra from each model's, shape
+    /// only (each PSD normalised over the 1-60 Hz search band; du's and dv's summed): what the
+    /// histogram KL cannot see, e.g. a vibration mode of the same variance as the motion it
+    /// replaces.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spectral: Option<ModelScores>,
 }
 
-/// The divergence (nats) of the data's flow spectra from the model's, shape only (each PSD
-/// normalised over the 1-60 Hz search band; du's and dv's summed): what the histogram KL
-/// cannot see, e.g. a vibration mode of the same variance as the motion it replaces.
+/// The KL's sampling floor of each model, in-sample and held out.
 #[derive(Debug, Clone, Copy, Serialize)]
-pub struct SpectralKl {
+pub struct SamplingFloors {
+    pub baseline: SamplingFloor,
+    pub extended: SamplingFloor,
+    pub held_out_baseline: SamplingFloor,
+    pub held_out_extended: SamplingFloor,
+}
+
+/// One measure for each model against the data, in-sample and held out (nats).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ModelScores {
     pub baseline_nats: f64,
     pub extended_nats: f64,
     pub held_out_baseline_nats: f64,

@@ -25,6 +25,22 @@ fn kl_notes(result: &Value) -> Vec<String> {
         }
         notes.push(s);
     }
+    let floor = |k: &str| {
+        num(result, &["kl", "sampling_floor", k, "mean_nats"])
+            .zip(num(result, &["kl", "sampling_floor", k, "sd_nats"]))
+    };
+    if let (Some((b, b_sd)), Some((e, e_sd))) =
+        (floor("held_out_baseline"), floor("held_out_extended"))
+    {
+        notes.push(format!(
+            "held out, a record of the baseline itself scores {} +- {} nats and of the extended \
+             model {} +- {}: KL within about two sds of that floor is a misfit this record cannot show",
+            sci(b),
+            sci(b_sd),
+            sci(e),
+            sci(e_sd)
+        ));
+    }
     notes
 }
 

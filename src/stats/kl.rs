@@ -49,6 +49,56 @@ pub fn kl_counts_nats<K: Ord + Copy>(p: &BTreeMap<K, u64>, q: &BTreeMap<K, u64>)
         .sum()
 }
 
+/// The plug-in KL's sampling floor, simulated: the mean over `runs` (records of one model, each
+/// as long as the data) of D(run || the other runs pooled). The plug-in estimate is biased up by
+/// about (K - 1) / 2N for K bins and N samples even when the data come from the model itself; on
+/// a sparse joint histogram (K near N / 10) that asymptotic value is too low, so it is simulated.
+/// KL minus this floor estimates the divergence the record can show; the runs' spread is the
+/// spread of a record's KL (wider than multinomial counts give, as flows are correlated in time).
+/// NaN for fewer than 2 runs.
+pub fn sampling_floor<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> SamplingFloor {
+    if runs.len() < 2 {
+        return SamplingFloor {
+            mean_nats: f64::NAN,
+            sd_nats: f64::NAN,
+        };
+    }
+    let mut pooled = BTreeMap::new();
+    for run in runs {
+        for (&k, &c) in run {
+            *pooled.entry(k).or_insert(0u64) += c;
+        }
+    }
+    let each: Vec<f64> = runs
+        .iter()
+        .map(|run| {
+            let mut others = pooled.clone();
+            for (k, c) in run {
+                let left = others.get_mut(k).expect("pooled holds every run's bins");
+                *left -= c;
+                if *left == 0 {
+                    others.remove(k);
+                }
+            }
+            kl_counts_nats(run, &others)
+        })
+        .collect();
+    let n = each.len() as f64;
+    let mean_nats = each.iter().sum::<f64>() / n;
+    let var = each.iter().map(|d| (d - mean_nats).powi(2)).sum::<f64>() / (n - 1.0);
+    SamplingFloor {
+        mean_nats,
+        sd_nats: var.sqrt(),
+    }
+}
+
+/// What a record drawn from the model itself scores: mean and sd over the model's runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SamplingFloor {
+    pub mean_nats: f64,
+    pub sd_nats: f64,
+}
+
 /// One divergence in both conventions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct KlPair {
@@ -148,6 +198,90 @@ mod tests {
         let nats = kl_counts_nats(&counts_1d(&p), &counts_1d(&q));
         assert!((nats - 0.0295).abs() <= 0.0015, "{nats}");
         assert!(kl_counts_nats(&counts_1d(&p), &counts_1d(&p)).abs() < 1e-3);
+    }
+
+    fn normal_records(
+        sd: f64,
+        n: usize,
+        records: usize,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Vec<Vec<f64>> {
+        let d = Normal::new(0.0, sd).unwrap();
+        (0..records)
+            .map(|_| (0..n).map(|_| d.sample(rng)).collect())
+            .collect()
+    }
+
+    #[test]
+    fn sampling_floor_is_what_a_record_of_the_model_itself_scores() {
+        // A sparse joint histogram, as in an audit: 2500 pairs on 0.1 px bins.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (du, dv) = (
+            normal_records(0.2, 2500, 72, &mut rng),
+            normal_records(0.25, 2500, 72, &mut rng),
+        );
+        let joint: Vec<_> = du.iter().zip(&dv).map(|(u, v)| counts_2d(u, v)).collect();
+        let (model_runs, fresh) = joint.split_at(32);
+        let floor = sampling_floor(model_runs).mean_nats;
+        let mut pooled = BTreeMap::new();
+        for run in model_runs {
+            for (&k, &c) in run {
+                *pooled.entry(k).or_insert(0u64) += c;
+            }
+        }
+        let scored = fresh
+            .iter()
+            .map(|r| kl_counts_nats(r, &pooled))
+            .sum::<f64>()
+            / fresh.len() as f64;
+        assert!(floor > 0.02, "floor {floor}");
+        assert!(
+            (scored - floor).abs() <= 0.05 * floor,
+            "fresh records score {scored}, floor {floor}"
+        );
+        assert!(sampling_floor(&joint[..1]).mean_nats.is_nan());
+    }
+
+    #[test]
+    fn kl_above_the_floor_estimates_the_true_divergence() {
+        // Model N(0, 0.25^2), records of 2500 samples. Near the model, where a gain is decided,
+        // KL minus the floor is the binned divergence; the plain KL is off by the floor. Far from
+        // it the data's own bias differs from the model's (other bins are occupied): there the
+        // correction is good to half the floor.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let model: Vec<_> = normal_records(0.25, 2500, 32, &mut rng)
+            .iter()
+            .map(|r| counts_1d(r))
+            .collect();
+        let floor = sampling_floor(&model).mean_nats;
+        assert!(floor > 0.002, "floor {floor}");
+        let mut pooled = BTreeMap::new();
+        for run in &model {
+            for (&k, &c) in run {
+                *pooled.entry(k).or_insert(0u64) += c;
+            }
+        }
+        // Bins past 1.5 px (5 sd of the data) carry no mass (and the model's underflow).
+        let within = |p: Vec<f64>| p[85..=115].to_vec();
+        for (sd, tolerance) in [(0.25, 0.15), (0.26, 0.15), (0.3, 0.5)] {
+            let data = normal_records(sd, 2500, 200, &mut rng);
+            let plain = data
+                .iter()
+                .map(|r| kl_counts_nats(&counts_1d(r), &pooled))
+                .sum::<f64>()
+                / data.len() as f64;
+            let truth =
+                kl_probabilities_nats(&within(binned_normal(sd)), &within(binned_normal(0.25)));
+            let above = plain - floor;
+            assert!(
+                (above - truth).abs() <= tolerance * floor,
+                "sd {sd}: plain {plain} floor {floor} truth {truth}"
+            );
+            assert!(
+                plain - truth > 0.5 * floor,
+                "sd {sd}: plain {plain} truth {truth}"
+            );
+        }
     }
 
     #[test]
