@@ -1,8 +1,6 @@
 //! The flow audit: calibrate the baseline, compare every signature with its null, fit the
 //! effects the signatures point to, select with the penalty of `super`, and measure the gain.
 
-use std::collections::BTreeMap;
-
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -21,7 +19,7 @@ use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
 use crate::progress::Progress;
 use crate::stats::histogram::{counts_2d, BIN_PX};
-use crate::stats::kl::{kl_counts_nats, sampling_floor, KlPair, SamplingFloor};
+use crate::stats::kl::{kl_counts_nats, pool_counts, sampling_floor, KlPair, SamplingFloor};
 use crate::stats::spectrum::{shape_divergence_nats, welch};
 use crate::stats::Histogram1d;
 
@@ -141,12 +139,7 @@ impl Context<'_> {
             .collect::<Result<_, _>>()?;
         let joint = |f: &Flows| counts_2d(&f.du[range.clone()], &f.dv[range.clone()]);
         let run_counts: Vec<_> = runs.iter().map(joint).collect();
-        let mut pooled = BTreeMap::new();
-        for counts in &run_counts {
-            for (&bin, &c) in counts {
-                *pooled.entry(bin).or_insert(0u64) += c;
-            }
-        }
+        let pooled = pool_counts(&run_counts);
         let kl = KlPair::from_nats(kl_counts_nats(&joint(measured), &pooled), BIN_PX * BIN_PX);
         let fps = self.nominal.fps;
         let seg = segment_len(range.len());

@@ -63,12 +63,7 @@ pub fn sampling_floor<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> SamplingFloor
             sd_nats: f64::NAN,
         };
     }
-    let mut pooled = BTreeMap::new();
-    for run in runs {
-        for (&k, &c) in run {
-            *pooled.entry(k).or_insert(0u64) += c;
-        }
-    }
+    let pooled = pool_counts(runs);
     let each: Vec<f64> = runs
         .iter()
         .map(|run| {
@@ -90,6 +85,17 @@ pub fn sampling_floor<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> SamplingFloor
         mean_nats,
         sd_nats: var.sqrt(),
     }
+}
+
+/// The bin counts of several runs added up.
+pub fn pool_counts<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> BTreeMap<K, u64> {
+    let mut pooled = BTreeMap::new();
+    for run in runs {
+        for (&k, &c) in run {
+            *pooled.entry(k).or_insert(0u64) += c;
+        }
+    }
+    pooled
 }
 
 /// What a record drawn from the model itself scores: mean and sd over the model's runs.
@@ -223,12 +229,7 @@ mod tests {
         let joint: Vec<_> = du.iter().zip(&dv).map(|(u, v)| counts_2d(u, v)).collect();
         let (model_runs, fresh) = joint.split_at(32);
         let floor = sampling_floor(model_runs).mean_nats;
-        let mut pooled = BTreeMap::new();
-        for run in model_runs {
-            for (&k, &c) in run {
-                *pooled.entry(k).or_insert(0u64) += c;
-            }
-        }
+        let pooled = pool_counts(model_runs);
         let scored = fresh
             .iter()
             .map(|r| kl_counts_nats(r, &pooled))
@@ -255,12 +256,7 @@ mod tests {
             .collect();
         let floor = sampling_floor(&model).mean_nats;
         assert!(floor > 0.002, "floor {floor}");
-        let mut pooled = BTreeMap::new();
-        for run in &model {
-            for (&k, &c) in run {
-                *pooled.entry(k).or_insert(0u64) += c;
-            }
-        }
+        let pooled = pool_counts(&model);
         // Bins past 1.5 px (5 sd of the data) carry no mass (and the model's underflow).
         let within = |p: Vec<f64>| p[85..=115].to_vec();
         for (sd, tolerance) in [(0.25, 0.15), (0.26, 0.15), (0.3, 0.5)] {
