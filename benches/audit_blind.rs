@@ -54,6 +54,7 @@ fn main() {
                 let mut floored_gains = Vec::new();
                 let mut true_gains = Vec::new();
                 let mut spectral_gains = Vec::new();
+                let mut marginal_gains = Vec::new();
                 let mut seconds = Vec::new();
                 let mut cpu_seconds = Vec::new();
                 for c in 0..cases {
@@ -77,6 +78,9 @@ fn main() {
                         gain += (g >= 0.3) as u32;
                         // In addition (not the acceptance): the same gain in the divergence of
                         // the spectral shapes, which sees what a histogram cannot.
+                        let m = r.kl.marginal.expect("flow audits score the marginals");
+                        marginal_gains.push(1.0 - (m.du.held_out_extended_nats + m.dv.held_out_extended_nats)
+                            / (m.du.held_out_baseline_nats + m.dv.held_out_baseline_nats));
                         let sp = r.kl.spectral.expect("flow audits score spectra");
                         spectral_gains.push(1.0 - sp.held_out_extended_nats / sp.held_out_baseline_nats);
                         // In addition (not the acceptance): the gain above each model's simulated
@@ -124,12 +128,14 @@ fn main() {
                 let median_gain = median(&mut gains);
                 let true_pass = true_gains.iter().filter(|g| **g >= 0.3).count() as u32;
                 let median_true = median(&mut true_gains);
+                let marginal_pass = marginal_gains.iter().filter(|g| **g >= 0.3).count() as u32;
+                let median_marginal = median(&mut marginal_gains);
                 let spectral_pass = spectral_gains.iter().filter(|g| **g >= 0.3).count() as u32;
                 let median_spectral = median(&mut spectral_gains);
                 if hidden != Hidden::Nothing {
                     println!(
-                        "{:<18} held-out spectral-shape gain >= 30 % in {:>5.1} % (median {:>5.1} %)",
-                        format!("{hidden:?}"), pct(spectral_pass), 100.0 * median_spectral
+                        "{:<18} held-out spectral-shape gain >= 30 % in {:>5.1} % (median {:>5.1} %); 1-D KL (du + dv) gain >= 30 % in {:>5.1} % (median {:>5.1} %)",
+                        format!("{hidden:?}"), pct(spectral_pass), 100.0 * median_spectral, pct(marginal_pass), 100.0 * median_marginal
                     );
                 }
                 println!(

@@ -2,7 +2,7 @@
 //! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
 
 use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
-use occsim::audit::model::ImageAxis;
+use occsim::audit::model::{Effect, ImageAxis};
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::measure::csv::PeakSample;
@@ -72,6 +72,18 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 "{hidden:?} case {case}: {:?}",
                 r.kl
             );
+            // The 1-D KLs point at the axis an impulse or a mode is on.
+            if let Effect::RoadImpulses { axis, .. } | Effect::VibrationMode { axis, .. } = truth {
+                let m = r.kl.marginal.unwrap();
+                let (on, off) = match axis {
+                    ImageAxis::U => (m.du, m.dv),
+                    ImageAxis::V => (m.dv, m.du),
+                };
+                assert!(
+                    on.baseline_nats > off.baseline_nats,
+                    "{hidden:?} case {case}: {m:?}"
+                );
+            }
         }
     }
 }

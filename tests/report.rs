@@ -167,7 +167,9 @@ fn audit_figures_compare_histograms_and_show_the_deciding_signature() {
         "histograms": {"measured": h(vec![1, 3, 5, 3, 1]), "baseline": h(vec![2, 3, 3, 3, 2]), "extended": h(vec![1, 3, 6, 3, 1])},
         "kl": {"baseline_nats": 0.25, "extended_nats": 0.01, "held_out_baseline_nats": 0.3, "held_out_extended_nats": 0.02,
             "sampling_floor": {"baseline": {"mean_nats": 0.05, "sd_nats": 0.01}, "extended": {"mean_nats": 0.05, "sd_nats": 0.01},
-                "held_out_baseline": {"mean_nats": 0.06, "sd_nats": 0.01}, "held_out_extended": {"mean_nats": 0.07, "sd_nats": 0.02}}},
+                "held_out_baseline": {"mean_nats": 0.06, "sd_nats": 0.01}, "held_out_extended": {"mean_nats": 0.07, "sd_nats": 0.02}},
+            "marginal": {"du": {"baseline_nats": 0.2, "extended_nats": 0.01, "held_out_baseline_nats": 0.2, "held_out_extended_nats": 0.01},
+                "dv": {"baseline_nats": 0.003, "extended_nats": 0.002, "held_out_baseline_nats": 0.003, "held_out_extended_nats": 0.002}}},
         "findings": [{"effect": "vibration_mode", "confidence": 0.95, "params": {"freq_hz": 12.5, "amplitude_px": 0.1, "axis": "dv"},
             "evidence": "a peak at 12.5 Hz in the dv spectrum the baseline lacks",
             "signature": {"title": "dv spectrum", "x_label": "frequency (Hz)", "y_label": "PSD (px²/Hz)", "log_y": true,
@@ -177,6 +179,7 @@ fn audit_figures_compare_histograms_and_show_the_deciding_signature() {
     assert_eq!(t.len(), 2);
     has(&t[0].1, &["measured", "baseline", "extended", "du (px/frame)", "verdict: discrepant",
         "KL(measured || baseline) = 2.50e-1 nats, || extended = 1.00e-2 nats; held out: 3.00e-1 and 2.00e-2 nats",
+        "1-D KL, du: baseline 2.00e-1 and extended 1.00e-2 nats; dv: 3.00e-3 and 2.00e-3",
         "held out, a record of the baseline itself scores 6.00e-2 +- 1.00e-2 nats and of the extended model 7.00e-2 +- 2.00e-2",
         "top finding: vibration_mode (confidence 0.95) freq_hz = 12.5, amplitude_px = 0.1, axis = dv"]);
     has(

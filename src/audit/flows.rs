@@ -12,13 +12,13 @@ use super::signatures::{
 };
 use super::{
     camera_roll, confidence, road_impulses, sort_findings, transmitter_offset, vibration_mode,
-    z_threshold, AuditError, AuditReport, Finding, KlSummary, ModelScores, SamplingFloors,
-    Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
+    z_threshold, AuditError, AuditReport, Finding, KlSummary, Marginals, ModelScores,
+    SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
 use crate::progress::Progress;
-use crate::stats::histogram::{counts_2d, BIN_PX};
+use crate::stats::histogram::{counts_1d, counts_2d, BIN_PX};
 use crate::stats::kl::{kl_counts_nats, pool_counts, sampling_floor, KlPair, SamplingFloor};
 use crate::stats::spectrum::{shape_divergence_nats, welch};
 use crate::stats::Histogram1d;
@@ -144,7 +144,11 @@ impl Context<'_> {
         let fps = self.nominal.fps;
         let seg = segment_len(range.len());
         let mut spectral_nats = 0.0;
+        let mut marginal_nats = [0.0; 2];
         for axis in [ImageAxis::U, ImageAxis::V] {
+            let of = |f: &Flows| counts_1d(&axis.flows(f)[range.clone()]);
+            let runs_1d: Vec<_> = runs.iter().map(of).collect();
+            marginal_nats[axis as usize] = kl_counts_nats(&of(measured), &pool_counts(&runs_1d));
             let data = welch(&axis.flows(measured)[range.clone()], fps, seg);
             let mut mean = vec![0.0; data.psd.len()];
             for f in &runs {
@@ -161,18 +165,21 @@ impl Context<'_> {
             nats: kl.kl_nats,
             paper: kl.kl_paper,
             floor: sampling_floor(&run_counts),
+            marginal_nats,
             spectral_nats,
         })
     }
 }
 
-/// One model's scores against the data: the histogram KL (nats, paper convention), the KL a
-/// record of the model itself scores (the estimate's sampling floor) and the spectral-shape
-/// divergence (nats).
+/// One model's scores against the data: the joint histogram KL (nats, paper convention), the KL
+/// a record of the model itself scores (the estimate's sampling floor), the marginals' KLs and
+/// the spectral-shape divergence (nats).
 struct Scores {
     nats: f64,
     paper: f64,
     floor: SamplingFloor,
+    /// The 1-D KLs of du and dv (the paper's histograms).
+    marginal_nats: [f64; 2],
     spectral_nats: f64,
 }
 
@@ -389,6 +396,12 @@ pub fn audit_flows(
     } else {
         Verdict::Discrepant
     };
+    let axis_scores = |a: ImageAxis| ModelScores {
+        baseline_nats: base.marginal_nats[a as usize],
+        extended_nats: ext.marginal_nats[a as usize],
+        held_out_baseline_nats: held_b.marginal_nats[a as usize],
+        held_out_extended_nats: held_e.marginal_nats[a as usize],
+    };
     Ok(AuditReport {
         verdict,
         findings,
@@ -407,6 +420,10 @@ pub fn audit_flows(
                 extended: ext.floor,
                 held_out_baseline: held_b.floor,
                 held_out_extended: held_e.floor,
+            }),
+            marginal: Some(Marginals {
+                du: axis_scores(ImageAxis::U),
+                dv: axis_scores(ImageAxis::V),
             }),
             spectral: Some(ModelScores {
                 baseline_nats: base.spectral_nats,

@@ -469,6 +469,7 @@ pub fn audit_illumination(
             held_out_baseline_paper: hb / bits,
             held_out_extended_paper: he / bits,
             sampling_floor: None,
+            marginal: None,
             spectral: None,
         },
         details: json!({

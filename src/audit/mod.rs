@@ -91,12 +91,23 @@ pub struct KlSummary {
     /// model from the data.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sampling_floor: Option<SamplingFloors>,
+    /// Flow audits: the 1-D KLs of du and of dv alone (the paper's histograms, same bins and
+    /// smoothing): which axis carries the misfit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub marginal: Option<Marginals>,
     /// Flow audits: the divergence (nats) of the data's flow spectra from each model's, shape
     /// only (each PSD normalised over the 1-60 Hz search band; du's and dv's summed): what the
     /// histogram KL cannot see, e.g. a vibration mode of the same variance as the motion it
     /// replaces.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub spectral: Option<ModelScores>,
+}
+
+/// The KL of each image axis alone.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Marginals {
+    pub du: ModelScores,
+    pub dv: ModelScores,
 }
 
 /// The KL's sampling floor of each model, in-sample and held out.

@@ -25,6 +25,21 @@ fn kl_notes(result: &Value) -> Vec<String> {
         }
         notes.push(s);
     }
+    let marginal = |axis: &str, k: &str| num(result, &["kl", "marginal", axis, k]);
+    if let (Some(bu), Some(eu), Some(bv), Some(ev)) = (
+        marginal("du", "baseline_nats"),
+        marginal("du", "extended_nats"),
+        marginal("dv", "baseline_nats"),
+        marginal("dv", "extended_nats"),
+    ) {
+        notes.push(format!(
+            "1-D KL, du: baseline {} and extended {} nats; dv: {} and {}",
+            sci(bu),
+            sci(eu),
+            sci(bv),
+            sci(ev)
+        ));
+    }
     let floor = |k: &str| {
         num(result, &["kl", "sampling_floor", k, "mean_nats"])
             .zip(num(result, &["kl", "sampling_floor", k, "sd_nats"]))
