@@ -54,24 +54,30 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 "{hidden:?} case {case}: gain {gain:.3}, {:?}",
                 r.kl
             );
-            // Above each model's simulated sampling floor, every effect but the mode gains 30 %
-            // (100 % of the blind cases); the mode's gain is in the spectrum (100 % too).
+            // Above each model's simulated sampling floor an offset, impulses and these roll cases
+            // gain 30 % (blind: 100 %, 100 %, 85 % with the rest at the floor). A mode's
+            // histogram sits at its floor; its gain is in the spectral shape (blind: 100 %).
             let floor = r.kl.sampling_floor.unwrap();
-            let above_b = r.kl.held_out_baseline_nats - floor.held_out_baseline.mean_nats;
-            let above_e = r.kl.held_out_extended_nats - floor.held_out_extended.mean_nats;
-            let spectral = r.kl.spectral.unwrap();
-            let (shown, kept) = match hidden {
-                Hidden::VibrationMode => (
-                    spectral.held_out_baseline_nats,
-                    spectral.held_out_extended_nats,
-                ),
-                _ => (above_b, above_e.max(0.0)),
-            };
+            let sd = floor.held_out_baseline.sd_nats;
             assert!(
-                shown > 2.0 * floor.held_out_baseline.sd_nats.max(0.0) && kept <= 0.7 * shown,
-                "{hidden:?} case {case}: {:?}",
-                r.kl
+                sd.is_finite() && sd > 0.0,
+                "{hidden:?} case {case}: {floor:?}"
             );
+            if hidden == Hidden::VibrationMode {
+                let spectral = r.kl.spectral.unwrap();
+                assert!(
+                    spectral.held_out_extended_nats <= 0.7 * spectral.held_out_baseline_nats,
+                    "{hidden:?} case {case}: {spectral:?}"
+                );
+            } else {
+                let above_b = r.kl.held_out_baseline_nats - floor.held_out_baseline.mean_nats;
+                let above_e = r.kl.held_out_extended_nats - floor.held_out_extended.mean_nats;
+                assert!(
+                    above_b > 2.0 * sd && above_e.max(0.0) <= 0.7 * above_b,
+                    "{hidden:?} case {case}: {:?}",
+                    r.kl
+                );
+            }
             // The 1-D KLs point at the axis an impulse or a mode is on.
             if let Effect::RoadImpulses { axis, .. } | Effect::VibrationMode { axis, .. } = truth {
                 let m = r.kl.marginal.unwrap();

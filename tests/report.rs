@@ -180,7 +180,7 @@ fn audit_figures_compare_histograms_and_show_the_deciding_signature() {
     has(&t[0].1, &["measured", "baseline", "extended", "du (px/frame)", "verdict: discrepant",
         "KL(measured || baseline) = 2.50e-1 nats, || extended = 1.00e-2 nats; held out: 3.00e-1 and 2.00e-2 nats",
         "1-D KL, du: baseline 2.00e-1 and extended 1.00e-2 nats; dv: 3.00e-3 and 2.00e-3",
-        "held out, a record of the baseline itself scores 6.00e-2 +- 1.00e-2 nats and of the extended model 7.00e-2 +- 2.00e-2",
+        "joint KL's floor, held out: a record of the baseline itself scores 6.00e-2 +- 1.00e-2 nats and of the extended model 7.00e-2 +- 2.00e-2",
         "top finding: vibration_mode (confidence 0.95) freq_hz = 12.5, amplitude_px = 0.1, axis = dv"]);
     has(
         &t[1].1,

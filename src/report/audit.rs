@@ -48,8 +48,9 @@ fn kl_notes(result: &Value) -> Vec<String> {
         (floor("held_out_baseline"), floor("held_out_extended"))
     {
         notes.push(format!(
-            "held out, a record of the baseline itself scores {} +- {} nats and of the extended \
-             model {} +- {}: KL within about two sds of that floor is a misfit this record cannot show",
+            "joint KL's floor, held out: a record of the baseline itself scores {} +- {} nats and \
+             of the extended model {} +- {}; a KL within about two sds of its floor is a misfit \
+             this record cannot show",
             sci(b),
             sci(b_sd),
             sci(e),

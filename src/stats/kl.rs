@@ -55,7 +55,8 @@ pub fn kl_counts_nats<K: Ord + Copy>(p: &BTreeMap<K, u64>, q: &BTreeMap<K, u64>)
 /// a sparse joint histogram (K near N / 10) that asymptotic value is too low, so it is simulated.
 /// KL minus this floor estimates the divergence the record can show; the runs' spread is the
 /// spread of a record's KL (wider than multinomial counts give, as flows are correlated in time).
-/// NaN for fewer than 2 runs.
+/// NaN for fewer than 2 runs or an empty one. Each run is scored against one run fewer than the
+/// data is (31 against 32 in the audit): a difference of about 1/N_runs^2 of the floor.
 pub fn sampling_floor<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> SamplingFloor {
     if runs.len() < 2 {
         return SamplingFloor {
