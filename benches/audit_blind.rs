@@ -5,7 +5,10 @@
 
 use std::time::Instant;
 
-use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
+use occsim::audit::blind::{
+    flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel, PIXEL_NOISE_DN,
+};
+use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{calibrate, detect_resolution_px, simulate, split_seed};
 use occsim::audit::KL_SIMULATIONS;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
@@ -151,6 +154,7 @@ fn main() {
         println!("== illumination");
         for hidden in HiddenPixel::EFFECTS.into_iter().chain([HiddenPixel::Nothing]) {
             let (mut named, mut params, mut consistent) = (0, 0, 0);
+            let mut gains = Vec::new();
             for c in 0..cases {
                 let case = pixel_case(hidden, 5000 + 100 * hidden as u64 + c);
                 let r = audit_illumination(&case.camera, &case.led, &case.samples, 255.0).expect("audit");
@@ -168,6 +172,18 @@ fn main() {
                     _ => true,
                 };
                 params += ok_params as u32;
+                // Held-out KL: the audit's held-out scores are mean negative log-likelihoods;
+                // minus the generator's own score of the same samples they are KLs.
+                let truth_nll = held_out_nll(&case.camera, &case.led, &case.samples, &case.generating_model(), case.plateau_dn, PIXEL_NOISE_DN);
+                let kl_base = r.kl.held_out_baseline_nats - truth_nll;
+                let kl_ext = (r.kl.held_out_extended_nats - truth_nll).max(0.0);
+                if hidden != HiddenPixel::Nothing {
+                    let g = if kl_base > 0.0 { 1.0 - kl_ext / kl_base } else { f64::NAN };
+                    if g.is_nan() || g < 0.3 {
+                        println!("   held-out KL gain {:.1} % in case {c}: KL baseline {kl_base:.4}, extended {kl_ext:.4} nats; truth {t:?}, plateau {:.0} DN", 100.0 * g, case.plateau_dn);
+                    }
+                    gains.push(g);
+                }
                 if hidden != HiddenPixel::Nothing && !ok_params {
                     println!("   miss case {c}: truth {:?} findings {}", t, serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.confidence, &f.params)).collect::<Vec<_>>()).unwrap());
                 }
@@ -176,7 +192,10 @@ fn main() {
                 }
             }
             let pct = |k: u32| 100.0 * k as f64 / cases as f64;
-            println!("{:<18} named {:>5.1} %  params {:>5.1} %  consistent {:>5.1} %", hidden.name(), pct(named), pct(params), pct(consistent));
+            let gain_pass = gains.iter().filter(|g| **g >= 0.3).count() as u32;
+            gains.sort_by(f64::total_cmp);
+            let median_gain = gains.get(gains.len() / 2).copied().unwrap_or(f64::NAN);
+            println!("{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median {:>5.1} %)  consistent {:>5.1} %", hidden.name(), pct(named), pct(params), pct(gain_pass), 100.0 * median_gain, pct(consistent));
         }
     });
 }

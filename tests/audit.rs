@@ -1,7 +1,10 @@
 //! The audit, blind: hidden effects must be named and fitted, clean data must pass, bad input
 //! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
 
-use occsim::audit::blind::{flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel};
+use occsim::audit::blind::{
+    flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel, PIXEL_NOISE_DN,
+};
+use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{Effect, ImageAxis};
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
@@ -162,7 +165,24 @@ fn hidden_pixel_effects_are_named_and_fitted() {
             HiddenPixel::AmbientOffset => assert!((p("offset") - t.ambient_offset).abs() <= 0.05),
             _ => {}
         }
-        assert!(r.kl.held_out_extended_nats < r.kl.held_out_baseline_nats);
+        // The held-out scores are mean negative log-likelihoods; minus the generating model's own
+        // score they are KLs, and the extended model's is at least 30 % below the baseline's.
+        let truth = held_out_nll(
+            &c.camera,
+            &c.led,
+            &c.samples,
+            &c.generating_model(),
+            c.plateau_dn,
+            PIXEL_NOISE_DN,
+        );
+        let (kl_base, kl_ext) = (
+            r.kl.held_out_baseline_nats - truth,
+            r.kl.held_out_extended_nats - truth,
+        );
+        assert!(
+            kl_base > 0.0 && kl_ext <= 0.7 * kl_base,
+            "{hidden:?}: KL baseline {kl_base}, extended {kl_ext}"
+        );
     }
     for case in 0..2 {
         let c = pixel_case(HiddenPixel::Nothing, 8000 + case);

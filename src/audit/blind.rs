@@ -150,8 +150,23 @@ pub struct PixelCase {
     pub camera: Camera,
     pub led: Led,
     pub truth: PixelModel,
+    /// The generator's signal plateau (DN); its read noise is [`PIXEL_NOISE_DN`].
+    pub plateau_dn: f64,
     pub samples: Vec<PeakSample>,
 }
+
+impl PixelCase {
+    /// The model that generated the samples: the hidden one, clipped at 255 DN as the generator
+    /// clips (an ambient offset can lift the plateau past the 8-bit range).
+    pub fn generating_model(&self) -> PixelModel {
+        let mut m = self.truth;
+        m.saturation_level = m.saturation_level.min(255.0 / self.plateau_dn);
+        m
+    }
+}
+
+/// Read noise of the blind illumination cases, DN.
+pub const PIXEL_NOISE_DN: f64 = 1.0;
 
 /// A blind illumination case: the paper's 5 mm LED and camera, distances 2-40 m in 0.5 m steps,
 /// 4 frames per distance, each at a random sub-pixel position when the model straddles, a
@@ -176,7 +191,7 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
         HiddenPixel::AmbientOffset => truth.ambient_offset = rng.gen_range(0.05..0.3),
     }
     let plateau_dn = rng.gen_range(150.0..220.0);
-    let normal = rand_distr::Normal::new(0.0, 1.0).expect("valid");
+    let normal = rand_distr::Normal::new(0.0, PIXEL_NOISE_DN).expect("valid");
     let mut samples = Vec::new();
     for i in 0..77 {
         let d = 2.0 + 0.5 * i as f64;
@@ -195,6 +210,7 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
         camera,
         led,
         truth,
+        plateau_dn,
         samples,
     }
 }

@@ -104,29 +104,45 @@ impl Data<'_> {
             .map(|(s, area)| model.peaks(*area, s.distance_m))
             .collect();
         let mean = |p: &[f64]| p.iter().sum::<f64>() / p.len() as f64;
-        let (sxy, sxx) = self
-            .samples
-            .iter()
-            .zip(&peaks)
-            .fold((0.0, 0.0), |(a, b), ((s, _), p)| {
-                let m = mean(p);
-                (a + s.peak * m, b + m * m)
-            });
-        let gain = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let spread = |p: &[f64]| {
+            let m = mean(p);
+            p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / p.len() as f64
+        };
         let n = self.samples.len() as f64;
         // Noise: what the residual has beyond the position scatter.
-        let excess = self
-            .samples
-            .iter()
-            .zip(&peaks)
-            .map(|((s, _), p)| {
-                let m = mean(p);
-                let var_pos = p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / p.len() as f64;
-                (s.peak - gain * m).powi(2) - gain * gain * var_pos
-            })
-            .sum::<f64>()
-            / n;
-        let noise = excess.max(NOISE_MIN_DN * NOISE_MIN_DN).sqrt();
+        let noise_at = |gain: f64| {
+            let excess = self
+                .samples
+                .iter()
+                .zip(&peaks)
+                .map(|((s, _), p)| (s.peak - gain * mean(p)).powi(2) - gain * gain * spread(p))
+                .sum::<f64>()
+                / n;
+            excess.max(NOISE_MIN_DN * NOISE_MIN_DN).sqrt()
+        };
+        // Gain: least squares on the positions' mean, then weighted by each value's variance
+        // (noise plus position scatter), so scattered far values do not outweigh the plateau.
+        let weighted_gain = |weight: &dyn Fn(&[f64]) -> f64| {
+            let (sxy, sxx) =
+                self.samples
+                    .iter()
+                    .zip(&peaks)
+                    .fold((0.0, 0.0), |(a, b), ((s, _), p)| {
+                        let (m, w) = (mean(p), weight(p));
+                        (a + w * s.peak * m, b + w * m * m)
+                    });
+            if sxx > 0.0 {
+                sxy / sxx
+            } else {
+                0.0
+            }
+        };
+        let first = weighted_gain(&|_| 1.0);
+        let first_noise = noise_at(first);
+        let gain = weighted_gain(&|p| {
+            1.0 / (first_noise * first_noise + 1.0 / 12.0 + first * first * spread(p))
+        });
+        let noise = noise_at(gain);
         let log_l = self.log_likelihood(&peaks, gain, noise);
         FitResult { log_l, gain, noise }
     }
@@ -149,6 +165,38 @@ impl Data<'_> {
                 norm + top + (sum / p.len() as f64).ln()
             })
             .sum()
+    }
+
+    /// The read noise (DN) of maximum likelihood for a model and gain, for the scores. The moment
+    /// estimate of `evaluate` (the residual variance beyond the position scatter) is quick enough
+    /// for selection, but where the scatter dominates it can miss by a factor of several, and a
+    /// noise off by a factor of two costs a score more than the effect being scored.
+    fn ml_noise(&self, model: &PixelModel, gain: f64) -> f64 {
+        let peaks: Vec<Vec<f64>> = self
+            .samples
+            .iter()
+            .map(|(s, area)| model.peaks(*area, s.distance_m))
+            .collect();
+        let nll = |ln_noise: f64| -self.log_likelihood(&peaks, gain, ln_noise.exp());
+        // A log-spaced grid from the floor to 64x it, then golden-section refinement.
+        const GRID: usize = 18;
+        let (lo, hi) = (NOISE_MIN_DN.ln(), (64.0 * NOISE_MIN_DN).ln());
+        let step = (hi - lo) / GRID as f64;
+        let best = (0..=GRID)
+            .map(|i| lo + i as f64 * step)
+            .min_by(|a, b| nll(*a).total_cmp(&nll(*b)))
+            .expect("grid");
+        let (mut a, mut b) = ((best - step).max(lo), (best + step).min(hi));
+        let g = 0.618_033_988_75;
+        for _ in 0..30 {
+            let (c, d) = (b - g * (b - a), a + g * (b - a));
+            if nll(c) < nll(d) {
+                b = d
+            } else {
+                a = c
+            }
+        }
+        ((a + b) / 2.0).exp()
     }
 
     /// Mean negative log-likelihood of these samples under a model fitted elsewhere.
@@ -364,6 +412,42 @@ fn evidence(kind: Kind, m: &PixelModel, d_bic: f64, crossover_m: f64) -> String 
     }
 }
 
+/// The held-out half of a curve as the audit splits it: odd samples in distance order (the audit
+/// fits on the even ones).
+fn held_out<'a>(all: &Data<'a>) -> Data<'a> {
+    split(all, 1)
+}
+
+fn split<'a>(all: &Data<'a>, parity: usize) -> Data<'a> {
+    Data {
+        samples: all
+            .samples
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % 2 == parity)
+            .map(|(_, s)| *s)
+            .collect(),
+    }
+}
+
+/// Mean negative log-likelihood (nats) of the held-out half of `samples` under a given model,
+/// gain (DN) and noise (DN), the audit's measure. Scored with the model that generated the data
+/// it is the entropy reference that turns the audit's held-out scores into KLs (the blind bench).
+pub fn held_out_nll(
+    camera: &Camera,
+    led: &Led,
+    samples: &[PeakSample],
+    model: &PixelModel,
+    gain: f64,
+    noise: f64,
+) -> f64 {
+    let area = |d: f64| pixel_illumination(camera, led, LinkAngles::default(), d).projected_area_px;
+    let all = Data {
+        samples: samples.iter().map(|s| (s, area(s.distance_m))).collect(),
+    };
+    held_out(&all).score(model, gain, noise)
+}
+
 /// Audits a measured peak-vs-distance curve. `max_value`: the largest value the bit depth allows.
 pub fn audit_illumination(
     camera: &Camera,
@@ -432,22 +516,19 @@ pub fn audit_illumination(
     }
 
     // Held out: fit on even-indexed samples, score odd.
-    let split = |parity: usize| Data {
-        samples: all
-            .samples
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| i % 2 == parity)
-            .map(|(_, s)| *s)
-            .collect(),
-    };
-    let (train, test) = (split(0), split(1));
+    let (train, test) = (split(&all, 0), held_out(&all));
     let (held_model, _) = select(&train);
-    let held_fit = train.evaluate(&held_model);
-    let held_base_fit = train.evaluate(&PixelModel::PAPER);
-    let hb = test.score(&PixelModel::PAPER, held_base_fit.gain, held_base_fit.noise);
-    let he = test.score(&held_model, held_fit.gain, held_fit.noise);
-    let (b_nll, e_nll) = (-base.log_l / n as f64, -fit.log_l / n as f64);
+    // Scores: each model with its least-squares gain and its noise of maximum likelihood.
+    let scored = |fitted_on: &Data, scored_on: &Data, model: &PixelModel| {
+        let gain = fitted_on.evaluate(model).gain;
+        scored_on.score(model, gain, fitted_on.ml_noise(model, gain))
+    };
+    let hb = scored(&train, &test, &PixelModel::PAPER);
+    let he = scored(&train, &test, &held_model);
+    let (b_nll, e_nll) = (
+        scored(&all, &all, &PixelModel::PAPER),
+        scored(&all, &all, &model),
+    );
     let bits = std::f64::consts::LN_2;
     let verdict = if findings.is_empty() && unexplained.is_empty() {
         Verdict::Consistent
