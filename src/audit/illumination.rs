@@ -177,26 +177,13 @@ impl Data<'_> {
             .iter()
             .map(|(s, area)| model.peaks(*area, s.distance_m))
             .collect();
-        let nll = |ln_noise: f64| -self.log_likelihood(&peaks, gain, ln_noise.exp());
-        // A log-spaced grid from the floor to 64x it, then golden-section refinement.
-        const GRID: usize = 18;
-        let (lo, hi) = (NOISE_MIN_DN.ln(), (64.0 * NOISE_MIN_DN).ln());
-        let step = (hi - lo) / GRID as f64;
-        let best = (0..=GRID)
-            .map(|i| lo + i as f64 * step)
-            .min_by(|a, b| nll(*a).total_cmp(&nll(*b)))
-            .expect("grid");
-        let (mut a, mut b) = ((best - step).max(lo), (best + step).min(hi));
-        let g = 0.618_033_988_75;
-        for _ in 0..30 {
-            let (c, d) = (b - g * (b - a), a + g * (b - a));
-            if nll(c) < nll(d) {
-                b = d
-            } else {
-                a = c
-            }
-        }
-        ((a + b) / 2.0).exp()
+        // Over ln(noise), from the floor to 64x it.
+        let ln_noise = maximise(
+            |ln_noise| self.log_likelihood(&peaks, gain, ln_noise.exp()),
+            (NOISE_MIN_DN.ln(), (64.0 * NOISE_MIN_DN).ln()),
+            18,
+        );
+        ln_noise.exp()
     }
 
     /// Mean negative log-likelihood of these samples under a model fitted elsewhere.
@@ -210,7 +197,7 @@ impl Data<'_> {
     }
 }
 
-/// Maximises the likelihood over one parameter: a grid, then golden-section refinement.
+/// Maximises the likelihood over one parameter ([`maximise`]).
 fn optimise(data: &Data, model: &PixelModel, kind: Kind) -> PixelModel {
     let mut m = *model;
     let Some((lo, hi)) = kind.range() else {
@@ -222,24 +209,30 @@ fn optimise(data: &Data, model: &PixelModel, kind: Kind) -> PixelModel {
         kind.set(&mut t, x);
         data.evaluate(&t).log_l
     };
-    const GRID: usize = 24;
-    let step = (hi - lo) / GRID as f64;
-    let best = (0..=GRID)
+    let best = maximise(at, (lo, hi), 24);
+    kind.set(&mut m, best);
+    m
+}
+
+/// The argument of the maximum of `f` over `range`: the best of `grid` + 1 even steps, then
+/// golden-section refinement between its neighbours.
+fn maximise(f: impl Fn(f64) -> f64, (lo, hi): (f64, f64), grid: usize) -> f64 {
+    let step = (hi - lo) / grid as f64;
+    let best = (0..=grid)
         .map(|i| lo + i as f64 * step)
-        .max_by(|a, b| at(*a).total_cmp(&at(*b)))
+        .max_by(|a, b| f(*a).total_cmp(&f(*b)))
         .expect("grid");
     let (mut a, mut b) = ((best - step).max(lo), (best + step).min(hi));
     let g = 0.618_033_988_75;
     for _ in 0..30 {
         let (c, d) = (b - g * (b - a), a + g * (b - a));
-        if at(c) > at(d) {
+        if f(c) > f(d) {
             b = d
         } else {
             a = c
         }
     }
-    kind.set(&mut m, (a + b) / 2.0);
-    m
+    (a + b) / 2.0
 }
 
 /// Parameters of a model: gain and noise, one per effect, two for a fill factor (its
