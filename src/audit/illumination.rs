@@ -97,40 +97,44 @@ struct FitResult {
 }
 
 impl Data<'_> {
-    fn evaluate(&self, model: &PixelModel) -> FitResult {
-        let peaks: Vec<Vec<f64>> = self
-            .samples
+    /// The modelled value at each spot position, per sample.
+    fn peaks(&self, model: &PixelModel) -> Vec<Vec<f64>> {
+        self.samples
             .iter()
             .map(|(s, area)| model.peaks(*area, s.distance_m))
+            .collect()
+    }
+
+    fn evaluate(&self, model: &PixelModel) -> FitResult {
+        let peaks = self.peaks(model);
+        // Per sample: the measured value and the positions' mean and variance.
+        let moments: Vec<(f64, f64, f64)> = self
+            .samples
+            .iter()
+            .zip(&peaks)
+            .map(|((s, _), p)| {
+                let m = p.iter().sum::<f64>() / p.len() as f64;
+                let var = p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / p.len() as f64;
+                (s.peak, m, var)
+            })
             .collect();
-        let mean = |p: &[f64]| p.iter().sum::<f64>() / p.len() as f64;
-        let spread = |p: &[f64]| {
-            let m = mean(p);
-            p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / p.len() as f64
-        };
         let n = self.samples.len() as f64;
         // Noise: what the residual has beyond the position scatter.
         let noise_at = |gain: f64| {
-            let excess = self
-                .samples
+            let excess = moments
                 .iter()
-                .zip(&peaks)
-                .map(|((s, _), p)| (s.peak - gain * mean(p)).powi(2) - gain * gain * spread(p))
+                .map(|&(y, m, var)| (y - gain * m).powi(2) - gain * gain * var)
                 .sum::<f64>()
                 / n;
             excess.max(NOISE_MIN_DN * NOISE_MIN_DN).sqrt()
         };
         // Gain: least squares on the positions' mean, then weighted by each value's variance
         // (noise plus position scatter), so scattered far values do not outweigh the plateau.
-        let weighted_gain = |weight: &dyn Fn(&[f64]) -> f64| {
-            let (sxy, sxx) =
-                self.samples
-                    .iter()
-                    .zip(&peaks)
-                    .fold((0.0, 0.0), |(a, b), ((s, _), p)| {
-                        let (m, w) = (mean(p), weight(p));
-                        (a + w * s.peak * m, b + w * m * m)
-                    });
+        let weighted_gain = |weight: &dyn Fn(f64) -> f64| {
+            let (sxy, sxx) = moments.iter().fold((0.0, 0.0), |(a, b), &(y, m, var)| {
+                let w = weight(var);
+                (a + w * y * m, b + w * m * m)
+            });
             if sxx > 0.0 {
                 sxy / sxx
             } else {
@@ -139,8 +143,8 @@ impl Data<'_> {
         };
         let first = weighted_gain(&|_| 1.0);
         let first_noise = noise_at(first);
-        let gain = weighted_gain(&|p| {
-            1.0 / (first_noise * first_noise + 1.0 / 12.0 + first * first * spread(p))
+        let gain = weighted_gain(&|var| {
+            1.0 / (first_noise * first_noise + 1.0 / 12.0 + first * first * var)
         });
         let noise = noise_at(gain);
         let log_l = self.log_likelihood(&peaks, gain, noise);
@@ -172,11 +176,7 @@ impl Data<'_> {
     /// for selection, but where the scatter dominates it can miss by a factor of several, and a
     /// noise off by a factor of two costs a score more than the effect being scored.
     fn ml_noise(&self, model: &PixelModel, gain: f64) -> f64 {
-        let peaks: Vec<Vec<f64>> = self
-            .samples
-            .iter()
-            .map(|(s, area)| model.peaks(*area, s.distance_m))
-            .collect();
+        let peaks = self.peaks(model);
         // Over ln(noise), from the floor to 64x it.
         let ln_noise = maximise(
             |ln_noise| self.log_likelihood(&peaks, gain, ln_noise.exp()),
@@ -188,11 +188,7 @@ impl Data<'_> {
 
     /// Mean negative log-likelihood of these samples under a model fitted elsewhere.
     fn score(&self, model: &PixelModel, gain: f64, noise: f64) -> f64 {
-        let peaks: Vec<Vec<f64>> = self
-            .samples
-            .iter()
-            .map(|(s, area)| model.peaks(*area, s.distance_m))
-            .collect();
+        let peaks = self.peaks(model);
         -self.log_likelihood(&peaks, gain, noise) / self.samples.len() as f64
     }
 }
