@@ -308,6 +308,20 @@ fn jobs_read_files_and_name_the_offending_field() {
         matches!(e, JobError::Invalid(ref s) if s.field == "scenario.vibration.camera.pitch.impulses.rate_hz"),
         "{e}"
     );
+    let e = run_job(json!({"kind": "simulate", "scenario": {"link": "i2v", "vibration": {"camera": {"yaw": {"resonance": {"freq_hz": 2, "damping_ratio": 1.5, "rms_mrad": 1}}}}}})).unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "scenario.vibration.camera.yaw.resonance.damping_ratio"),
+        "{e}"
+    );
+    // A resonance the spec names is simulated: flows change, and the same seed repeats them.
+    let spec = json!({"kind": "simulate", "scenario": {"link": "i2v", "vibration": {"camera": {"yaw": {"resonance": {"freq_hz": 2, "damping_ratio": 0.3, "rms_mrad": 1}}}}}});
+    let (plain, with) = (
+        run_job(json!({"kind": "simulate", "scenario": {"link": "i2v"}})).unwrap(),
+        run_job(spec.clone()).unwrap(),
+    );
+    assert_ne!(plain["stats"]["du"], with["stats"]["du"]);
+    assert_eq!(plain["stats"]["dv"], with["stats"]["dv"]);
+    assert_eq!(with["stats"], run_job(spec).unwrap()["stats"]);
     let ext = run_job(json!({"kind": "illumination", "distances_m": [5, 20], "pixel_model": {"fill_factor": 0.5}})).unwrap();
     assert!(ext["rows"][1]["extended_peak_sd"].as_f64().unwrap() > 0.0);
     let _ = ImageAxis::U;

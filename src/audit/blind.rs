@@ -27,14 +27,16 @@ pub enum Hidden {
     VibrationMode,
     CameraRoll,
     RoadImpulses,
+    BodyResonance,
 }
 
 impl Hidden {
-    pub const EFFECTS: [Hidden; 4] = [
+    pub const EFFECTS: [Hidden; 5] = [
         Hidden::TransmitterOffset,
         Hidden::VibrationMode,
         Hidden::CameraRoll,
         Hidden::RoadImpulses,
+        Hidden::BodyResonance,
     ];
 }
 
@@ -97,6 +99,22 @@ pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<Flow
             amplitude_px: rng.gen_range(2.0..4.0),
             axis,
         }),
+        Hidden::BodyResonance => {
+            let freq_hz = rng.gen_range(1.5..5.0);
+            let damping_ratio = rng.gen_range(0.2..0.4);
+            let flow_rms_px = rng.gen_range(0.15..0.3);
+            Some(Effect::BodyResonance {
+                freq_hz,
+                damping_ratio,
+                rms_px: flow_rms_px
+                    / super::body_resonance::flow_rms_per_position_rms(
+                        freq_hz,
+                        damping_ratio,
+                        nominal.fps,
+                    ),
+                axis,
+            })
+        }
     };
     let mut actual = nominal.clone();
     if let Some(e) = &truth {
@@ -216,7 +234,9 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
 }
 
 /// Whether fitted `params` are within the tolerances of the hidden effect: offsets
-/// +-25 %, frequency +-0.2 Hz, amplitudes +-30 %, roll rms +-30 %, impulse rate +-50 %.
+/// +-25 %, frequency +-0.2 Hz, amplitudes +-30 %, roll rms +-30 %, impulse rate +-50 %; a body
+/// resonance's frequency +-10 %, damping ratio and rms +-30 % (docs/audit.md: a band's centre is
+/// less sharp than a line's).
 /// Shared by the blind tests and the blind benchmark so both judge the same way.
 pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bool {
     let rel = |a: f64, b: f64| (a / b - 1.0).abs();
@@ -240,5 +260,16 @@ pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bo
             amplitude_px,
             ..
         } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
+        Effect::BodyResonance {
+            freq_hz,
+            damping_ratio,
+            rms_px,
+            axis,
+        } => {
+            rel(get("freq_hz"), freq_hz) <= 0.1
+                && rel(get("damping_ratio"), damping_ratio) <= 0.3
+                && rel(get("rms_px"), rms_px) <= 0.3
+                && params["axis"] == axis.name()
+        }
     }
 }

@@ -11,9 +11,9 @@ use super::signatures::{
     band, null_moments, peak, segment_len, shape_slope, stats, Geometry, Peak, Stats,
 };
 use super::{
-    camera_roll, confidence, road_impulses, sort_findings, transmitter_offset, vibration_mode,
-    z_threshold, AuditError, AuditReport, Finding, KlSummary, Marginals, ModelScores,
-    SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
+    body_resonance, camera_roll, confidence, road_impulses, sort_findings, transmitter_offset,
+    vibration_mode, z_threshold, AuditError, AuditReport, Finding, KlSummary, Marginals,
+    ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
@@ -188,6 +188,7 @@ fn refit(
     effect: &Effect,
     s: &Stats,
     nominal: &Scenario,
+    null: &[Stats],
     null_tails: [f64; 2],
     frac: f64,
 ) -> Effect {
@@ -198,6 +199,11 @@ fn refit(
         }
         Effect::VibrationMode { freq_hz, axis, .. } => {
             vibration_mode::fit(axis.flows(&s.residual), freq_hz, fps, axis)
+        }
+        Effect::BodyResonance { freq_hz, axis, .. } => {
+            let residual = axis.flows(&s.residual);
+            let background = body_resonance::background(null, axis, 0..residual.len(), fps);
+            body_resonance::fit(residual, &background, fps, freq_hz).effect(axis)
         }
         Effect::CameraRoll { .. } => camera_roll::fit(s.roll_step_var_rad2, fps),
         Effect::RoadImpulses { axis, .. } => road_impulses::fit(
@@ -355,7 +361,16 @@ pub fn audit_flows(
     });
     let held_effects: Vec<Effect> = effects
         .iter()
-        .map(|e| refit(e, &first, nominal, null_tails, half as f64 / n as f64))
+        .map(|e| {
+            refit(
+                e,
+                &first,
+                nominal,
+                &null,
+                null_tails,
+                half as f64 / n as f64,
+            )
+        })
         .collect();
     let held_ext = ctx
         .calibrate(measured, &held_effects, 0..half)
@@ -503,12 +518,18 @@ const TREND_CHUNKS: usize = 40;
 /// the fitted line for an offset. None for effects without a one-curve signature.
 fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value> {
     match *effect {
-        Effect::VibrationMode { freq_hz, axis, .. } => {
+        Effect::VibrationMode { freq_hz, axis, .. }
+        | Effect::BodyResonance { freq_hz, axis, .. } => {
             let i = axis as usize;
             let psd = &ev.data.psd[i];
             let k = super::signatures::band(psd, ev.fps);
+            let what = if matches!(effect, Effect::VibrationMode { .. }) {
+                "mode"
+            } else {
+                "body resonance"
+            };
             Some(json!({
-                "title": format!("Residual d{} spectrum: a {freq_hz:.2} Hz mode the model lacks", axis.name()),
+                "title": format!("Residual d{} spectrum: a {freq_hz:.2} Hz {what} the model lacks", axis.name()),
                 "x_label": "frequency (Hz)",
                 "y_label": format!("PSD of residual d{} (px²/Hz)", axis.name()),
                 "x": k.iter().map(|&j| psd.freq_hz[j]).collect::<Vec<_>>(),

@@ -19,6 +19,7 @@ use crate::measure::csv::PeakSample;
 use crate::physics::camera::Camera;
 use crate::physics::illumination::{pixel_illumination, Led, LinkAngles};
 use crate::physics::pixel_aperture::PixelModel;
+use crate::stats::optimise::maximise;
 
 /// Smallest BIC drop that adds an effect: twice "very strong" on the Kass-Raftery scale,
 /// because the Gaussian likelihood is only an approximation of the position scatter and
@@ -208,27 +209,6 @@ fn optimise(data: &Data, model: &PixelModel, kind: Kind) -> PixelModel {
     let best = maximise(at, (lo, hi), 24);
     kind.set(&mut m, best);
     m
-}
-
-/// The argument of the maximum of `f` over `range`: the best of `grid` + 1 even steps, then
-/// golden-section refinement between its neighbours.
-fn maximise(f: impl Fn(f64) -> f64, (lo, hi): (f64, f64), grid: usize) -> f64 {
-    let step = (hi - lo) / grid as f64;
-    let best = (0..=grid)
-        .map(|i| lo + i as f64 * step)
-        .max_by(|a, b| f(*a).total_cmp(&f(*b)))
-        .expect("grid");
-    let (mut a, mut b) = ((best - step).max(lo), (best + step).min(hi));
-    let g = 0.618_033_988_75;
-    for _ in 0..30 {
-        let (c, d) = (b - g * (b - a), a + g * (b - a));
-        if f(c) > f(d) {
-            b = d
-        } else {
-            a = c
-        }
-    }
-    (a + b) / 2.0
 }
 
 /// Parameters of a model: gain and noise, one per effect, two for a fill factor (its

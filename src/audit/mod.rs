@@ -18,6 +18,7 @@
 //!   second half.
 
 pub mod blind;
+pub mod body_resonance;
 pub mod camera_roll;
 pub mod flows;
 pub mod illumination;

@@ -7,7 +7,8 @@ use super::AuditError;
 use crate::physics::motion::{analytic_flows, nominal_depth_m, Flows};
 use crate::physics::scenario::{Link, Scenario};
 use crate::physics::vibration::{
-    Dof, RotationImpulses, RotationMode, TranslationImpulses, TranslationMode, Vehicle,
+    Dof, RotationImpulses, RotationMode, RotationResonance, TranslationImpulses, TranslationMode,
+    TranslationResonance, Vehicle,
 };
 
 /// An image axis: u (columns, right) or v (rows, down).
@@ -52,6 +53,13 @@ pub enum Effect {
         amplitude_px: f64,
         axis: ImageAxis,
     },
+    /// A road-excited body resonance of the image position, stationary rms `rms_px`.
+    BodyResonance {
+        freq_hz: f64,
+        damping_ratio: f64,
+        rms_px: f64,
+        axis: ImageAxis,
+    },
 }
 
 impl Effect {
@@ -61,6 +69,7 @@ impl Effect {
             Effect::VibrationMode { .. } => "vibration_mode",
             Effect::CameraRoll { .. } => "camera_roll",
             Effect::RoadImpulses { .. } => "road_impulses",
+            Effect::BodyResonance { .. } => "body_resonance",
         }
     }
 
@@ -71,6 +80,7 @@ impl Effect {
             Effect::VibrationMode { .. } => 2,
             Effect::CameraRoll { .. } => 1,
             Effect::RoadImpulses { .. } => 2,
+            Effect::BodyResonance { .. } => 3,
         }
     }
 
@@ -88,6 +98,14 @@ impl Effect {
                 amplitude_px,
                 axis,
             } => json!({"rate_hz": rate_hz, "amplitude_px": amplitude_px, "axis": axis.name()}),
+            Effect::BodyResonance {
+                freq_hz,
+                damping_ratio,
+                rms_px,
+                axis,
+            } => {
+                json!({"freq_hz": freq_hz, "damping_ratio": damping_ratio, "rms_px": rms_px, "axis": axis.name()})
+            }
         }
     }
 
@@ -155,6 +173,34 @@ impl Effect {
                     match axis {
                         ImageAxis::U => s.vibration.transmitter.x.impulses = imp,
                         ImageAxis::V => s.vibration.transmitter.y.impulses = imp,
+                    }
+                }
+            }
+            Effect::BodyResonance {
+                freq_hz,
+                damping_ratio,
+                rms_px,
+                axis,
+            } => {
+                if camera_moves {
+                    let r = Some(RotationResonance {
+                        freq_hz,
+                        damping_ratio,
+                        rms_mrad: rms_px / f_px * 1e3,
+                    });
+                    match axis {
+                        ImageAxis::U => s.vibration.camera.yaw.resonance = r,
+                        ImageAxis::V => s.vibration.camera.pitch.resonance = r,
+                    }
+                } else {
+                    let r = Some(TranslationResonance {
+                        freq_hz,
+                        damping_ratio,
+                        rms_mm: rms_px * mid_depth_m / f_px * 1e3,
+                    });
+                    match axis {
+                        ImageAxis::U => s.vibration.transmitter.x.resonance = r,
+                        ImageAxis::V => s.vibration.transmitter.y.resonance = r,
                     }
                 }
             }

@@ -2,11 +2,13 @@
 //! as a spectral peak of the residual flow above the calibrated model's spectrum.
 //!
 //! A mode u_k = A cos(w k + p) (w = 2 pi f / fps) gives flows of amplitude B = 2 A sin(w / 2).
+//! A peak as wide as a band is a `body_resonance` instead (see there).
 //! The frequency is refined on the whole residual record with a fine DFT grid (0.005 Hz) around
 //! the Welch peak, B from the DFT magnitude with the local noise floor removed.
 
 use std::f64::consts::PI;
 
+use super::body_resonance;
 use super::flows::{Candidate, Evidence};
 use super::model::{Effect, ImageAxis};
 use super::signatures::{null_moments, peak};
@@ -77,7 +79,21 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     if !data.freq_hz.is_finite() {
         return None;
     }
-    let effect = fit(axis.flows(&ev.data.residual), data.freq_hz, ev.fps, axis);
+    let residual = axis.flows(&ev.data.residual);
+    let background = body_resonance::background(ev.null, axis, 0..residual.len(), ev.fps);
+    let band = body_resonance::fit(residual, &background, ev.fps, data.freq_hz);
+    if band.is_band() {
+        let ratio = data.log_ratio.exp();
+        return Some(body_resonance::candidate(
+            SIGNATURES[i],
+            z,
+            ratio,
+            &band,
+            axis,
+            ev,
+        ));
+    }
+    let effect = fit(residual, data.freq_hz, ev.fps, axis);
     let Effect::VibrationMode {
         freq_hz,
         amplitude_px,

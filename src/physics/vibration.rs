@@ -16,6 +16,14 @@
 //! fixed size and random sign arriving as a Bernoulli approximation of a Poisson process of
 //! `rate_hz`, each relaxing with the road time constant. They draw from a third stream per
 //! degree of freedom, so adding them leaves every other draw, and so existing results, unchanged.
+//!
+//! An optional road-excited body resonance (not in the paper) is the body's response to the
+//! broadband road through one damped mode: white noise through a second-order resonator of
+//! natural frequency `freq_hz` and damping ratio `damping_ratio`, scaled to a stationary rms.
+//! Unlike a sinusoidal mode its amplitude and phase wander, so its position is Gaussian and its
+//! spectrum a band of half-power width about 2 zeta f, not a line. Discretised by impulse
+//! invariance as an AR(2) process with poles exp((-zeta +- i sqrt(1 - zeta^2)) 2 pi f dt),
+//! started from its stationary distribution; it draws from a fourth stream per degree of freedom.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -65,6 +73,25 @@ pub struct RotationImpulses {
     pub amplitude_mrad: f64,
 }
 
+/// A road-excited body resonance of a translational axis (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TranslationResonance {
+    pub freq_hz: f64,
+    pub damping_ratio: f64,
+    /// Stationary rms of the displacement.
+    pub rms_mm: f64,
+}
+
+/// A road-excited body resonance of a posture axis (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationResonance {
+    pub freq_hz: f64,
+    pub damping_ratio: f64,
+    pub rms_mrad: f64,
+}
+
 /// Vibration of a translational degree of freedom (x or y), millimetres.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -76,6 +103,8 @@ pub struct TranslationAxis {
     pub road_time_constant_s: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub impulses: Option<TranslationImpulses>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resonance: Option<TranslationResonance>,
 }
 
 /// Vibration of a posture degree of freedom (pitch, yaw or roll), milliradians.
@@ -89,6 +118,8 @@ pub struct RotationAxis {
     pub road_time_constant_s: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub impulses: Option<RotationImpulses>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resonance: Option<RotationResonance>,
 }
 
 impl Default for TranslationAxis {
@@ -98,6 +129,7 @@ impl Default for TranslationAxis {
             road_mm_per_sqrt_m: 0.0,
             road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
             impulses: None,
+            resonance: None,
         }
     }
 }
@@ -109,6 +141,7 @@ impl Default for RotationAxis {
             road_mrad_per_sqrt_m: 0.0,
             road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
             impulses: None,
+            resonance: None,
         }
     }
 }
@@ -185,6 +218,8 @@ pub struct AxisModel {
     pub road_time_constant_s: f64,
     /// Road impulses: (rate Hz, kick size m or rad).
     pub impulses: Option<(f64, f64)>,
+    /// Body resonance: (frequency Hz, damping ratio, stationary rms m or rad).
+    pub resonance: Option<(f64, f64, f64)>,
 }
 
 impl TranslationAxis {
@@ -204,18 +239,25 @@ impl TranslationAxis {
             road_per_sqrt_m: self.road_mm_per_sqrt_m * 1e-3,
             road_time_constant_s: self.road_time_constant_s,
             impulses: self.impulses.map(|i| (i.rate_hz, i.amplitude_mm * 1e-3)),
+            resonance: self
+                .resonance
+                .map(|r| (r.freq_hz, r.damping_ratio, r.rms_mm * 1e-3)),
         }
     }
 
     fn scale(&mut self, k: f64) {
         self.modes.iter_mut().for_each(|m| m.amplitude_mm *= k);
         self.road_mm_per_sqrt_m *= k;
+        if let Some(r) = &mut self.resonance {
+            r.rms_mm *= k;
+        }
     }
 
     fn is_still(&self) -> bool {
         self.road_mm_per_sqrt_m == 0.0
             && self.modes.iter().all(|m| m.amplitude_mm == 0.0)
             && self.impulses.is_none_or(|i| i.amplitude_mm == 0.0)
+            && self.resonance.is_none_or(|r| r.rms_mm == 0.0)
     }
 }
 
@@ -236,18 +278,25 @@ impl RotationAxis {
             road_per_sqrt_m: self.road_mrad_per_sqrt_m * 1e-3,
             road_time_constant_s: self.road_time_constant_s,
             impulses: self.impulses.map(|i| (i.rate_hz, i.amplitude_mrad * 1e-3)),
+            resonance: self
+                .resonance
+                .map(|r| (r.freq_hz, r.damping_ratio, r.rms_mrad * 1e-3)),
         }
     }
 
     fn scale(&mut self, k: f64) {
         self.modes.iter_mut().for_each(|m| m.amplitude_mrad *= k);
         self.road_mrad_per_sqrt_m *= k;
+        if let Some(r) = &mut self.resonance {
+            r.rms_mrad *= k;
+        }
     }
 
     fn is_still(&self) -> bool {
         self.road_mrad_per_sqrt_m == 0.0
             && self.modes.iter().all(|m| m.amplitude_mrad == 0.0)
             && self.impulses.is_none_or(|i| i.amplitude_mrad == 0.0)
+            && self.resonance.is_none_or(|r| r.rms_mrad == 0.0)
     }
 }
 
@@ -263,6 +312,9 @@ pub struct AxisParams {
     pub road_field: &'static str,
     /// Road impulses (rate_hz, amplitude in mm or mrad), if any.
     pub impulses: Option<(f64, f64)>,
+    /// Body resonance (freq_hz, damping_ratio, rms in mm or mrad), if any.
+    pub resonance: Option<(f64, f64, f64)>,
+    pub rms_field: &'static str,
 }
 
 impl VehicleVibration {
@@ -278,6 +330,10 @@ impl VehicleVibration {
             amplitude_field: "amplitude_mrad",
             road_field: "road_mrad_per_sqrt_m",
             impulses: a.impulses.map(|i| (i.rate_hz, i.amplitude_mrad)),
+            resonance: a
+                .resonance
+                .map(|r| (r.freq_hz, r.damping_ratio, r.rms_mrad)),
+            rms_field: "rms_mrad",
         };
         let tr = |a: &TranslationAxis| AxisParams {
             modes: a
@@ -290,6 +346,8 @@ impl VehicleVibration {
             amplitude_field: "amplitude_mm",
             road_field: "road_mm_per_sqrt_m",
             impulses: a.impulses.map(|i| (i.rate_hz, i.amplitude_mm)),
+            resonance: a.resonance.map(|r| (r.freq_hz, r.damping_ratio, r.rms_mm)),
+            rms_field: "rms_mm",
         };
         match dof {
             Dof::X => tr(&self.x),
@@ -310,7 +368,7 @@ impl VehicleVibration {
         }
     }
 
-    /// Multiplies every amplitude of one degree of freedom (modes and road) by `k`.
+    /// Multiplies every amplitude of one degree of freedom (modes, road, resonance) by `k`.
     pub fn scale(&mut self, dof: Dof, k: f64) {
         match dof {
             Dof::X => self.x.scale(k),
@@ -382,6 +440,22 @@ fn stream_id(v: Vehicle, dof: Dof) -> u64 {
 
 /// Offset of the impulse stream from a degree of freedom's phase stream (above every other id).
 const IMPULSE_STREAM_OFFSET: u64 = 64;
+/// Offset of the resonance stream (above every impulse stream).
+const RESONANCE_STREAM_OFFSET: u64 = 128;
+
+/// AR(2) coefficients (a1, a2) of a resonance of `freq_hz` and damping ratio `zeta` sampled at
+/// `fps` (impulse invariance): x_k = a1 x_(k-1) + a2 x_(k-2) + e_k.
+pub fn resonance_ar2(freq_hz: f64, zeta: f64, fps: f64) -> (f64, f64) {
+    let w = std::f64::consts::TAU * freq_hz / fps;
+    let r = (-zeta * w).exp();
+    let theta = w * (1.0 - zeta * zeta).max(0.0).sqrt();
+    (2.0 * r * theta.cos(), -r * r)
+}
+
+/// Stationary variance of the AR(2) process (a1, a2) per unit innovation variance.
+pub fn ar2_variance_gain(a1: f64, a2: f64) -> f64 {
+    (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2).powi(2) - a1 * a1))
+}
 
 impl AxisModel {
     /// n(t_k) for k in 0..frames: modes plus the road process (see the module doc).
@@ -443,6 +517,28 @@ impl AxisModel {
                 *n += h;
             }
         }
+        if let Some((freq_hz, zeta, rms)) = self.resonance.filter(|&(_, _, a)| a != 0.0) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(stream + RESONANCE_STREAM_OFFSET);
+            let (a1, a2) = resonance_ar2(freq_hz, zeta, fps);
+            let innovation_sd = rms / ar2_variance_gain(a1, a2).sqrt();
+            // The stationary start: x_0 ~ N(0, rms^2), x_1 | x_0 with lag-one correlation rho1.
+            let rho1 = a1 / (1.0 - a2);
+            let mut normal = || rng.sample::<f64, _>(StandardNormal);
+            let x0 = rms * normal();
+            let x1 = rho1 * x0 + rms * (1.0 - rho1 * rho1).max(0.0).sqrt() * normal();
+            // (x_(k-2), x_(k-1)) before step k.
+            let mut last = [x0, x1];
+            for (k, n) in out.iter_mut().enumerate() {
+                *n += if k < 2 {
+                    last[k]
+                } else {
+                    let next = a1 * last[1] + a2 * last[0] + innovation_sd * normal();
+                    last = [last[1], next];
+                    next
+                };
+            }
+        }
         out
     }
 }
@@ -467,6 +563,7 @@ pub fn translation_template(road_mm_per_sqrt_m: f64) -> TranslationAxis {
         road_mm_per_sqrt_m,
         road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
         impulses: None,
+        resonance: None,
     }
 }
 
@@ -483,6 +580,7 @@ pub fn rotation_template(road_mrad_per_sqrt_m: f64) -> RotationAxis {
         road_mrad_per_sqrt_m,
         road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
         impulses: None,
+        resonance: None,
     }
 }
 
@@ -497,6 +595,7 @@ mod tests {
             road_per_sqrt_m: 0.0,
             road_time_constant_s: 0.1,
             impulses: None,
+            resonance: None,
         };
         let s = m.sample(1, 0, 200, 1000.0, 10.0);
         for (k, x) in s.iter().enumerate() {
@@ -512,6 +611,7 @@ mod tests {
             road_per_sqrt_m: 1e-3,
             road_time_constant_s: 0.1,
             impulses: None,
+            resonance: None,
         };
         let inc_var = |v: f64| {
             let s = m.sample(7, 0, 20_000, 1000.0, v);
@@ -569,5 +669,52 @@ mod tests {
         // 20 s at 5 Hz: 100 kicks expected, Poisson sd 10.
         assert!((70..=130).contains(&kicks), "kicks {kicks}");
         assert_eq!(sa.camera[Dof::Yaw as usize], sb.camera[Dof::Yaw as usize]);
+    }
+
+    #[test]
+    fn a_resonance_has_its_rms_and_its_band_and_leaves_other_draws_alone() {
+        let (freq_hz, zeta, rms) = (4.0, 0.25, 2e-3);
+        let m = AxisModel {
+            modes: vec![],
+            road_per_sqrt_m: 0.0,
+            road_time_constant_s: 0.1,
+            impulses: None,
+            resonance: Some((freq_hz, zeta, rms)),
+        };
+        let fps = 1000.0;
+        let x = m.sample(3, 0, 200_000, fps, 8.0);
+        let var = x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64;
+        // 200 s hold about 2 zeta f T = 400 independent band samples: rms within 10 %.
+        assert!((var.sqrt() / rms - 1.0).abs() < 0.1, "rms {}", var.sqrt());
+        // Lag-k autocorrelation of a resonance: exp(-zeta w t) cos(w_d t); at a quarter period
+        // near zero, at half a period negative.
+        let acf = |lag: usize| {
+            x.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (x.len() - lag) as f64 / var
+        };
+        let w = std::f64::consts::TAU * freq_hz;
+        let wd = w * (1.0 - zeta * zeta).sqrt();
+        for lag in [10, 62, 125] {
+            let t = lag as f64 / fps;
+            let want = (-zeta * w * t).exp() * ((wd * t).cos() + zeta * w / wd * (wd * t).sin());
+            assert!(
+                (acf(lag) - want).abs() < 0.06,
+                "lag {lag}: {} vs {want}",
+                acf(lag)
+            );
+        }
+        let mut a = Vibration::default();
+        a.camera.pitch = rotation_template(1.0);
+        let mut b = a.clone();
+        b.camera.pitch.resonance = Some(RotationResonance {
+            freq_hz,
+            damping_ratio: zeta,
+            rms_mrad: 2.0,
+        });
+        let (sa, sb) = (a.sample(9, 1000, fps, 8.0), b.sample(9, 1000, fps, 8.0));
+        assert_eq!(sa.camera[Dof::Yaw as usize], sb.camera[Dof::Yaw as usize]);
+        assert_ne!(
+            sa.camera[Dof::Pitch as usize],
+            sb.camera[Dof::Pitch as usize]
+        );
     }
 }

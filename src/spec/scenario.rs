@@ -34,6 +34,8 @@ pub mod limits {
     pub const ROAD: Range = Range::closed(0.0, 10_000.0);
     pub const TIME_CONSTANT_S: Range = Range::open_closed(0.0, 10_000.0);
     pub const PHASE_DEG: Range = Range::closed(-360_000.0, 360_000.0);
+    /// Under-damped resonances only (a band, not a relaxation).
+    pub const DAMPING_RATIO: Range = Range::open(0.0, 1.0);
 }
 
 /// The camera (defaults: the paper's).
@@ -327,6 +329,21 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
                 let ip = join(&ap, "impulses");
                 Range::closed(0.0, fps / 2.0).check(&join(&ip, "rate_hz"), rate_hz)?;
                 limits::AMPLITUDE.check(&join(&ip, amp_name), amp)?;
+            }
+            if let Some((freq, zeta, rms)) = params.resonance {
+                let rp = join(&ap, "resonance");
+                limits::FREQ_HZ.check(&join(&rp, "freq_hz"), freq)?;
+                if freq >= fps / 2.0 {
+                    return Err(SpecError::new(
+                        join(&rp, "freq_hz"),
+                        format!(
+                            "must be below the Nyquist frequency fps/2 = {} Hz, got {freq}",
+                            fps / 2.0
+                        ),
+                    ));
+                }
+                limits::DAMPING_RATIO.check(&join(&rp, "damping_ratio"), zeta)?;
+                limits::ROAD.check(&join(&rp, params.rms_field), rms)?;
             }
         }
     }

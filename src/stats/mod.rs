@@ -11,6 +11,7 @@
 pub mod histogram;
 pub mod kl;
 pub mod moments;
+pub mod optimise;
 pub mod spectrum;
 
 pub use histogram::{Histogram1d, Histogram2d, BIN_PX};

@@ -73,6 +73,23 @@ pub fn welch(x: &[f64], fs_hz: f64, segment_len: usize) -> Spectrum {
     }
 }
 
+/// The raw periodogram of the whole series (no window, no averaging; what a Whittle
+/// likelihood takes): I_k = |X_k|^2 / N at the Fourier frequencies k fs / N, k = 0..=N/2, so
+/// that white noise of variance s^2 has E[I_k] = s^2 at every k > 0, and each I_k is its
+/// expectation times an exponential variable (chi^2 with 2 degrees of freedom over 2).
+pub fn periodogram(x: &[f64], fs_hz: f64) -> Spectrum {
+    let n = x.len();
+    let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
+    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    Spectrum {
+        freq_hz: (0..=n / 2).map(|k| k as f64 * fs_hz / n as f64).collect(),
+        psd: buf[..=n / 2]
+            .iter()
+            .map(|c| c.norm_sqr() / n as f64)
+            .collect(),
+    }
+}
+
 /// KL divergence (nats) of the spectral shape of `measured` from that of `model` over the
 /// bins `bins`: each PSD is normalised to sum to 1 over those bins, so only where the power
 /// sits counts, not how much there is. A histogram of flows cannot tell a vibration mode from
@@ -115,6 +132,24 @@ mod tests {
         assert!((s.freq_hz[k_max] - 62.5).abs() < s.bin_width_hz());
         let power: f64 = s.psd.iter().sum::<f64>() * s.bin_width_hz();
         assert!((power / (0.09 / 2.0) - 1.0).abs() < 0.02, "power {power}");
+    }
+
+    #[test]
+    fn the_periodogram_of_white_noise_is_its_variance() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let x: Vec<f64> = Normal::new(0.0, 1.5)
+            .unwrap()
+            .sample_iter(&mut rng)
+            .take(8000)
+            .collect();
+        let p = periodogram(&x, 1000.0);
+        assert_eq!(p.psd.len(), 4001);
+        assert!((p.freq_hz[1] - 0.125).abs() < 1e-12);
+        let mean = p.psd[1..].iter().sum::<f64>() / 4000.0;
+        // 4000 exponential draws: the mean is within 5 % of 2.25 at 3 sd.
+        assert!((mean / 2.25 - 1.0).abs() < 0.05, "{mean}");
     }
 
     #[test]

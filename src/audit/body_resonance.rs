@@ -1,0 +1,321 @@
+//! `body_resonance` {freq_hz, damping_ratio, rms_px, axis}: the body's response to the road
+//! through one damped mode (a quarter-car body mode), the resonance of `physics::vibration`. Its
+//! amplitude and phase wander, so its spectrum is a band of half-power width about 2 zeta f and
+//! its flows are Gaussian; a `vibration_mode` is a line of fixed amplitude. The spectral-peak
+//! signature finds both; this fit tells them apart.
+//!
+//! Fit: the Whittle likelihood of the residual flow's periodogram
+//! ([`crate::stats::spectrum::periodogram`]) under E[I_k] = c B_k + s G_k(f0, zeta). B is the
+//! calibrated baseline's mean periodogram over the null simulations; c rescales it, because the
+//! baseline's calibration absorbed part of the resonance's variance. G is the flow periodogram
+//! of a unit-innovation resonance (the simulator's AR(2), exactly). (c, s) by Fisher scoring at
+//! each (f0, zeta) of a grid, then golden-section refinement of f0 and zeta. The position rms is
+//! sqrt(s) times the AR(2)'s stationary gain.
+//!
+//! A peak whose fitted half-power width spans at least [`MIN_WIDTH_BINS`] Fourier bins (1/T Hz
+//! each, T the record's length) is a band; a narrower one is a line (a sinusoid's periodogram
+//! fills one or two bins).
+
+use std::f64::consts::TAU;
+
+use super::flows::{Candidate, Evidence};
+use super::model::{Effect, ImageAxis};
+use super::signatures::{detrend_quadratic, Stats};
+use crate::physics::vibration::{ar2_variance_gain, resonance_ar2};
+use crate::stats::optimise::maximise;
+use crate::stats::spectrum::periodogram;
+
+/// Narrowest fitted half-power width, in Fourier bins, that counts as a band.
+pub const MIN_WIDTH_BINS: f64 = 2.0;
+/// Lowest frequency fitted: below it the quadratic detrend has removed the power.
+const LOWEST_HZ: f64 = 0.4;
+/// Half-width of the frequency window around the spectral peak that the likelihood covers, Hz.
+const WINDOW_HZ: f64 = 6.0;
+/// Search range of the natural frequency around the peak, Hz.
+const SEARCH_HZ: f64 = 3.0;
+const ZETA_RANGE: (f64, f64) = (0.003, 0.8);
+
+/// A resonance fitted to one axis's residual flows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandFit {
+    pub freq_hz: f64,
+    pub damping_ratio: f64,
+    pub rms_px: f64,
+    /// Half-power width 2 zeta f0 in Fourier bins of the record.
+    pub width_bins: f64,
+}
+
+impl BandFit {
+    pub fn is_band(&self) -> bool {
+        self.width_bins >= MIN_WIDTH_BINS
+    }
+
+    pub fn effect(&self, axis: ImageAxis) -> Effect {
+        Effect::BodyResonance {
+            freq_hz: self.freq_hz,
+            damping_ratio: self.damping_ratio,
+            rms_px: self.rms_px,
+            axis,
+        }
+    }
+}
+
+/// The flow periodogram of a unit-innovation resonance at `f_hz`: |e^(iw) - 1|^2 / |A(e^-iw)|^2
+/// with A(z) = 1 - a1 z - a2 z^2.
+fn flow_gain(f_hz: f64, (a1, a2): (f64, f64), fps: f64) -> f64 {
+    let w = TAU * f_hz / fps;
+    let re = 1.0 - a1 * w.cos() - a2 * (2.0 * w).cos();
+    let im = a1 * w.sin() + a2 * (2.0 * w).sin();
+    (2.0 - 2.0 * w.cos()) / (re * re + im * im)
+}
+
+/// Ratio of a resonance's flow rms to its position rms: flows are x_(k+1) - x_k, of variance
+/// 2 var(x) (1 - rho1) with rho1 = a1 / (1 - a2) the AR(2)'s lag-one correlation.
+pub fn flow_rms_per_position_rms(freq_hz: f64, zeta: f64, fps: f64) -> f64 {
+    let (a1, a2) = resonance_ar2(freq_hz, zeta, fps);
+    (2.0 * (1.0 - a1 / (1.0 - a2))).sqrt()
+}
+
+/// The mean periodogram of the null simulations' residual flows over `range` (detrended as the
+/// data are): the calibrated baseline's expected periodogram.
+pub fn background(
+    null: &[Stats],
+    axis: ImageAxis,
+    range: std::ops::Range<usize>,
+    fps: f64,
+) -> Vec<f64> {
+    let mut mean: Vec<f64> = Vec::new();
+    for s in null {
+        let p = periodogram(
+            &detrend_quadratic(&axis.flows(&s.residual)[range.clone()]),
+            fps,
+        );
+        if mean.is_empty() {
+            mean = vec![0.0; p.psd.len()];
+        }
+        mean.iter_mut()
+            .zip(&p.psd)
+            .for_each(|(m, v)| *m += v / null.len() as f64);
+    }
+    mean
+}
+
+/// Whittle negative log-likelihood of periodogram `i` under c b + s g, minimised over c, s > 0
+/// by Fisher scoring; returns (nll, s).
+fn whittle(i: &[f64], b: &[f64], g: &[f64]) -> (f64, f64) {
+    let (sum_i, sum_b, sum_g) = (
+        i.iter().sum::<f64>(),
+        b.iter().sum::<f64>(),
+        g.iter().sum::<f64>(),
+    );
+    let mut c = 1.0;
+    let mut s = ((sum_i - sum_b).max(0.05 * sum_i) / sum_g).max(1e-300);
+    for _ in 0..12 {
+        let (mut u, mut f) = ([0.0; 2], [0.0; 3]);
+        for k in 0..i.len() {
+            let m = (c * b[k] + s * g[k]).max(1e-300);
+            let r = (i[k] - m) / (m * m);
+            u[0] += b[k] * r;
+            u[1] += g[k] * r;
+            let w = 1.0 / (m * m);
+            f[0] += b[k] * b[k] * w;
+            f[1] += b[k] * g[k] * w;
+            f[2] += g[k] * g[k] * w;
+        }
+        let det = f[0] * f[2] - f[1] * f[1];
+        if det.abs() < 1e-300 || !det.is_finite() {
+            break;
+        }
+        let dc = (f[2] * u[0] - f[1] * u[1]) / det;
+        let ds = (f[0] * u[1] - f[1] * u[0]) / det;
+        // Stay positive: never step past a tenth of the current value.
+        c = (c + dc).max(0.1 * c);
+        s = (s + ds).max(0.1 * s);
+    }
+    let nll = (0..i.len())
+        .map(|k| {
+            let m = (c * b[k] + s * g[k]).max(1e-300);
+            m.ln() + i[k] / m
+        })
+        .sum();
+    (nll, s)
+}
+
+/// Fits a resonance near `near_hz` to `residual` (one axis's residual flows) against the
+/// baseline's expected periodogram `background` (same length of record).
+pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> BandFit {
+    let p = periodogram(&detrend_quadratic(residual), fps);
+    let hi = (0.45 * fps).min(near_hz + WINDOW_HZ);
+    let bins: Vec<usize> = (1..p.freq_hz.len())
+        .filter(|&k| p.freq_hz[k] >= LOWEST_HZ.max(near_hz - WINDOW_HZ) && p.freq_hz[k] <= hi)
+        .collect();
+    let i: Vec<f64> = bins.iter().map(|&k| p.psd[k]).collect();
+    let b: Vec<f64> = bins.iter().map(|&k| background[k]).collect();
+    let nll = |f0: f64, zeta: f64| {
+        let ar = resonance_ar2(f0, zeta, fps);
+        let g: Vec<f64> = bins
+            .iter()
+            .map(|&k| flow_gain(p.freq_hz[k], ar, fps))
+            .collect();
+        whittle(&i, &b, &g)
+    };
+    let f_range = ((near_hz - SEARCH_HZ).max(LOWEST_HZ), near_hz + SEARCH_HZ);
+    let ln_zeta = (ZETA_RANGE.0.ln(), ZETA_RANGE.1.ln());
+    // Grid over both, then refine each in turn (the likelihood is smooth near its optimum).
+    let mut best = (f64::INFINITY, near_hz, 0.1);
+    for fi in 0..=60 {
+        let f0 = f_range.0 + (f_range.1 - f_range.0) * fi as f64 / 60.0;
+        for zi in 0..=16 {
+            let zeta = (ln_zeta.0 + (ln_zeta.1 - ln_zeta.0) * zi as f64 / 16.0).exp();
+            let (v, _) = nll(f0, zeta);
+            if v < best.0 {
+                best = (v, f0, zeta);
+            }
+        }
+    }
+    let (_, mut f0, mut zeta) = best;
+    let f_step = (f_range.1 - f_range.0) / 60.0;
+    let z_step = (ln_zeta.1 - ln_zeta.0) / 16.0;
+    for _ in 0..2 {
+        let lz = zeta.ln();
+        zeta = maximise(
+            |l| -nll(f0, l.exp()).0,
+            ((lz - z_step).max(ln_zeta.0), (lz + z_step).min(ln_zeta.1)),
+            4,
+        )
+        .exp();
+        f0 = maximise(
+            |f| -nll(f, zeta).0,
+            ((f0 - f_step).max(f_range.0), (f0 + f_step).min(f_range.1)),
+            4,
+        );
+    }
+    let (_, s) = nll(f0, zeta);
+    let (a1, a2) = resonance_ar2(f0, zeta, fps);
+    let record_s = residual.len() as f64 / fps;
+    BandFit {
+        freq_hz: f0,
+        damping_ratio: zeta,
+        rms_px: (s * ar2_variance_gain(a1, a2)).sqrt(),
+        width_bins: 2.0 * zeta * f0 * record_s,
+    }
+}
+
+/// The candidate of a spectral peak that [`fit`] found to be a band.
+pub fn candidate(
+    signature: &'static str,
+    z: f64,
+    peak_ratio: f64,
+    band: &BandFit,
+    axis: ImageAxis,
+    ev: &Evidence,
+) -> Candidate {
+    let record_s = ev.data.residual.du.len() as f64 / ev.fps;
+    let evidence = format!(
+        "the d{} spectrum has a band at {:.2} Hz, {peak_ratio:.1}x the calibrated model's there \
+         (z = {z:.1}), {:.2} Hz wide at half power ({:.0} frequency bins of this {record_s:.1} s record; \
+         a sinusoid fills one or two): a road-excited body resonance, damping ratio {:.2}, of about \
+         {:.2} px rms; add it as a resonance (random amplitude), not as a fixed sinusoid",
+        axis.name(),
+        band.freq_hz,
+        2.0 * band.damping_ratio * band.freq_hz,
+        band.width_bins,
+        band.damping_ratio,
+        band.rms_px,
+    );
+    Candidate {
+        signature,
+        effect: Some(band.effect(axis)),
+        z,
+        evidence,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::vibration::AxisModel;
+
+    fn resonance(freq_hz: f64, zeta: f64, rms: f64, seed: u64, frames: usize) -> Vec<f64> {
+        let m = AxisModel {
+            modes: vec![],
+            road_per_sqrt_m: 0.0,
+            road_time_constant_s: 0.1,
+            impulses: None,
+            resonance: Some((freq_hz, zeta, rms)),
+        };
+        m.sample(seed, 0, frames, 1000.0, 8.0)
+    }
+
+    fn flows(x: &[f64]) -> Vec<f64> {
+        x.windows(2).map(|w| w[1] - w[0]).collect()
+    }
+
+    #[test]
+    fn the_flow_gain_is_the_periodogram_of_simulated_flows() {
+        let (f0, zeta) = (3.0, 0.3);
+        let ar = resonance_ar2(f0, zeta, 1000.0);
+        let innovation_var = 1.0 / ar2_variance_gain(ar.0, ar.1);
+        let mut mean = vec![0.0; 2501];
+        for seed in 0..40 {
+            let p = periodogram(&flows(&resonance(f0, zeta, 1.0, seed, 5001)), 1000.0);
+            mean.iter_mut()
+                .zip(&p.psd)
+                .for_each(|(m, v)| *m += v / 40.0);
+        }
+        // Bins 5..40 (1-8 Hz) pooled: 40 runs x 35 bins of exponential draws, within 6 %.
+        let (got, want): (f64, f64) = (5..40)
+            .map(|k| {
+                (
+                    mean[k],
+                    innovation_var * flow_gain(k as f64 * 0.2, ar, 1000.0),
+                )
+            })
+            .fold((0.0, 0.0), |(a, b), (g, w)| (a + g, b + w));
+        assert!((got / want - 1.0).abs() < 0.06, "{got} vs {want}");
+        let ratio = flow_rms_per_position_rms(f0, zeta, 1000.0);
+        let x = resonance(f0, zeta, 1.0, 1, 200_000);
+        let d = flows(&x);
+        let rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt();
+        assert!((rms / ratio - 1.0).abs() < 0.05, "{rms} vs {ratio}");
+    }
+
+    #[test]
+    fn a_band_is_fitted_and_a_line_is_not_a_band() {
+        let fps = 1000.0;
+        // Background: white flows of sd 0.1 px.
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let noise: Vec<f64> = Normal::new(0.0, 0.1)
+            .unwrap()
+            .sample_iter(&mut rng)
+            .take(5000)
+            .collect();
+        let background = vec![0.01; 2501];
+        let (f0, zeta, rms) = (2.5, 0.3, 12.0);
+        let band: Vec<f64> = flows(&resonance(f0, zeta, rms, 7, 5001))
+            .iter()
+            .zip(&noise)
+            .map(|(a, b)| a + b)
+            .collect();
+        let fit_band = fit(&band, &background, fps, 2.9);
+        assert!(fit_band.is_band(), "{fit_band:?}");
+        assert!((fit_band.freq_hz - f0).abs() < 0.3, "{fit_band:?}");
+        assert!(
+            (fit_band.damping_ratio / zeta - 1.0).abs() < 0.4,
+            "{fit_band:?}"
+        );
+        assert!((fit_band.rms_px / rms - 1.0).abs() < 0.3, "{fit_band:?}");
+        for f in [4.3, 12.7, 27.1] {
+            let amp = 0.3;
+            let line: Vec<f64> = noise
+                .iter()
+                .enumerate()
+                .map(|(k, n)| n + amp * (TAU * f * k as f64 / fps + 0.4).cos())
+                .collect();
+            let fit_line = fit(&line, &background, fps, f);
+            assert!(!fit_line.is_band(), "{f} Hz: {fit_line:?}");
+        }
+    }
+}
