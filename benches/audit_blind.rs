@@ -6,10 +6,11 @@
 use std::time::Instant;
 
 use occsim::audit::blind::{
-    flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel, PIXEL_NOISE_DN,
+    damping_within, flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel,
+    PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
-use occsim::audit::model::{calibrate, detect_resolution_px, simulate, split_seed};
+use occsim::audit::model::{calibrate, detect_resolution_px, simulate, split_seed, Effect};
 use occsim::audit::KL_SIMULATIONS;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::physics::motion::Flows;
@@ -60,6 +61,8 @@ fn main() {
                 let mut marginal_gains = Vec::new();
                 let mut seconds = Vec::new();
                 let mut cpu_seconds = Vec::new();
+                let mut band = [0u32; 4];
+                let mut band_sd = Vec::new();
                 for c in 0..cases {
                     let case = flow_case(hidden, 1000 * hidden as u64 + c, quantised).expect("case");
                     let (t, cpu) = (Instant::now(), thread_cpu_s());
@@ -75,6 +78,15 @@ fn main() {
                         }
                         if let Some(f) = r.findings.iter().find(|f| f.effect == truth.name()) {
                             params += params_within_tolerance(truth, &f.params) as u32;
+                            // A band's parameters one by one, and the damping's two criteria.
+                            if let Effect::BodyResonance { freq_hz, damping_ratio, rms_px, .. } = *truth {
+                                let p = |k: &str| f.params[k].as_f64().unwrap_or(f64::NAN);
+                                band[0] += (rel(p("freq_hz"), freq_hz) <= 0.1) as u32;
+                                band[1] += (rel(p("damping_ratio"), damping_ratio) <= 0.3) as u32;
+                                band[2] += damping_within(p("damping_ratio"), damping_ratio, p("damping_ratio_sd")) as u32;
+                                band[3] += (rel(p("rms_px"), rms_px) <= 0.3) as u32;
+                                band_sd.push(p("damping_ratio_sd") / p("damping_ratio"));
+                            }
                         }
                         let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
                         gains.push(g);
@@ -135,6 +147,12 @@ fn main() {
                 let median_marginal = median(&mut marginal_gains);
                 let spectral_pass = spectral_gains.iter().filter(|g| **g >= 0.3).count() as u32;
                 let median_spectral = median(&mut spectral_gains);
+                if hidden == Hidden::BodyResonance {
+                    println!(
+                        "{:<18} freq +-10 % in {:>5.1} %, damping +-30 % in {:>5.1} % (within 2 reported sd or 30 %: {:>5.1} %; median reported sd {:>5.1} % of the value), rms +-30 % in {:>5.1} %",
+                        format!("{hidden:?}"), pct(band[0]), pct(band[1]), pct(band[2]), 100.0 * median(&mut band_sd), pct(band[3])
+                    );
+                }
                 if hidden != Hidden::Nothing {
                     println!(
                         "{:<18} held-out spectral-shape gain >= 30 % in {:>5.1} % (median {:>5.1} %); 1-D KL (du + dv) gain >= 30 % in {:>5.1} % (median {:>5.1} %)",

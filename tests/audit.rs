@@ -44,11 +44,13 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             assert!(top.confidence > 0.9 && top.confidence < 1.0);
             assert_eq!(r.verdict, Verdict::Discrepant);
             // A mode changes only the histogram's shape, below the KL's sampling floor
-            // (docs/audit_results.md); every other effect must improve the held-out fit, and an
-            // offset or impulses by the 30 % (met in >= 90 % of the blind cases).
+            // (docs/audit_results.md), and a body resonance not even that (its flows are Gaussian,
+            // as the calibrated baseline's are); every other effect must improve the held-out fit,
+            // and an offset or impulses by the 30 % (met in >= 90 % of the blind cases).
             let gain = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
+            let spectral_only = matches!(hidden, Hidden::VibrationMode | Hidden::BodyResonance);
             let least = match hidden {
-                Hidden::VibrationMode => f64::NEG_INFINITY,
+                _ if spectral_only => f64::NEG_INFINITY,
                 Hidden::TransmitterOffset | Hidden::RoadImpulses => 0.3,
                 _ => 0.0,
             };
@@ -58,15 +60,16 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 r.kl
             );
             // Above each model's simulated sampling floor an offset, impulses and these roll cases
-            // gain 30 % (blind: 100 %, 100 %, 85 % with the rest at the floor). A mode's
-            // histogram sits at its floor; its gain is in the spectral shape (blind: 100 %).
+            // gain 30 % (blind: 100 %, 100 %, 85 % with the rest at the floor). A mode's or a
+            // resonance's histogram sits at its floor; the gain is in the spectral shape (blind:
+            // 100 % each).
             let floor = r.kl.sampling_floor.unwrap();
             let sd = floor.held_out_baseline.sd_nats;
             assert!(
                 sd.is_finite() && sd > 0.0,
                 "{hidden:?} case {case}: {floor:?}"
             );
-            if hidden == Hidden::VibrationMode {
+            if spectral_only {
                 let spectral = r.kl.spectral.unwrap();
                 assert!(
                     spectral.held_out_extended_nats <= 0.7 * spectral.held_out_baseline_nats,
@@ -320,7 +323,9 @@ fn jobs_read_files_and_name_the_offending_field() {
         run_job(spec.clone()).unwrap(),
     );
     assert_ne!(plain["stats"]["du"], with["stats"]["du"]);
-    assert_eq!(plain["stats"]["dv"], with["stats"]["dv"]);
+    // Yaw moves v only to second order (the projection couples the axes slightly).
+    let dv_var = |r: &serde_json::Value| r["stats"]["dv"]["variance_px2"].as_f64().unwrap();
+    assert!(rel(dv_var(&with), dv_var(&plain)) < 1e-3);
     assert_eq!(with["stats"], run_job(spec).unwrap()["stats"]);
     let ext = run_job(json!({"kind": "illumination", "distances_m": [5, 20], "pixel_model": {"fill_factor": 0.5}})).unwrap();
     assert!(ext["rows"][1]["extended_peak_sd"].as_f64().unwrap() > 0.0);

@@ -29,11 +29,15 @@ use crate::stats::spectrum::periodogram;
 pub const MIN_WIDTH_BINS: f64 = 2.0;
 /// Lowest frequency fitted: below it the quadratic detrend has removed the power.
 const LOWEST_HZ: f64 = 0.4;
-/// Half-width of the frequency window around the spectral peak that the likelihood covers, Hz.
+/// How far above the spectral peak the likelihood's window reaches, Hz (it starts at
+/// [`LOWEST_HZ`]).
 const WINDOW_HZ: f64 = 6.0;
-/// Search range of the natural frequency around the peak, Hz.
+/// The natural frequency is searched from a quarter of the spectral peak's frequency to this far
+/// above it, Hz: a band's flows weigh its upper side by f^2 and the peak of the ratio to the
+/// baseline's spectrum can sit well above the natural frequency (4.9 Hz for a 1.6 Hz band).
 const SEARCH_HZ: f64 = 3.0;
 const ZETA_RANGE: (f64, f64) = (0.003, 0.8);
+const F_GRID: usize = 80;
 
 /// A resonance fitted to one axis's residual flows.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,11 +47,22 @@ pub struct BandFit {
     pub rms_px: f64,
     /// Half-power width 2 zeta f0 in Fourier bins of the record.
     pub width_bins: f64,
+    /// Standard errors of the frequency and the damping ratio: the inverse of the Whittle
+    /// likelihood's Fisher information at the fit (all four parameters free). A 5 s record holds
+    /// few independent bins of a band: the damping ratio is known to 25-45 % at best.
+    pub freq_hz_sd: f64,
+    pub damping_ratio_sd: f64,
 }
 
 impl BandFit {
     pub fn is_band(&self) -> bool {
         self.width_bins >= MIN_WIDTH_BINS
+    }
+
+    /// A fit at the damping search's upper end: the excess is broader than any one damped
+    /// resonance (a tilted spectrum, not a mode).
+    pub fn at_damping_bound(&self) -> bool {
+        self.damping_ratio >= 0.95 * ZETA_RANGE.1
     }
 
     pub fn effect(&self, axis: ImageAxis) -> Effect {
@@ -56,6 +71,8 @@ impl BandFit {
             damping_ratio: self.damping_ratio,
             rms_px: self.rms_px,
             axis,
+            freq_hz_sd: self.freq_hz_sd,
+            damping_ratio_sd: self.damping_ratio_sd,
         }
     }
 }
@@ -101,8 +118,8 @@ pub fn background(
 }
 
 /// Whittle negative log-likelihood of periodogram `i` under c b + s g, minimised over c, s > 0
-/// by Fisher scoring; returns (nll, s).
-fn whittle(i: &[f64], b: &[f64], g: &[f64]) -> (f64, f64) {
+/// by Fisher scoring; returns (nll, c, s).
+fn whittle(i: &[f64], b: &[f64], g: &[f64]) -> (f64, f64, f64) {
     let (sum_i, sum_b, sum_g) = (
         i.iter().sum::<f64>(),
         b.iter().sum::<f64>(),
@@ -138,7 +155,7 @@ fn whittle(i: &[f64], b: &[f64], g: &[f64]) -> (f64, f64) {
             m.ln() + i[k] / m
         })
         .sum();
-    (nll, s)
+    (nll, c, s)
 }
 
 /// Fits a resonance near `near_hz` to `residual` (one axis's residual flows) against the
@@ -147,7 +164,7 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
     let p = periodogram(&detrend_quadratic(residual), fps);
     let hi = (0.45 * fps).min(near_hz + WINDOW_HZ);
     let bins: Vec<usize> = (1..p.freq_hz.len())
-        .filter(|&k| p.freq_hz[k] >= LOWEST_HZ.max(near_hz - WINDOW_HZ) && p.freq_hz[k] <= hi)
+        .filter(|&k| p.freq_hz[k] >= LOWEST_HZ && p.freq_hz[k] <= hi)
         .collect();
     let i: Vec<f64> = bins.iter().map(|&k| p.psd[k]).collect();
     let b: Vec<f64> = bins.iter().map(|&k| background[k]).collect();
@@ -159,22 +176,26 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
             .collect();
         whittle(&i, &b, &g)
     };
-    let f_range = ((near_hz - SEARCH_HZ).max(LOWEST_HZ), near_hz + SEARCH_HZ);
+    // Both searched on log scales: a grid, then each refined in turn (the likelihood is smooth
+    // near its optimum).
+    let ln_f = (
+        (near_hz / 4.0).max(LOWEST_HZ).ln(),
+        (near_hz + SEARCH_HZ).ln(),
+    );
     let ln_zeta = (ZETA_RANGE.0.ln(), ZETA_RANGE.1.ln());
-    // Grid over both, then refine each in turn (the likelihood is smooth near its optimum).
     let mut best = (f64::INFINITY, near_hz, 0.1);
-    for fi in 0..=60 {
-        let f0 = f_range.0 + (f_range.1 - f_range.0) * fi as f64 / 60.0;
+    for fi in 0..=F_GRID {
+        let f0 = (ln_f.0 + (ln_f.1 - ln_f.0) * fi as f64 / F_GRID as f64).exp();
         for zi in 0..=16 {
             let zeta = (ln_zeta.0 + (ln_zeta.1 - ln_zeta.0) * zi as f64 / 16.0).exp();
-            let (v, _) = nll(f0, zeta);
+            let (v, _, _) = nll(f0, zeta);
             if v < best.0 {
                 best = (v, f0, zeta);
             }
         }
     }
     let (_, mut f0, mut zeta) = best;
-    let f_step = (f_range.1 - f_range.0) / 60.0;
+    let f_step = (ln_f.1 - ln_f.0) / F_GRID as f64;
     let z_step = (ln_zeta.1 - ln_zeta.0) / 16.0;
     for _ in 0..2 {
         let lz = zeta.ln();
@@ -184,24 +205,70 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
             4,
         )
         .exp();
+        let lf = f0.ln();
         f0 = maximise(
-            |f| -nll(f, zeta).0,
-            ((f0 - f_step).max(f_range.0), (f0 + f_step).min(f_range.1)),
+            |l| -nll(l.exp(), zeta).0,
+            ((lf - f_step).max(ln_f.0), (lf + f_step).min(ln_f.1)),
             4,
-        );
+        )
+        .exp();
     }
-    let (_, s) = nll(f0, zeta);
+    let (_, c, s) = nll(f0, zeta);
     let (a1, a2) = resonance_ar2(f0, zeta, fps);
     let record_s = residual.len() as f64 / fps;
+    let gains = |f0: f64, zeta: f64| -> Vec<f64> {
+        let ar = resonance_ar2(f0, zeta, fps);
+        bins.iter()
+            .map(|&k| flow_gain(p.freq_hz[k], ar, fps))
+            .collect()
+    };
+    let [freq_hz_sd, damping_ratio_sd] = standard_errors(&b, c, s, f0, zeta, gains);
     BandFit {
         freq_hz: f0,
         damping_ratio: zeta,
         rms_px: (s * ar2_variance_gain(a1, a2)).sqrt(),
         width_bins: 2.0 * zeta * f0 * record_s,
+        freq_hz_sd,
+        damping_ratio_sd,
     }
 }
 
-/// The candidate of a spectral peak that [`fit`] found to be a band.
+/// Standard errors of (f0, zeta) from the Whittle Fisher information
+/// F_ij = sum_k dS_k/dp_i dS_k/dp_j / S_k^2 over p = (f0, zeta, s, c), S_k = c b_k + s g_k.
+fn standard_errors(
+    b: &[f64],
+    c: f64,
+    s: f64,
+    f0: f64,
+    zeta: f64,
+    gains: impl Fn(f64, f64) -> Vec<f64>,
+) -> [f64; 2] {
+    let g = gains(f0, zeta);
+    let derivative = |plus: Vec<f64>, minus: Vec<f64>, h: f64| -> Vec<f64> {
+        plus.iter()
+            .zip(&minus)
+            .map(|(a, m)| s * (a - m) / (2.0 * h))
+            .collect()
+    };
+    let (hf, hz) = (1e-5 * f0, 1e-5 * zeta);
+    let d_f = derivative(gains(f0 + hf, zeta), gains(f0 - hf, zeta), hf);
+    let d_z = derivative(gains(f0, zeta + hz), gains(f0, zeta - hz), hz);
+    let mut fisher = nalgebra::Matrix4::<f64>::zeros();
+    for k in 0..b.len() {
+        let model = (c * b[k] + s * g[k]).max(1e-300);
+        let j = nalgebra::Vector4::new(d_f[k], d_z[k], g[k], b[k]);
+        fisher += j * j.transpose() / (model * model);
+    }
+    match fisher.try_inverse() {
+        Some(cov) if cov[(0, 0)] >= 0.0 && cov[(1, 1)] >= 0.0 => {
+            [cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]
+        }
+        _ => [f64::INFINITY; 2],
+    }
+}
+
+/// The candidate of a spectral peak that [`fit`] found to be a band; unexplained if the band is
+/// broader than a resonance can be.
 pub fn candidate(
     signature: &'static str,
     z: f64,
@@ -211,16 +278,36 @@ pub fn candidate(
     ev: &Evidence,
 ) -> Candidate {
     let record_s = ev.data.residual.du.len() as f64 / ev.fps;
+    if band.at_damping_bound() {
+        return Candidate {
+            signature,
+            effect: None,
+            z,
+            evidence: format!(
+                "the d{} spectrum has a broad excess around {:.2} Hz, {peak_ratio:.1}x the calibrated \
+                 model's at its peak (z = {z:.1}), wider than one damped resonance (the fit's damping \
+                 ratio stops at its bound {:.1}): the road or suspension spectrum's shape differs \
+                 from the model's, not one mode",
+                axis.name(),
+                band.freq_hz,
+                ZETA_RANGE.1,
+            ),
+        };
+    }
     let evidence = format!(
         "the d{} spectrum has a band at {:.2} Hz, {peak_ratio:.1}x the calibrated model's there \
          (z = {z:.1}), {:.2} Hz wide at half power ({:.0} frequency bins of this {record_s:.1} s record; \
-         a sinusoid fills one or two): a road-excited body resonance, damping ratio {:.2}, of about \
-         {:.2} px rms; add it as a resonance (random amplitude), not as a fixed sinusoid",
+         a sinusoid fills one or two): a road-excited body resonance at {:.2} +- {:.2} Hz, damping ratio \
+         {:.2} +- {:.2}, of about {:.2} px rms; add it as a resonance (random amplitude), not as a \
+         fixed sinusoid",
         axis.name(),
         band.freq_hz,
         2.0 * band.damping_ratio * band.freq_hz,
         band.width_bins,
+        band.freq_hz,
+        band.freq_hz_sd,
         band.damping_ratio,
+        band.damping_ratio_sd,
         band.rms_px,
     );
     Candidate {
@@ -316,6 +403,46 @@ mod tests {
                 .collect();
             let fit_line = fit(&line, &background, fps, f);
             assert!(!fit_line.is_band(), "{f} Hz: {fit_line:?}");
+        }
+    }
+
+    #[test]
+    fn the_reported_standard_errors_match_the_spread_of_the_fits() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (f0, zeta, fps) = (3.0, 0.3, 1000.0);
+        let rms = 0.2 / flow_rms_per_position_rms(f0, zeta, fps);
+        let noise = Normal::new(0.0, 0.3).unwrap();
+        let background = vec![0.09; 2501];
+        let (mut f, mut z, mut sd_f, mut sd_z) = (vec![], vec![], vec![], vec![]);
+        for seed in 0..30 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed + 50);
+            let d: Vec<f64> = flows(&resonance(f0, zeta, rms, seed, 5001))
+                .iter()
+                .map(|v| v + noise.sample(&mut rng))
+                .collect();
+            let b = fit(&d, &background, fps, f0 + 1.0);
+            assert!(b.is_band(), "seed {seed}: {b:?}");
+            f.push(b.freq_hz);
+            z.push(b.damping_ratio);
+            sd_f.push(b.freq_hz_sd);
+            sd_z.push(b.damping_ratio_sd);
+        }
+        let spread = |x: &[f64], truth: f64| {
+            (x.iter().map(|v| (v - truth).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
+        };
+        let median = |x: &mut Vec<f64>| {
+            x.sort_by(f64::total_cmp);
+            x[x.len() / 2]
+        };
+        // 30 fits: the rms error is known to about 13 %; the reported sd, an asymptotic bound, may
+        // sit below the finite-record spread but not by more than a factor of two.
+        for (name, x, sd, truth) in [("freq", &f, &mut sd_f, f0), ("zeta", &z, &mut sd_z, zeta)] {
+            let (err, rep) = (spread(x, truth), median(sd));
+            assert!(
+                rep > 0.5 * err && rep < 1.5 * err,
+                "{name}: reported {rep} vs rms error {err}"
+            );
         }
     }
 }

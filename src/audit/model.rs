@@ -53,12 +53,15 @@ pub enum Effect {
         amplitude_px: f64,
         axis: ImageAxis,
     },
-    /// A road-excited body resonance of the image position, stationary rms `rms_px`.
+    /// A road-excited body resonance of the image position, stationary rms `rms_px`; with the
+    /// fit's standard errors of frequency and damping (reported, not simulated; 0 when given).
     BodyResonance {
         freq_hz: f64,
         damping_ratio: f64,
         rms_px: f64,
         axis: ImageAxis,
+        freq_hz_sd: f64,
+        damping_ratio_sd: f64,
     },
 }
 
@@ -103,9 +106,12 @@ impl Effect {
                 damping_ratio,
                 rms_px,
                 axis,
-            } => {
-                json!({"freq_hz": freq_hz, "damping_ratio": damping_ratio, "rms_px": rms_px, "axis": axis.name()})
-            }
+                freq_hz_sd,
+                damping_ratio_sd,
+            } => json!({
+                "freq_hz": freq_hz, "damping_ratio": damping_ratio, "rms_px": rms_px, "axis": axis.name(),
+                "freq_hz_sd": freq_hz_sd, "damping_ratio_sd": damping_ratio_sd,
+            }),
         }
     }
 
@@ -181,6 +187,7 @@ impl Effect {
                 damping_ratio,
                 rms_px,
                 axis,
+                ..
             } => {
                 if camera_moves {
                     let r = Some(RotationResonance {
