@@ -333,7 +333,7 @@ fn jobs_read_files_and_name_the_offending_field() {
 }
 
 #[test]
-fn real_posture_wander_is_not_blamed_on_a_transmitter_offset() {
+fn real_posture_wander_is_not_blamed_on_a_transmitter_offset_and_the_body_mode_is_a_band() {
     // The dashcam IMU windows (docs/real_data.md) have no transmitter at all; their slow posture
     // wander trends against the 1/z^2 regressor far beyond the model's null, but not beyond the
     // record's own noise, so the trend must stay unexplained.
@@ -356,6 +356,24 @@ fn real_posture_wander_is_not_blamed_on_a_transmitter_offset() {
                 .any(|u| u["signature"] == "mean_flow_trend"),
             "{window} s: {unexplained:?}"
         );
+        // The body's pitch mode is a band (a road-excited resonance near 1.1-1.6 Hz, damping
+        // about 0.2), not a line: 2-3 Fourier bins wide at half power.
+        let top = &findings[0];
+        assert_eq!(top["effect"], "body_resonance", "{window} s: {top}");
+        assert_eq!(top["params"]["axis"], "v");
+        let f = top["params"]["freq_hz"].as_f64().unwrap();
+        let zeta = top["params"]["damping_ratio"].as_f64().unwrap();
+        assert!(
+            (1.0..2.0).contains(&f) && (0.1..0.4).contains(&zeta),
+            "{window} s: {top}"
+        );
+        // The resonance fixes the held-out spectrum: its shape divergence falls by half.
+        let sp = &out["kl"]["spectral"];
+        let (b, e) = (
+            sp["held_out_baseline_nats"].as_f64().unwrap(),
+            sp["held_out_extended_nats"].as_f64().unwrap(),
+        );
+        assert!(e < 0.5 * b, "{window} s: {sp}");
     }
 }
 

@@ -236,7 +236,7 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
 }
 
 /// A fitted damping ratio within 30 % of the truth, or within two of the fit's own standard
-/// errors where those are wider: a 5 s record pins a band's damping to 25-45 % at best (the
+/// errors where those are wider: a 5 s record pins a band's damping to 24-46 % at best (the
 /// Whittle Cramer-Rao bound over the generator's range), so 30 % alone would demand more than
 /// the data hold. The bench reports both rates.
 pub fn damping_within(fitted: f64, truth: f64, fitted_sd: f64) -> bool {

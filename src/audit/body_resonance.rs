@@ -49,7 +49,7 @@ pub struct BandFit {
     pub width_bins: f64,
     /// Standard errors of the frequency and the damping ratio: the inverse of the Whittle
     /// likelihood's Fisher information at the fit (all four parameters free). A 5 s record holds
-    /// few independent bins of a band: the damping ratio is known to 25-45 % at best.
+    /// few independent bins of a band: the damping ratio is known to 24-46 % at best.
     pub freq_hz_sd: f64,
     pub damping_ratio_sd: f64,
 }

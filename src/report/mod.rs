@@ -14,7 +14,8 @@
 //!   (the value that decided, e.g. the found peak frequency), optional `log_y`}.
 //!   Optional `model_label` and `y_series_label` name the two curves. A flow audit emits
 //!   `histograms` (measured, one simulation of the calibrated baseline and of the extended
-//!   model) and a `signature` for `vibration_mode` (Welch spectrum, null mean, found peak) and
+//!   model) and a `signature` for `vibration_mode` and `body_resonance` (Welch spectrum, null
+//!   mean, found peak) and
 //!   `transmitter_offset` (mean flow against the 1/z² regressor, fitted line) findings.
 //! - `illumination_audit` (and `illumination`): `rows` (the baseline model, as in
 //!   `illumination`), `extended_rows` (the extended model, same shape) and `measured`, a list
