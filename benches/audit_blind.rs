@@ -149,7 +149,7 @@ fn main() {
                 let median_spectral = median(&mut spectral_gains);
                 if hidden == Hidden::BodyResonance {
                     println!(
-                        "{:<18} freq +-10 % in {:>5.1} %, damping +-30 % in {:>5.1} % (within 2 reported sd or 30 %: {:>5.1} %; median reported sd {:>5.1} % of the value), rms +-30 % in {:>5.1} %",
+                        "{:<18} freq +-10 % in {:>5.1} %, damping +-30 % in {:>5.1} % (within 30 % or 2 reported sd, at most 60 %: {:>5.1} %; median reported sd {:>5.1} % of the value), rms +-30 % in {:>5.1} %",
                         format!("{hidden:?}"), pct(band[0]), pct(band[1]), pct(band[2]), 100.0 * median(&mut band_sd), pct(band[3])
                     );
                 }

@@ -236,12 +236,12 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
 }
 
 /// A fitted damping ratio within 30 % of the truth, or within two of the fit's own standard
-/// errors where those are wider: a 5 s record pins a band's damping to 24-46 % at best (the
-/// Whittle Cramer-Rao bound over the generator's range), so 30 % alone would demand more than
-/// the data hold. The bench reports both rates.
+/// errors where those are wider, but never more than 60 %: a 5 s record pins a band's damping to
+/// 24-46 % at best (the Whittle Cramer-Rao bound over the generator's range), so 30 % alone
+/// would demand more than the data hold. The bench reports both rates.
 pub fn damping_within(fitted: f64, truth: f64, fitted_sd: f64) -> bool {
     let err = (fitted - truth).abs();
-    err <= 0.3 * truth || err <= 2.0 * fitted_sd
+    err <= (0.3 * truth).max((2.0 * fitted_sd).min(0.6 * truth))
 }
 
 /// Whether fitted `params` are within the tolerances of the hidden effect: offsets

@@ -21,7 +21,7 @@ use std::f64::consts::TAU;
 use super::flows::{Candidate, Evidence};
 use super::model::{Effect, ImageAxis};
 use super::signatures::{detrend_quadratic, Stats};
-use crate::physics::vibration::{ar2_variance_gain, resonance_ar2};
+use crate::physics::vibration::Ar2;
 use crate::stats::optimise::maximise;
 use crate::stats::spectrum::periodogram;
 
@@ -59,10 +59,16 @@ impl BandFit {
         self.width_bins >= MIN_WIDTH_BINS
     }
 
-    /// A fit at the damping search's upper end: the excess is broader than any one damped
-    /// resonance (a tilted spectrum, not a mode).
+    /// A fit at the damping search's upper end: what the likelihood found is broader than any
+    /// one damped resonance (the spectrum's tilt, which `spectral_shape_u|v` reports), so it says
+    /// nothing about the peak; the peak is then fitted as a line.
     pub fn at_damping_bound(&self) -> bool {
         self.damping_ratio >= 0.95 * ZETA_RANGE.1
+    }
+
+    /// A band the fit can vouch for: wide enough, and not at the damping bound.
+    pub fn is_resonance(&self) -> bool {
+        self.is_band() && !self.at_damping_bound()
     }
 
     pub fn effect(&self, axis: ImageAxis) -> Effect {
@@ -79,7 +85,7 @@ impl BandFit {
 
 /// The flow periodogram of a unit-innovation resonance at `f_hz`: |e^(iw) - 1|^2 / |A(e^-iw)|^2
 /// with A(z) = 1 - a1 z - a2 z^2.
-fn flow_gain(f_hz: f64, (a1, a2): (f64, f64), fps: f64) -> f64 {
+fn flow_gain(f_hz: f64, Ar2 { a1, a2, .. }: Ar2, fps: f64) -> f64 {
     let w = TAU * f_hz / fps;
     let re = 1.0 - a1 * w.cos() - a2 * (2.0 * w).cos();
     let im = a1 * w.sin() + a2 * (2.0 * w).sin();
@@ -89,8 +95,7 @@ fn flow_gain(f_hz: f64, (a1, a2): (f64, f64), fps: f64) -> f64 {
 /// Ratio of a resonance's flow rms to its position rms: flows are x_(k+1) - x_k, of variance
 /// 2 var(x) (1 - rho1) with rho1 = a1 / (1 - a2) the AR(2)'s lag-one correlation.
 pub fn flow_rms_per_position_rms(freq_hz: f64, zeta: f64, fps: f64) -> f64 {
-    let (a1, a2) = resonance_ar2(freq_hz, zeta, fps);
-    (2.0 * (1.0 - a1 / (1.0 - a2))).sqrt()
+    (2.0 * Ar2::resonance(freq_hz, zeta, fps).one_minus_rho1).sqrt()
 }
 
 /// The mean periodogram of the null simulations' residual flows over `range` (detrended as the
@@ -162,6 +167,7 @@ fn whittle(i: &[f64], b: &[f64], g: &[f64]) -> (f64, f64, f64) {
 /// baseline's expected periodogram `background` (same length of record).
 pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> BandFit {
     let p = periodogram(&detrend_quadratic(residual), fps);
+    // Below the Nyquist frequency with room: a fitted resonance must be one the spec accepts.
     let hi = (0.45 * fps).min(near_hz + WINDOW_HZ);
     let bins: Vec<usize> = (1..p.freq_hz.len())
         .filter(|&k| p.freq_hz[k] >= LOWEST_HZ && p.freq_hz[k] <= hi)
@@ -169,7 +175,7 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
     let i: Vec<f64> = bins.iter().map(|&k| p.psd[k]).collect();
     let b: Vec<f64> = bins.iter().map(|&k| background[k]).collect();
     let nll = |f0: f64, zeta: f64| {
-        let ar = resonance_ar2(f0, zeta, fps);
+        let ar = Ar2::resonance(f0, zeta, fps);
         let g: Vec<f64> = bins
             .iter()
             .map(|&k| flow_gain(p.freq_hz[k], ar, fps))
@@ -180,7 +186,7 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
     // near its optimum).
     let ln_f = (
         (near_hz / 4.0).max(LOWEST_HZ).ln(),
-        (near_hz + SEARCH_HZ).ln(),
+        (near_hz + SEARCH_HZ).min(hi).ln(),
     );
     let ln_zeta = (ZETA_RANGE.0.ln(), ZETA_RANGE.1.ln());
     let mut best = (f64::INFINITY, near_hz, 0.1);
@@ -214,10 +220,10 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
         .exp();
     }
     let (_, c, s) = nll(f0, zeta);
-    let (a1, a2) = resonance_ar2(f0, zeta, fps);
+    let ar = Ar2::resonance(f0, zeta, fps);
     let record_s = residual.len() as f64 / fps;
     let gains = |f0: f64, zeta: f64| -> Vec<f64> {
-        let ar = resonance_ar2(f0, zeta, fps);
+        let ar = Ar2::resonance(f0, zeta, fps);
         bins.iter()
             .map(|&k| flow_gain(p.freq_hz[k], ar, fps))
             .collect()
@@ -226,7 +232,7 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
     BandFit {
         freq_hz: f0,
         damping_ratio: zeta,
-        rms_px: (s * ar2_variance_gain(a1, a2)).sqrt(),
+        rms_px: (s * ar.variance_gain).sqrt(),
         width_bins: 2.0 * zeta * f0 * record_s,
         freq_hz_sd,
         damping_ratio_sd,
@@ -267,8 +273,7 @@ fn standard_errors(
     }
 }
 
-/// The candidate of a spectral peak that [`fit`] found to be a band; unexplained if the band is
-/// broader than a resonance can be.
+/// The candidate of a spectral peak that [`fit`] found to be a resonance.
 pub fn candidate(
     signature: &'static str,
     z: f64,
@@ -278,25 +283,9 @@ pub fn candidate(
     ev: &Evidence,
 ) -> Candidate {
     let record_s = ev.data.residual.du.len() as f64 / ev.fps;
-    if band.at_damping_bound() {
-        return Candidate {
-            signature,
-            effect: None,
-            z,
-            evidence: format!(
-                "the d{} spectrum has a broad excess around {:.2} Hz, {peak_ratio:.1}x the calibrated \
-                 model's at its peak (z = {z:.1}), wider than one damped resonance (the fit's damping \
-                 ratio stops at its bound {:.1}): the road or suspension spectrum's shape differs \
-                 from the model's, not one mode",
-                axis.name(),
-                band.freq_hz,
-                ZETA_RANGE.1,
-            ),
-        };
-    }
     let evidence = format!(
-        "the d{} spectrum has a band at {:.2} Hz, {peak_ratio:.1}x the calibrated model's there \
-         (z = {z:.1}), {:.2} Hz wide at half power ({:.0} frequency bins of this {record_s:.1} s record; \
+        "the d{} spectrum has a band around {:.2} Hz, {peak_ratio:.1}x the calibrated model's at its \
+         peak (z = {z:.1}), {:.2} Hz wide at half power ({:.0} frequency bins of this {record_s:.1} s record; \
          a sinusoid fills one or two): a road-excited body resonance at {:.2} +- {:.2} Hz, damping ratio \
          {:.2} +- {:.2}, of about {:.2} px rms; add it as a resonance (random amplitude), not as a \
          fixed sinusoid",
@@ -341,8 +330,8 @@ mod tests {
     #[test]
     fn the_flow_gain_is_the_periodogram_of_simulated_flows() {
         let (f0, zeta) = (3.0, 0.3);
-        let ar = resonance_ar2(f0, zeta, 1000.0);
-        let innovation_var = 1.0 / ar2_variance_gain(ar.0, ar.1);
+        let ar = Ar2::resonance(f0, zeta, 1000.0);
+        let innovation_var = 1.0 / ar.variance_gain;
         let mut mean = vec![0.0; 2501];
         for seed in 0..40 {
             let p = periodogram(&flows(&resonance(f0, zeta, 1.0, seed, 5001)), 1000.0);
@@ -350,16 +339,23 @@ mod tests {
                 .zip(&p.psd)
                 .for_each(|(m, v)| *m += v / 40.0);
         }
-        // Bins 5..40 (1-8 Hz) pooled: 40 runs x 35 bins of exponential draws, within 6 %.
-        let (got, want): (f64, f64) = (5..40)
-            .map(|k| {
-                (
-                    mean[k],
-                    innovation_var * flow_gain(k as f64 * 0.2, ar, 1000.0),
-                )
-            })
-            .fold((0.0, 0.0), |(a, b), (g, w)| (a + g, b + w));
-        assert!((got / want - 1.0).abs() < 0.06, "{got} vs {want}");
+        // Four sub-bands across the band (1-3, 3-5, 5-7, 7-12 Hz) pooled over 40 runs: the shape,
+        // not only the scale, within 10 % (at least 400 exponential draws each: 3 sd is 15 %, but
+        // neighbouring bins of a band are correlated less than that suggests).
+        for (lo, hi) in [(5, 15), (15, 25), (25, 35), (35, 60)] {
+            let (got, want): (f64, f64) = (lo..hi)
+                .map(|k| {
+                    (
+                        mean[k],
+                        innovation_var * flow_gain(k as f64 * 0.2, ar, 1000.0),
+                    )
+                })
+                .fold((0.0, 0.0), |(a, b), (g, w)| (a + g, b + w));
+            assert!(
+                (got / want - 1.0).abs() < 0.1,
+                "bins {lo}..{hi}: {got} vs {want}"
+            );
+        }
         let ratio = flow_rms_per_position_rms(f0, zeta, 1000.0);
         let x = resonance(f0, zeta, 1.0, 1, 200_000);
         let d = flows(&x);

@@ -82,7 +82,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     let residual = axis.flows(&ev.data.residual);
     let background = body_resonance::background(ev.null, axis, 0..residual.len(), ev.fps);
     let band = body_resonance::fit(residual, &background, ev.fps, data.freq_hz);
-    if band.is_band() {
+    if band.is_resonance() {
         let ratio = data.log_ratio.exp();
         return Some(body_resonance::candidate(
             SIGNATURES[i],

@@ -443,18 +443,40 @@ const IMPULSE_STREAM_OFFSET: u64 = 64;
 /// Offset of the resonance stream (above every impulse stream).
 const RESONANCE_STREAM_OFFSET: u64 = 128;
 
-/// AR(2) coefficients (a1, a2) of a resonance of `freq_hz` and damping ratio `zeta` sampled at
-/// `fps` (impulse invariance): x_k = a1 x_(k-1) + a2 x_(k-2) + e_k.
-pub fn resonance_ar2(freq_hz: f64, zeta: f64, fps: f64) -> (f64, f64) {
-    let w = std::f64::consts::TAU * freq_hz / fps;
-    let r = (-zeta * w).exp();
-    let theta = w * (1.0 - zeta * zeta).max(0.0).sqrt();
-    (2.0 * r * theta.cos(), -r * r)
+/// A resonance of `freq_hz` and damping ratio `zeta` sampled at `fps` (impulse invariance):
+/// x_k = a1 x_(k-1) + a2 x_(k-2) + e_k, poles r e^(+-i theta), r = exp(-zeta w),
+/// theta = w sqrt(1 - zeta^2), w = 2 pi f / fps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ar2 {
+    pub a1: f64,
+    pub a2: f64,
+    /// Stationary variance per unit innovation variance: (1 - a2) / ((1 + a2)((1 - a2)^2 - a1^2)).
+    pub variance_gain: f64,
+    /// 1 - rho1, rho1 = a1 / (1 - a2) the lag-one correlation: flows x_(k+1) - x_k have variance
+    /// 2 var(x) (1 - rho1).
+    pub one_minus_rho1: f64,
 }
 
-/// Stationary variance of the AR(2) process (a1, a2) per unit innovation variance.
-pub fn ar2_variance_gain(a1: f64, a2: f64) -> f64 {
-    (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2).powi(2) - a1 * a1))
+impl Ar2 {
+    /// The factors are computed without cancellation, so a resonance far below the frame rate or
+    /// barely damped (w or zeta w near 0) stays finite: 1 - a1 - a2 = (1 - r)^2 + 4 r sin^2(theta / 2),
+    /// 1 + a2 = 1 - r^2 = -expm1(-2 zeta w).
+    pub fn resonance(freq_hz: f64, zeta: f64, fps: f64) -> Self {
+        let w = std::f64::consts::TAU * freq_hz / fps;
+        let r = (-zeta * w).exp();
+        let theta = w * (1.0 - zeta * zeta).max(0.0).sqrt();
+        let (a1, a2) = (2.0 * r * theta.cos(), -r * r);
+        let one_minus_r = -(-zeta * w).exp_m1();
+        let low = one_minus_r * one_minus_r + 4.0 * r * (theta / 2.0).sin().powi(2);
+        let high = 1.0 + 2.0 * r * theta.cos() + r * r;
+        let one_plus_a2 = -(-2.0 * zeta * w).exp_m1();
+        Self {
+            a1,
+            a2,
+            variance_gain: (1.0 + r * r) / (one_plus_a2 * low * high),
+            one_minus_rho1: low / (1.0 + r * r),
+        }
+    }
 }
 
 impl AxisModel {
@@ -520,10 +542,11 @@ impl AxisModel {
         if let Some((freq_hz, zeta, rms)) = self.resonance.filter(|&(_, _, a)| a != 0.0) {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(stream + RESONANCE_STREAM_OFFSET);
-            let (a1, a2) = resonance_ar2(freq_hz, zeta, fps);
-            let innovation_sd = rms / ar2_variance_gain(a1, a2).sqrt();
+            let ar = Ar2::resonance(freq_hz, zeta, fps);
+            let (a1, a2) = (ar.a1, ar.a2);
+            let innovation_sd = rms / ar.variance_gain.sqrt();
             // The stationary start: x_0 ~ N(0, rms^2), x_1 | x_0 with lag-one correlation rho1.
-            let rho1 = a1 / (1.0 - a2);
+            let rho1 = 1.0 - ar.one_minus_rho1;
             let mut normal = || rng.sample::<f64, _>(StandardNormal);
             let x0 = rms * normal();
             let x1 = rho1 * x0 + rms * (1.0 - rho1 * rho1).max(0.0).sqrt() * normal();
@@ -712,9 +735,29 @@ mod tests {
         });
         let (sa, sb) = (a.sample(9, 1000, fps, 8.0), b.sample(9, 1000, fps, 8.0));
         assert_eq!(sa.camera[Dof::Yaw as usize], sb.camera[Dof::Yaw as usize]);
-        assert_ne!(
-            sa.camera[Dof::Pitch as usize],
-            sb.camera[Dof::Pitch as usize]
-        );
+        // On its own axis it adds exactly the resonance alone: the modes' and the road's draws
+        // are untouched.
+        let alone = AxisModel {
+            modes: vec![],
+            road_per_sqrt_m: 0.0,
+            road_time_constant_s: 0.1,
+            impulses: None,
+            resonance: Some((freq_hz, zeta, 2e-3)),
+        }
+        .sample(9, stream_id(Vehicle::Camera, Dof::Pitch), 1000, fps, 8.0);
+        let p = Dof::Pitch as usize;
+        for (k, ((b, a), r)) in sb.camera[p]
+            .iter()
+            .zip(&sa.camera[p])
+            .zip(&alone)
+            .enumerate()
+        {
+            assert!((b - a - r).abs() < 1e-15, "frame {k}");
+        }
+        assert!(alone.iter().any(|x| x.abs() > 1e-4));
+        // Far below the frame rate and barely damped, the process stays finite.
+        let slow = Ar2::resonance(1e-3, 1e-6, 1e5);
+        assert!(slow.variance_gain.is_finite() && slow.variance_gain > 0.0);
+        assert!(slow.one_minus_rho1 > 0.0 && slow.one_minus_rho1 < 1e-12);
     }
 }

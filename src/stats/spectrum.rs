@@ -75,10 +75,18 @@ pub fn welch(x: &[f64], fs_hz: f64, segment_len: usize) -> Spectrum {
 
 /// The raw periodogram of the whole series (no window, no averaging; what a Whittle
 /// likelihood takes): I_k = |X_k|^2 / N at the Fourier frequencies k fs / N, k = 0..=N/2, so
-/// that white noise of variance s^2 has E[I_k] = s^2 at every k > 0, and each I_k is its
-/// expectation times an exponential variable (chi^2 with 2 degrees of freedom over 2).
+/// that white noise of variance s^2 has E[I_k] = s^2 at every k > 0, and each I_k with
+/// 0 < k < N/2 is its expectation times an exponential variable (chi^2 with 2 degrees of
+/// freedom over 2). Unlike [`welch`]'s, the `psd` field here is power per Fourier bin (series
+/// units squared), not per Hz. An empty series gives an empty spectrum.
 pub fn periodogram(x: &[f64], fs_hz: f64) -> Spectrum {
     let n = x.len();
+    if n == 0 {
+        return Spectrum {
+            freq_hz: Vec::new(),
+            psd: Vec::new(),
+        };
+    }
     let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
     FftPlanner::new().plan_fft_forward(n).process(&mut buf);
     Spectrum {
