@@ -7,8 +7,8 @@ use super::AuditError;
 use crate::physics::motion::{analytic_flows, nominal_depth_m, Flows};
 use crate::physics::scenario::{Link, Scenario};
 use crate::physics::vibration::{
-    Dof, RotationImpulses, RotationMode, RotationResonance, TranslationImpulses, TranslationMode,
-    TranslationResonance, Vehicle,
+    Dof, RotationAxis, RotationImpulses, RotationMode, RotationResonance, TranslationAxis,
+    TranslationImpulses, TranslationMode, TranslationResonance, Vehicle,
 };
 
 /// An image axis: u (columns, right) or v (rows, down).
@@ -122,96 +122,88 @@ impl Effect {
         // converted to metres at the record's mid distance.
         let camera_moves = s.link != Link::V2i;
         let mid_depth_m = nominal_depth_m(s, s.duration_s() / 2.0);
+        let mrad = |px: f64| px / f_px * 1e3;
+        let mm = |px: f64| px * mid_depth_m / f_px * 1e3;
         match *self {
             Effect::TransmitterOffset { x_m, y_m } => s.led_offset_m = [x_m, y_m],
-            Effect::VibrationMode {
-                freq_hz,
-                amplitude_px,
-                axis,
-            } => {
-                if camera_moves {
-                    let mode = RotationMode {
-                        freq_hz,
-                        amplitude_mrad: amplitude_px / f_px * 1e3,
-                        phase_deg: None,
-                    };
-                    let cam = &mut s.vibration.camera;
-                    match axis {
-                        ImageAxis::U => cam.yaw.modes.push(mode),
-                        ImageAxis::V => cam.pitch.modes.push(mode),
-                    }
-                } else {
-                    let mode = TranslationMode {
-                        freq_hz,
-                        amplitude_mm: amplitude_px * mid_depth_m / f_px * 1e3,
-                        phase_deg: None,
-                    };
-                    let tx = &mut s.vibration.transmitter;
-                    match axis {
-                        ImageAxis::U => tx.x.modes.push(mode),
-                        ImageAxis::V => tx.y.modes.push(mode),
-                    }
-                }
-            }
             Effect::CameraRoll { rms_mrad } => {
                 let r = roll_road_coefficient(s.fps, s.speed_mps(), rms_mrad);
                 s.vibration.camera.roll.road_mrad_per_sqrt_m = r;
             }
+            Effect::VibrationMode {
+                freq_hz,
+                amplitude_px,
+                axis,
+            } => match image_axis_dof(s, axis, camera_moves) {
+                AxisDof::Posture(a) => a.modes.push(RotationMode {
+                    freq_hz,
+                    amplitude_mrad: mrad(amplitude_px),
+                    phase_deg: None,
+                }),
+                AxisDof::Translation(a) => a.modes.push(TranslationMode {
+                    freq_hz,
+                    amplitude_mm: mm(amplitude_px),
+                    phase_deg: None,
+                }),
+            },
             Effect::RoadImpulses {
                 rate_hz,
                 amplitude_px,
                 axis,
-            } => {
-                if camera_moves {
-                    let imp = Some(RotationImpulses {
+            } => match image_axis_dof(s, axis, camera_moves) {
+                AxisDof::Posture(a) => {
+                    a.impulses = Some(RotationImpulses {
                         rate_hz,
-                        amplitude_mrad: amplitude_px / f_px * 1e3,
-                    });
-                    match axis {
-                        ImageAxis::U => s.vibration.camera.yaw.impulses = imp,
-                        ImageAxis::V => s.vibration.camera.pitch.impulses = imp,
-                    }
-                } else {
-                    let imp = Some(TranslationImpulses {
-                        rate_hz,
-                        amplitude_mm: amplitude_px * mid_depth_m / f_px * 1e3,
-                    });
-                    match axis {
-                        ImageAxis::U => s.vibration.transmitter.x.impulses = imp,
-                        ImageAxis::V => s.vibration.transmitter.y.impulses = imp,
-                    }
+                        amplitude_mrad: mrad(amplitude_px),
+                    })
                 }
-            }
+                AxisDof::Translation(a) => {
+                    a.impulses = Some(TranslationImpulses {
+                        rate_hz,
+                        amplitude_mm: mm(amplitude_px),
+                    })
+                }
+            },
             Effect::BodyResonance {
                 freq_hz,
                 damping_ratio,
                 rms_px,
                 axis,
                 ..
-            } => {
-                if camera_moves {
-                    let r = Some(RotationResonance {
+            } => match image_axis_dof(s, axis, camera_moves) {
+                AxisDof::Posture(a) => {
+                    a.resonance = Some(RotationResonance {
                         freq_hz,
                         damping_ratio,
-                        rms_mrad: rms_px / f_px * 1e3,
-                    });
-                    match axis {
-                        ImageAxis::U => s.vibration.camera.yaw.resonance = r,
-                        ImageAxis::V => s.vibration.camera.pitch.resonance = r,
-                    }
-                } else {
-                    let r = Some(TranslationResonance {
-                        freq_hz,
-                        damping_ratio,
-                        rms_mm: rms_px * mid_depth_m / f_px * 1e3,
-                    });
-                    match axis {
-                        ImageAxis::U => s.vibration.transmitter.x.resonance = r,
-                        ImageAxis::V => s.vibration.transmitter.y.resonance = r,
-                    }
+                        rms_mrad: mrad(rms_px),
+                    })
                 }
-            }
+                AxisDof::Translation(a) => {
+                    a.resonance = Some(TranslationResonance {
+                        freq_hz,
+                        damping_ratio,
+                        rms_mm: mm(rms_px),
+                    })
+                }
+            },
         }
+    }
+}
+
+/// The degree of freedom an effect on one image axis is written to.
+enum AxisDof<'a> {
+    Posture(&'a mut RotationAxis),
+    Translation(&'a mut TranslationAxis),
+}
+
+/// Camera yaw (u) or pitch (v) when the camera moves; else the transmitter's x (u) or y (v).
+fn image_axis_dof(s: &mut Scenario, axis: ImageAxis, camera_moves: bool) -> AxisDof<'_> {
+    let (cam, tx) = (&mut s.vibration.camera, &mut s.vibration.transmitter);
+    match (camera_moves, axis) {
+        (true, ImageAxis::U) => AxisDof::Posture(&mut cam.yaw),
+        (true, ImageAxis::V) => AxisDof::Posture(&mut cam.pitch),
+        (false, ImageAxis::U) => AxisDof::Translation(&mut tx.x),
+        (false, ImageAxis::V) => AxisDof::Translation(&mut tx.y),
     }
 }
 
