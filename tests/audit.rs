@@ -316,6 +316,11 @@ fn jobs_read_files_and_name_the_offending_field() {
         matches!(e, JobError::Invalid(ref s) if s.field == "scenario.vibration.camera.yaw.resonance.damping_ratio"),
         "{e}"
     );
+    let e = run_job(json!({"kind": "simulate", "scenario": {"link": "i2v", "vibration": {"camera": {"pitch": {"road_waviness": 9}}}}})).unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "scenario.vibration.camera.pitch.road_waviness"),
+        "{e}"
+    );
     // A resonance the spec names is simulated: flows change, and the same seed repeats them.
     let spec = json!({"kind": "simulate", "scenario": {"link": "i2v", "vibration": {"camera": {"yaw": {"resonance": {"freq_hz": 2, "damping_ratio": 0.3, "rms_mrad": 1}}}}}});
     let (plain, with) = (

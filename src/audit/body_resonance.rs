@@ -319,6 +319,7 @@ mod tests {
             road_time_constant_s: 0.1,
             impulses: None,
             resonance: Some((freq_hz, zeta, rms)),
+            road_waviness: None,
         };
         m.sample(seed, 0, frames, 1000.0, 8.0)
     }

@@ -36,6 +36,8 @@ pub mod limits {
     pub const PHASE_DEG: Range = Range::closed(-360_000.0, 360_000.0);
     /// Under-damped resonances only (a band, not a relaxation).
     pub const DAMPING_RATIO: Range = Range::open(0.0, 1.0);
+    /// Road spectrum slopes: ISO 8608 roads have w near 2; a suspension steepens the body's.
+    pub const WAVINESS: Range = Range::closed(0.5, 6.0);
 }
 
 /// The camera (defaults: the paper's).
@@ -329,6 +331,9 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
                 let ip = join(&ap, "impulses");
                 Range::closed(0.0, fps / 2.0).check(&join(&ip, "rate_hz"), rate_hz)?;
                 limits::AMPLITUDE.check(&join(&ip, amp_name), amp)?;
+            }
+            if let Some(w) = params.road_waviness {
+                limits::WAVINESS.check(&join(&ap, "road_waviness"), w)?;
             }
             if let Some((freq, zeta, rms)) = params.resonance {
                 let rp = join(&ap, "resonance");
