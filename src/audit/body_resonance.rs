@@ -314,12 +314,8 @@ mod tests {
 
     fn resonance(freq_hz: f64, zeta: f64, rms: f64, seed: u64, frames: usize) -> Vec<f64> {
         let m = AxisModel {
-            modes: vec![],
-            road_per_sqrt_m: 0.0,
-            road_time_constant_s: 0.1,
-            impulses: None,
             resonance: Some((freq_hz, zeta, rms)),
-            road_waviness: None,
+            ..Default::default()
         };
         m.sample(seed, 0, frames, 1000.0, 8.0)
     }

@@ -239,6 +239,20 @@ pub struct AxisModel {
     pub road_waviness: Option<f64>,
 }
 
+/// A still axis (no modes, no road, nothing optional), with the default road time constant.
+impl Default for AxisModel {
+    fn default() -> Self {
+        Self {
+            modes: Vec::new(),
+            road_per_sqrt_m: 0.0,
+            road_time_constant_s: DEFAULT_ROAD_TIME_CONSTANT_S,
+            impulses: None,
+            resonance: None,
+            road_waviness: None,
+        }
+    }
+}
+
 impl TranslationAxis {
     pub fn model(&self) -> AxisModel {
         AxisModel {
@@ -704,11 +718,7 @@ mod tests {
     fn a_fixed_phase_mode_is_a_cosine() {
         let m = AxisModel {
             modes: vec![(10.0, 2.0, Some(0.0))],
-            road_per_sqrt_m: 0.0,
-            road_time_constant_s: 0.1,
-            impulses: None,
-            resonance: None,
-            road_waviness: None,
+            ..Default::default()
         };
         let s = m.sample(1, 0, 200, 1000.0, 10.0);
         for (k, x) in s.iter().enumerate() {
@@ -720,12 +730,8 @@ mod tests {
     #[test]
     fn road_increments_grow_as_sqrt_speed_and_vanish_at_rest() {
         let m = AxisModel {
-            modes: vec![],
             road_per_sqrt_m: 1e-3,
-            road_time_constant_s: 0.1,
-            impulses: None,
-            resonance: None,
-            road_waviness: None,
+            ..Default::default()
         };
         let inc_var = |v: f64| {
             let s = m.sample(7, 0, 20_000, 1000.0, v);
@@ -789,12 +795,8 @@ mod tests {
     fn a_resonance_has_its_rms_and_its_band_and_leaves_other_draws_alone() {
         let (freq_hz, zeta, rms) = (4.0, 0.25, 2e-3);
         let m = AxisModel {
-            modes: vec![],
-            road_per_sqrt_m: 0.0,
-            road_time_constant_s: 0.1,
-            impulses: None,
             resonance: Some((freq_hz, zeta, rms)),
-            road_waviness: None,
+            ..Default::default()
         };
         let fps = 1000.0;
         let x = m.sample(3, 0, 200_000, fps, 8.0);
@@ -830,12 +832,8 @@ mod tests {
         // On its own axis it adds exactly the resonance alone: the modes' and the road's draws
         // are untouched.
         let alone = AxisModel {
-            modes: vec![],
-            road_per_sqrt_m: 0.0,
-            road_time_constant_s: 0.1,
-            impulses: None,
             resonance: Some((freq_hz, zeta, 2e-3)),
-            road_waviness: None,
+            ..Default::default()
         }
         .sample(9, stream_id(Vehicle::Camera, Dof::Pitch), 1000, fps, 8.0);
         let p = Dof::Pitch as usize;
@@ -858,12 +856,9 @@ mod tests {
     fn a_road_of_waviness_w_has_flows_sloped_as_f_to_the_2_minus_w() {
         use crate::stats::spectrum::welch;
         let road = |w: Option<f64>| AxisModel {
-            modes: vec![],
             road_per_sqrt_m: 1e-3,
-            road_time_constant_s: 0.1,
-            impulses: None,
-            resonance: None,
             road_waviness: w,
+            ..Default::default()
         };
         let psd = |w: Option<f64>| {
             let x = road(w).sample(4, 0, 100_000, 1000.0, 8.0);
