@@ -1,7 +1,8 @@
 //! The blind audit benchmark: hides each catalogued effect in otherwise baseline data (the
 //! generator of `occsim::audit::blind`), runs the audit blind and prints detection rates,
 //! parameter errors, held-out KL gains, the consistent rate on clean data and the time per
-//! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20] [flows|illumination]`.
+//! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20] [flows|illumination]
+//! [effects=RoadWaviness,Nothing]` (the last keeps only the named flow effects).
 
 use std::time::Instant;
 
@@ -44,6 +45,10 @@ fn main() {
     let only: Option<String> = std::env::args()
         .skip(1)
         .find(|a| a == "flows" || a == "illumination");
+    let effects: Option<Vec<String>> = std::env::args().skip(1).find_map(|a| {
+        a.strip_prefix("effects=")
+            .map(|l| l.split(',').map(String::from).collect())
+    });
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -52,7 +57,9 @@ fn main() {
     pool.install(|| {
         for quantised in [false, true].into_iter().filter(|_| only.as_deref() != Some("illumination")) {
             println!("== flows ({})", if quantised { "quantised to 0.1 px" } else { "continuous" });
-            for hidden in Hidden::EFFECTS.into_iter().chain([Hidden::Nothing]) {
+            for hidden in Hidden::EFFECTS.into_iter().chain([Hidden::Nothing]).filter(|h| {
+                effects.as_ref().is_none_or(|l| l.contains(&format!("{h:?}")))
+            }) {
                 let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
                 let mut gains = Vec::new();
                 let mut floored_gains = Vec::new();
@@ -63,6 +70,7 @@ fn main() {
                 let mut cpu_seconds = Vec::new();
                 let mut band = [0u32; 4];
                 let mut band_sd = Vec::new();
+                let mut waviness_errors: Vec<f64> = Vec::new();
                 for c in 0..cases {
                     let case = flow_case(hidden, 1000 * hidden as u64 + c, quantised).expect("case");
                     let (t, cpu) = (Instant::now(), thread_cpu_s());
@@ -86,6 +94,9 @@ fn main() {
                                 band[2] += damping_within(p("damping_ratio"), damping_ratio, p("damping_ratio_sd")) as u32;
                                 band[3] += (rel(p("rms_px"), rms_px) <= 0.3) as u32;
                                 band_sd.push(p("damping_ratio_sd") / p("damping_ratio"));
+                            }
+                            if let Effect::RoadWaviness { waviness, .. } = *truth {
+                                waviness_errors.push(f.params["waviness"].as_f64().unwrap_or(f64::NAN) - waviness);
                             }
                         }
                         let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
@@ -151,6 +162,14 @@ fn main() {
                     println!(
                         "{:<18} freq +-10 % in {:>5.1} %, damping +-30 % in {:>5.1} % (within 30 % or 2 reported sd, at most 60 %: {:>5.1} %; median reported sd {:>5.1} % of the value), rms +-30 % in {:>5.1} %",
                         format!("{hidden:?}"), pct(band[0]), pct(band[1]), pct(band[2]), 100.0 * median(&mut band_sd), pct(band[3])
+                    );
+                }
+                if hidden == Hidden::RoadWaviness {
+                    let rms = (waviness_errors.iter().map(|e| e * e).sum::<f64>() / waviness_errors.len().max(1) as f64).sqrt();
+                    let mean = waviness_errors.iter().sum::<f64>() / waviness_errors.len().max(1) as f64;
+                    println!(
+                        "{:<18} waviness error (fitted - true) over {} found: mean {mean:+.3}, rms {rms:.3}",
+                        format!("{hidden:?}"), waviness_errors.len()
                     );
                 }
                 if hidden != Hidden::Nothing {

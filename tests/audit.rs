@@ -20,7 +20,12 @@ fn rel(a: f64, b: f64) -> f64 {
 
 #[test]
 fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
-    for hidden in Hidden::EFFECTS {
+    // A road waviness has its own test below: its slope is within tolerance in 85 % of the
+    // quantised blind cases (benchmark), so one case per grid is no sample of it.
+    for hidden in Hidden::EFFECTS
+        .into_iter()
+        .filter(|h| *h != Hidden::RoadWaviness)
+    {
         for (case, quantised) in [(0, false), (1, true)] {
             let c = flow_case(hidden, 1000 * hidden as u64 + case, quantised).unwrap();
             let truth = c.truth.clone().unwrap();
@@ -98,6 +103,59 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             }
         }
     }
+}
+
+#[test]
+fn a_hidden_road_waviness_is_named_fitted_and_not_taken_for_a_peak() {
+    // Four cases per grid. Blind (benchmark, 20 per grid): named 100 %, slope within 0.25 in
+    // 100 % continuous and 85 % on the 0.1 px grid (rms error 0.09 and 0.15), held-out spectral
+    // gain >= 30 % in 95-100 %.
+    let (mut within, mut spectral_gain, mut audits) = (0, 0, 0);
+    for quantised in [false, true] {
+        for case in 0..4 {
+            let c = flow_case(
+                Hidden::RoadWaviness,
+                1000 * Hidden::RoadWaviness as u64 + case,
+                quantised,
+            )
+            .unwrap();
+            let truth = c.truth.clone().unwrap();
+            let r = audit_flows(
+                &c.nominal,
+                &c.measured,
+                FlowAuditOptions::default(),
+                &Progress::new(),
+            )
+            .unwrap();
+            let top = &r.findings[0];
+            assert_eq!(top.effect, "road_waviness", "case {case}: {:?}", r.findings);
+            // A steeper road's excess at low frequencies is not a mode or a band.
+            assert!(
+                r.findings
+                    .iter()
+                    .all(|f| f.effect != "vibration_mode" && f.effect != "body_resonance"),
+                "case {case}: {:?}",
+                r.findings
+            );
+            assert!(
+                top.evidence.contains("set road_waviness to"),
+                "{}",
+                top.evidence
+            );
+            within += params_within_tolerance(&truth, &top.params) as u32;
+            let sp = r.kl.spectral.unwrap();
+            spectral_gain += (sp.held_out_extended_nats <= 0.7 * sp.held_out_baseline_nats) as u32;
+            audits += 1;
+        }
+    }
+    assert!(
+        within * 8 >= 7 * audits,
+        "{within} of {audits} within tolerance"
+    );
+    assert!(
+        spectral_gain * 8 >= 7 * audits,
+        "{spectral_gain} of {audits} gain 30 %"
+    );
 }
 
 #[test]
@@ -373,15 +431,36 @@ fn real_posture_wander_is_not_blamed_on_a_transmitter_offset_and_the_body_mode_i
             "{window} s: {unexplained:?}"
         );
         // The body's pitch mode is a band (a road-excited resonance near 1.1-1.6 Hz, damping
-        // about 0.2), not a line: 2-3 Fourier bins wide at half power.
-        let top = &findings[0];
-        assert_eq!(top["effect"], "body_resonance", "{window} s: {top}");
-        assert_eq!(top["params"]["axis"], "v");
-        let f = top["params"]["freq_hz"].as_f64().unwrap();
-        let zeta = top["params"]["damping_ratio"].as_f64().unwrap();
+        // about 0.2), not a line: 2-3 Fourier bins wide at half power. It outranks every finding
+        // but the yaw spectrum's tilt.
+        let pitch = findings
+            .iter()
+            .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v")
+            .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
+        let f = pitch["params"]["freq_hz"].as_f64().unwrap();
+        let zeta = pitch["params"]["damping_ratio"].as_f64().unwrap();
         assert!(
             (1.0..2.0).contains(&f) && (0.1..0.4).contains(&zeta),
-            "{window} s: {top}"
+            "{window} s: {pitch}"
+        );
+        assert!(
+            findings[..2].iter().any(|f| f == pitch),
+            "{window} s: {findings:?}"
+        );
+        // The yaw spectrum falls much faster than the model's road (f^-4.3 to f^-4.5 against
+        // f^-2), and the pitch's low-frequency excess is the band, not a tilt.
+        let yaw_tilt = findings
+            .iter()
+            .find(|f| f["effect"] == "road_waviness")
+            .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
+        assert_eq!(yaw_tilt["params"]["axis"], "u", "{window} s: {yaw_tilt}");
+        let w = yaw_tilt["params"]["waviness"].as_f64().unwrap();
+        assert!((3.5..5.5).contains(&w), "{window} s: {yaw_tilt}");
+        assert!(
+            findings
+                .iter()
+                .all(|f| f["effect"] != "road_waviness" || f["params"]["axis"] == "u"),
+            "{window} s: {findings:?}"
         );
         // The resonance fixes the held-out spectrum: its shape divergence falls by 30 % or more
         // (40 % and 54 % in these windows).

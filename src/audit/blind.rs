@@ -28,15 +28,17 @@ pub enum Hidden {
     CameraRoll,
     RoadImpulses,
     BodyResonance,
+    RoadWaviness,
 }
 
 impl Hidden {
-    pub const EFFECTS: [Hidden; 5] = [
+    pub const EFFECTS: [Hidden; 6] = [
         Hidden::TransmitterOffset,
         Hidden::VibrationMode,
         Hidden::CameraRoll,
         Hidden::RoadImpulses,
         Hidden::BodyResonance,
+        Hidden::RoadWaviness,
     ];
 }
 
@@ -117,6 +119,10 @@ pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<Flow
                 damping_ratio_sd: 0.0,
             })
         }
+        Hidden::RoadWaviness => Some(Effect::RoadWaviness {
+            waviness: rng.gen_range(WAVINESS_RANGE),
+            axis,
+        }),
     };
     let mut actual = nominal.clone();
     if let Some(e) = &truth {
@@ -244,10 +250,17 @@ pub fn damping_within(fitted: f64, truth: f64, fitted_sd: f64) -> bool {
     err <= (0.3 * truth).max((2.0 * fitted_sd).min(0.6 * truth))
 }
 
+/// Road waviness the generator hides: steeper than the paper's 2, as the dashcam's spectrum is
+/// (docs/real_data.md) and a suspension's roll-off makes it.
+pub const WAVINESS_RANGE: std::ops::Range<f64> = 2.6..3.6;
+/// Tolerance on a fitted waviness (ours: the issue names none for this effect).
+pub const WAVINESS_TOLERANCE: f64 = 0.25;
+
 /// Whether fitted `params` are within the issue's tolerances of the hidden effect: offsets
 /// +-25 %, frequency +-0.2 Hz, amplitudes +-30 %, roll rms +-30 %, impulse rate +-50 %; a body
 /// resonance's frequency +-10 %, rms +-30 %, damping ratio as [`damping_within`] (docs/audit.md:
-/// a band's centre and width are less sharp than a line's).
+/// a band's centre and width are less sharp than a line's); a road waviness within
+/// [`WAVINESS_TOLERANCE`].
 /// Shared by the blind tests and the blind benchmark so both judge the same way.
 pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bool {
     let rel = |a: f64, b: f64| (a / b - 1.0).abs();
@@ -266,6 +279,10 @@ pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bo
                 && params["axis"] == axis.name()
         }
         Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
+        Effect::RoadWaviness { waviness, axis } => {
+            (get("waviness") - waviness).abs() <= WAVINESS_TOLERANCE
+                && params["axis"] == axis.name()
+        }
         Effect::RoadImpulses {
             rate_hz,
             amplitude_px,

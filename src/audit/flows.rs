@@ -7,13 +7,11 @@ use serde_json::json;
 use super::model::{
     calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Model,
 };
-use super::signatures::{
-    band, null_moments, peak, segment_len, shape_slope, stats, Geometry, Peak, Stats,
-};
+use super::signatures::{band, null_moments, peak, segment_len, stats, Geometry, Peak, Stats};
 use super::{
-    body_resonance, camera_roll, confidence, road_impulses, sort_findings, transmitter_offset,
-    vibration_mode, z_threshold, AuditError, AuditReport, Finding, KlSummary, Marginals,
-    ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
+    body_resonance, camera_roll, confidence, road_impulses, road_waviness, sort_findings,
+    transmitter_offset, vibration_mode, z_threshold, AuditError, AuditReport, Finding, KlSummary,
+    Marginals, ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
@@ -47,6 +45,9 @@ impl Default for FlowAuditOptions {
 pub struct Evidence<'a> {
     pub measured: &'a Flows,
     pub nominal: &'a Scenario,
+    /// The model the null simulates (the calibrated baseline, or it with a fitted tilt).
+    pub baseline: &'a Scenario,
+    pub resolution_px: f64,
     pub geometry: &'a Geometry,
     pub data: &'a Stats,
     pub null: &'a [Stats],
@@ -54,6 +55,54 @@ pub struct Evidence<'a> {
     /// Each null series' peak against the mean of the others (leave one out).
     pub null_peaks: [Vec<Peak>; 2],
     pub fps: f64,
+}
+
+impl<'a> Evidence<'a> {
+    /// `null`: the signatures of simulations of `baseline`, from which the mean spectra and the
+    /// null's own peaks follow.
+    fn new(
+        measured: &'a Flows,
+        nominal: &'a Scenario,
+        baseline: &'a Scenario,
+        resolution_px: f64,
+        geometry: &'a Geometry,
+        data: &'a Stats,
+        null: &'a [Stats],
+    ) -> Self {
+        let fps = nominal.fps;
+        let m = null.len();
+        let bins = data.psd[0].psd.len();
+        let mean_psd = |i: usize, skip: Option<usize>| -> Vec<f64> {
+            let count = (m - skip.is_some() as usize) as f64;
+            (0..bins)
+                .map(|k| {
+                    null.iter()
+                        .enumerate()
+                        .filter(|(j, _)| Some(*j) != skip)
+                        .map(|(_, s)| s.psd[i].psd[k])
+                        .sum::<f64>()
+                        / count
+                })
+                .collect()
+        };
+        let null_peaks = [0, 1].map(|i| {
+            (0..m)
+                .map(|j| peak(&null[j].psd[i], &mean_psd(i, Some(j)), fps))
+                .collect::<Vec<_>>()
+        });
+        Self {
+            measured,
+            nominal,
+            baseline,
+            resolution_px,
+            geometry,
+            data,
+            null,
+            null_mean_psd: [mean_psd(0, None), mean_psd(1, None)],
+            null_peaks,
+            fps,
+        }
+    }
 }
 
 /// A signature's verdict: an effect that would explain it (None: nothing in the catalogue).
@@ -183,17 +232,29 @@ struct Scores {
     spectral_nats: f64,
 }
 
-/// Refits an effect's parameters on `stats` (a part of the record) for the held-out score.
-fn refit(
-    effect: &Effect,
-    s: &Stats,
-    nominal: &Scenario,
-    null: &[Stats],
+/// What the held-out refit sees: the first part of the record, the baseline calibrated on it
+/// and the null statistics.
+struct FirstPart<'a> {
+    stats: &'a Stats,
+    /// A model calibrated on the first part, the baseline's geometry there, and the baseline
+    /// null's statistics over the first part (for a tilt's refit; empty if no effect needs them).
+    model_at: &'a road_waviness::ModelAt<'a>,
+    geometry: &'a Geometry,
+    null: &'a [Stats],
+    /// Per axis, the null whose spectra a band is fitted against (the tilted model's on an axis
+    /// with a road waviness), over the whole record.
+    band_nulls: [&'a [Stats]; 2],
     null_tails: [f64; 2],
+    /// The part's share of the record.
     frac: f64,
-) -> Effect {
+    resolution_px: f64,
+}
+
+/// Refits an effect's parameters on a part of the record for the held-out score.
+fn refit(effect: &Effect, part: &FirstPart, nominal: &Scenario) -> Result<Effect, AuditError> {
     let fps = nominal.fps;
-    match *effect {
+    let s = part.stats;
+    Ok(match *effect {
         Effect::TransmitterOffset { .. } => {
             transmitter_offset::fit(nominal.led_offset_m, s.offset_m)
         }
@@ -202,6 +263,7 @@ fn refit(
         }
         Effect::BodyResonance { freq_hz, axis, .. } => {
             let residual = axis.flows(&s.residual);
+            let null = part.band_nulls[axis as usize];
             let background = body_resonance::background(null, axis, 0..residual.len(), fps);
             body_resonance::fit(residual, &background, fps, freq_hz).effect(axis)
         }
@@ -209,10 +271,20 @@ fn refit(
         Effect::RoadImpulses { axis, .. } => road_impulses::fit(
             s,
             axis,
-            null_tails[axis as usize] * frac,
+            part.null_tails[axis as usize] * part.frac,
             s.residual.du.len() as f64 / fps,
         ),
-    }
+        Effect::RoadWaviness { axis, .. } => road_waviness::refit(
+            part.model_at,
+            part.geometry,
+            0..s.residual.du.len(),
+            s,
+            part.null,
+            axis,
+            nominal,
+            part.resolution_px,
+        )?,
+    })
 }
 
 /// Audits measured flows against the nominal scenario (whose `frames` must match them).
@@ -252,45 +324,116 @@ pub fn audit_flows(
         .collect();
     progress.checkpoint(0.5).map_err(cancelled)?;
     let data = stats(measured, 0..n, &geometry, nominal.fps);
-    let bins = data.psd[0].psd.len();
-    let mean_psd = |i: usize, skip: Option<usize>| -> Vec<f64> {
-        let count = (m_null - skip.is_some() as usize) as f64;
-        (0..bins)
-            .map(|k| {
-                null.iter()
-                    .enumerate()
-                    .filter(|(j, _)| Some(*j) != skip)
-                    .map(|(_, s)| s.psd[i].psd[k])
-                    .sum::<f64>()
-                    / count
-            })
-            .collect()
-    };
-    let null_peaks = [0, 1].map(|i| {
-        (0..m_null)
-            .map(|j| peak(&null[j].psd[i], &mean_psd(i, Some(j)), nominal.fps))
-            .collect::<Vec<_>>()
-    });
-    let ev = Evidence {
+    let ev = Evidence::new(
         measured,
         nominal,
-        geometry: &geometry,
-        data: &data,
-        null: &null,
-        null_mean_psd: [mean_psd(0, None), mean_psd(1, None)],
-        null_peaks,
-        fps: nominal.fps,
+        &base_scenario,
+        ctx.resolution_px,
+        &geometry,
+        &data,
+        &null,
+    );
+
+    // The scenario of a model (calibrated over a range) with `with` and one more effect.
+    let model_at = |with: Vec<Effect>, range: std::ops::Range<usize>| {
+        let ctx = &ctx;
+        move |e: &Effect| -> Result<Scenario, AuditError> {
+            let mut effects = with.clone();
+            effects.push(e.clone());
+            Ok(ctx
+                .calibrate(measured, &effects, range.clone())?
+                .scenario(nominal))
+        }
+    };
+    // A null for a model with one effect: its scenario and the signatures of its simulations.
+    let null_with = |e: &Effect| -> Result<(Scenario, Vec<Stats>), AuditError> {
+        let s = model_at(Vec::new(), 0..n)(e)?;
+        let flows: Vec<Flows> = (0..m_null)
+            .into_par_iter()
+            .map(|j| simulate(&s, null_seed(j), ctx.resolution_px))
+            .collect::<Result<_, _>>()?;
+        let stats = flows
+            .par_iter()
+            .map(|f| stats(f, 0..n, &geometry, nominal.fps))
+            .collect();
+        Ok((s, stats))
+    };
+    let significant = |c: &Candidate| {
+        c.effect
+            .as_ref()
+            .is_some_and(|e| c.z > z_threshold(e.fitted_parameters(), n))
     };
 
     // 3. Candidates: each catalogued effect's signature, and the ones no effect explains.
     let mut candidates: Vec<Candidate> = Vec::new();
     candidates.extend(transmitter_offset::assess(&ev));
+    // Per axis the spectrum has two signatures that can stand for each other: a peak (a mode or
+    // a band) and a tilt (a road waviness). A band at low frequencies tilts the spectrum, and a
+    // steeper road's excess there looks like a peak. When both stand out, each is re-tested
+    // against simulations of the model with the other; what the other explains is dropped
+    // (if each explains the other, the stronger stays).
+    let mut tilts = Vec::new();
+    let mut band_nulls: [Option<Vec<Stats>>; 2] = [None, None];
     for axis in [ImageAxis::U, ImageAxis::V] {
-        candidates.extend(vibration_mode::assess(&ev, axis));
+        let tilt = road_waviness::assess(&ev, axis, &model_at(Vec::new(), 0..n))?;
+        let peak = vibration_mode::assess(&ev, axis);
+        let (tilt, peak) = match peak {
+            Some(peak) if significant(&tilt) && significant(&peak) => {
+                let (tilt_effect, peak_effect) = (
+                    tilt.effect.clone().expect("significant"),
+                    peak.effect.clone().expect("significant"),
+                );
+                let (tilted, tilted_null) = null_with(&tilt_effect)?;
+                let ev_t = Evidence::new(
+                    measured,
+                    nominal,
+                    &tilted,
+                    ctx.resolution_px,
+                    &geometry,
+                    &data,
+                    &tilted_null,
+                );
+                let peak_given_tilt = vibration_mode::assess(&ev_t, axis);
+                let (peaked, peaked_null) = null_with(&peak_effect)?;
+                let ev_p = Evidence::new(
+                    measured,
+                    nominal,
+                    &peaked,
+                    ctx.resolution_px,
+                    &geometry,
+                    &data,
+                    &peaked_null,
+                );
+                let tilt_given_peak =
+                    road_waviness::assess(&ev_p, axis, &model_at(vec![peak_effect], 0..n))?;
+                let (mut keep_peak, mut keep_tilt) = (
+                    peak_given_tilt.as_ref().is_some_and(significant),
+                    significant(&tilt_given_peak),
+                );
+                if !keep_peak && !keep_tilt {
+                    keep_peak = peak.z >= tilt.z;
+                    keep_tilt = !keep_peak;
+                }
+                match (keep_peak, keep_tilt) {
+                    (true, true) => {
+                        band_nulls[axis as usize] = Some(tilted_null);
+                        (tilt_given_peak, peak_given_tilt)
+                    }
+                    (true, false) => (tilt_given_peak, Some(peak)),
+                    _ => (tilt, peak_given_tilt),
+                }
+            }
+            peak => (tilt, peak),
+        };
+        tilts.push(tilt);
+        candidates.extend(peak);
+    }
+    for axis in [ImageAxis::U, ImageAxis::V] {
         candidates.extend(road_impulses::assess(&ev, axis));
     }
     candidates.extend(camera_roll::assess(&ev));
-    candidates.extend(unexplained_signatures(&ev));
+    candidates.extend(mean_flow_signatures(&ev));
+    candidates.extend(tilts);
 
     // 4. Selection.
     let mut findings = Vec::new();
@@ -359,19 +502,33 @@ pub fn audit_flows(
         )
         .0
     });
+    let held_model_at = model_at(Vec::new(), 0..half);
+    let any_tilt = effects
+        .iter()
+        .any(|e| matches!(e, Effect::RoadWaviness { .. }));
+    let null_first: Vec<Stats> = if any_tilt {
+        null_flows
+            .par_iter()
+            .map(|f| stats(f, 0..half, &held_geometry, nominal.fps))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let band_nulls = [0, 1].map(|i| band_nulls[i].as_deref().unwrap_or(null.as_slice()));
+    let part = FirstPart {
+        stats: &first,
+        model_at: &held_model_at,
+        geometry: &held_geometry,
+        null: &null_first,
+        band_nulls,
+        null_tails,
+        frac: half as f64 / n as f64,
+        resolution_px: ctx.resolution_px,
+    };
     let held_effects: Vec<Effect> = effects
         .iter()
-        .map(|e| {
-            refit(
-                e,
-                &first,
-                nominal,
-                &null,
-                null_tails,
-                half as f64 / n as f64,
-            )
-        })
-        .collect();
+        .map(|e| refit(e, &part, nominal))
+        .collect::<Result<_, _>>()?;
     let held_ext = ctx
         .calibrate(measured, &held_effects, 0..half)
         .unwrap_or_else(|_| extended.clone());
@@ -467,8 +624,8 @@ fn cancelled(_: crate::progress::Cancelled) -> AuditError {
     AuditError::new("", "cancelled")
 }
 
-/// Signatures outside the catalogue: a steady mean flow, and a spectral tilt.
-fn unexplained_signatures(ev: &Evidence) -> Vec<Candidate> {
+/// The signature outside the catalogue: a steady mean flow.
+fn mean_flow_signatures(ev: &Evidence) -> Vec<Candidate> {
     let mut out = Vec::new();
     for axis in [ImageAxis::U, ImageAxis::V] {
         let i = axis as usize;
@@ -484,26 +641,6 @@ fn unexplained_signatures(ev: &Evidence) -> Vec<Candidate> {
                  a drift the catalogue has no cause for (a curve, a relative speed, a slow posture change)",
                 axis.name(),
                 ev.data.mean_px[i]
-            ),
-        });
-        let data_peak = peak(&ev.data.psd[i], &ev.null_mean_psd[i], ev.fps);
-        let slope =
-            |s: &Stats| shape_slope(&s.psd[i], &ev.null_mean_psd[i], ev.fps, data_peak.freq_hz);
-        let null: Vec<f64> = ev.null.iter().map(slope).collect();
-        let (m, sd) = null_moments(&null, 1e-3);
-        let d = slope(ev.data);
-        let z = ((d - m) / sd).abs();
-        out.push(Candidate {
-            signature: ["spectral_shape_u", "spectral_shape_v"][i],
-            effect: None,
-            z,
-            evidence: format!(
-                "the d{} spectrum tilts as f^{d:.2} against the calibrated model's between {} and {} Hz (z = {z:.1}): \
-                 the road or suspension spectrum differs from the model's (no catalogued effect reshapes it; \
-                 an ISO 8608 road class or a suspension transfer function would)",
-                axis.name(),
-                super::signatures::BAND_LO_HZ,
-                super::signatures::BAND_HI_HZ.min(0.45 * ev.fps),
             ),
         });
     }
@@ -578,6 +715,21 @@ fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value>
                 "model": model,
                 "model_label": format!("fitted line: extra offset {slope:.2} m"),
                 "log_y": false,
+            }))
+        }
+        Effect::RoadWaviness { waviness, axis } => {
+            let i = axis as usize;
+            let psd = &ev.data.psd[i];
+            let k = band(psd, ev.fps);
+            Some(json!({
+                "title": format!("Residual d{} spectrum: the road's falls as f^-{waviness:.2}", axis.name()),
+                "x_label": "frequency (Hz)",
+                "y_label": format!("PSD of residual d{} (px²/Hz)", axis.name()),
+                "x": k.iter().map(|&j| psd.freq_hz[j]).collect::<Vec<_>>(),
+                "y": k.iter().map(|&j| psd.psd[j]).collect::<Vec<_>>(),
+                "model": k.iter().map(|&j| ev.null_mean_psd[i][j]).collect::<Vec<_>>(),
+                "model_label": "calibrated baseline (null mean)",
+                "log_y": true,
             }))
         }
         Effect::CameraRoll { .. } | Effect::RoadImpulses { .. } => None,

@@ -24,6 +24,7 @@ pub mod flows;
 pub mod illumination;
 pub mod model;
 pub mod road_impulses;
+pub mod road_waviness;
 pub mod signatures;
 pub mod transmitter_offset;
 pub mod vibration_mode;

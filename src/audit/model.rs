@@ -63,6 +63,9 @@ pub enum Effect {
         freq_hz_sd: f64,
         damping_ratio_sd: f64,
     },
+    /// The road term's displacement spectrum falls as f^-waviness above its corner (2 in the
+    /// paper's model) on every degree of freedom that moves this image axis.
+    RoadWaviness { waviness: f64, axis: ImageAxis },
 }
 
 impl Effect {
@@ -73,6 +76,7 @@ impl Effect {
             Effect::CameraRoll { .. } => "camera_roll",
             Effect::RoadImpulses { .. } => "road_impulses",
             Effect::BodyResonance { .. } => "body_resonance",
+            Effect::RoadWaviness { .. } => "road_waviness",
         }
     }
 
@@ -84,6 +88,7 @@ impl Effect {
             Effect::CameraRoll { .. } => 1,
             Effect::RoadImpulses { .. } => 2,
             Effect::BodyResonance { .. } => 3,
+            Effect::RoadWaviness { .. } => 1,
         }
     }
 
@@ -96,6 +101,9 @@ impl Effect {
                 axis,
             } => json!({"freq_hz": freq_hz, "amplitude_px": amplitude_px, "axis": axis.name()}),
             Effect::CameraRoll { rms_mrad } => json!({"rms_mrad": rms_mrad}),
+            Effect::RoadWaviness { waviness, axis } => {
+                json!({"waviness": waviness, "axis": axis.name()})
+            }
             Effect::RoadImpulses {
                 rate_hz,
                 amplitude_px,
@@ -126,6 +134,11 @@ impl Effect {
         let mm = |px: f64| px * mid_depth_m / f_px * 1e3;
         match *self {
             Effect::TransmitterOffset { x_m, y_m } => s.led_offset_m = [x_m, y_m],
+            Effect::RoadWaviness { waviness, axis } => {
+                for (vehicle, dof) in axis_dofs(axis) {
+                    *s.vibration.vehicle_mut(vehicle).road_waviness_mut(dof) = Some(waviness);
+                }
+            }
             Effect::CameraRoll { rms_mrad } => {
                 let r = roll_road_coefficient(s.fps, s.speed_mps(), rms_mrad);
                 s.vibration.camera.roll.road_mrad_per_sqrt_m = r;
@@ -188,6 +201,28 @@ impl Effect {
             },
         }
     }
+}
+
+/// Every degree of freedom of either vehicle that moves `axis` (the road shakes them all).
+fn axis_dofs(axis: ImageAxis) -> impl Iterator<Item = (Vehicle, Dof)> {
+    let want = match axis {
+        ImageAxis::U => 'u',
+        ImageAxis::V => 'v',
+    };
+    [Vehicle::Camera, Vehicle::Transmitter]
+        .into_iter()
+        .flat_map(|v| Dof::ALL.into_iter().map(move |d| (v, d)))
+        .filter(move |(_, d)| d.image_axis() == Some(want))
+}
+
+/// The road spectrum's slope a scenario gives `axis`: that of its first degree of freedom with
+/// a road term (2, the OU road, if it sets none).
+pub fn road_waviness_of(s: &Scenario, axis: ImageAxis) -> f64 {
+    axis_dofs(axis)
+        .map(|(v, d)| s.vibration.vehicle(v).params(d))
+        .find(|p| p.road > 0.0)
+        .and_then(|p| p.road_waviness)
+        .unwrap_or(2.0)
 }
 
 /// The degree of freedom an effect on one image axis is written to.

@@ -415,6 +415,17 @@ impl VehicleVibration {
         }
     }
 
+    /// The road spectrum's slope of one degree of freedom (None: 2, the OU road).
+    pub fn road_waviness_mut(&mut self, dof: Dof) -> &mut Option<f64> {
+        match dof {
+            Dof::X => &mut self.x.road_waviness,
+            Dof::Y => &mut self.y.road_waviness,
+            Dof::Pitch => &mut self.pitch.road_waviness,
+            Dof::Yaw => &mut self.yaw.road_waviness,
+            Dof::Roll => &mut self.roll.road_waviness,
+        }
+    }
+
     pub fn is_still(&self, dof: Dof) -> bool {
         match dof {
             Dof::X => self.x.is_still(),

@@ -14,8 +14,9 @@
 //!   (the value that decided, e.g. the found peak frequency), optional `log_y`}.
 //!   Optional `model_label` and `y_series_label` name the two curves. A flow audit emits
 //!   `histograms` (measured, one simulation of the calibrated baseline and of the extended
-//!   model) and a `signature` for `vibration_mode` and `body_resonance` (Welch spectrum, null
-//!   mean, and marked the mode's frequency or the band's natural frequency) and
+//!   model) and a `signature` for `vibration_mode`, `body_resonance` and `road_waviness`
+//!   (Welch spectrum, null mean, and marked the mode's frequency or the band's natural
+//!   frequency) and
 //!   `transmitter_offset` (mean flow against the 1/z² regressor, fitted line) findings.
 //! - `illumination_audit` (and `illumination`): `rows` (the baseline model, as in
 //!   `illumination`), `extended_rows` (the extended model, same shape) and `measured`, a list
