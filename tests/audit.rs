@@ -20,12 +20,7 @@ fn rel(a: f64, b: f64) -> f64 {
 
 #[test]
 fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
-    // A road waviness has its own test below: its slope is within tolerance in 85 % of the
-    // quantised blind cases (benchmark), so one case per grid is no sample of it.
-    for hidden in Hidden::EFFECTS
-        .into_iter()
-        .filter(|h| *h != Hidden::RoadWaviness)
-    {
+    for hidden in Hidden::EFFECTS {
         for (case, quantised) in [(0, false), (1, true)] {
             let c = flow_case(hidden, 1000 * hidden as u64 + case, quantised).unwrap();
             let truth = c.truth.clone().unwrap();
@@ -49,11 +44,14 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             assert!(top.confidence > 0.9 && top.confidence < 1.0);
             assert_eq!(r.verdict, Verdict::Discrepant);
             // A mode changes only the histogram's shape, below the KL's sampling floor
-            // (docs/audit_results.md), and a body resonance not even that (its flows are Gaussian,
-            // as the calibrated baseline's are); every other effect must improve the held-out fit,
+            // (docs/audit_results.md), and a body resonance or a road waviness not even that (their
+            // flows are Gaussian, as the calibrated baseline's are); every other effect must improve the held-out fit,
             // and an offset or impulses by the 30 % (met in >= 90 % of the blind cases).
             let gain = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
-            let spectral_only = matches!(hidden, Hidden::VibrationMode | Hidden::BodyResonance);
+            let spectral_only = matches!(
+                hidden,
+                Hidden::VibrationMode | Hidden::BodyResonance | Hidden::RoadWaviness
+            );
             let least = match hidden {
                 _ if spectral_only => f64::NEG_INFINITY,
                 Hidden::TransmitterOffset | Hidden::RoadImpulses => 0.3,
@@ -107,9 +105,9 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
 
 #[test]
 fn a_hidden_road_waviness_is_named_fitted_and_not_taken_for_a_peak() {
-    // Four cases per grid. Blind (benchmark, 20 per grid): named 100 %, slope within 0.25 in
-    // 100 % continuous and 85 % on the 0.1 px grid (rms error 0.09 and 0.15), held-out spectral
-    // gain >= 30 % in 95-100 %.
+    // Four cases per grid, steeper and flatter roads. Blind (benchmark, 20 per grid): named and
+    // slope within 0.25 in 95 % on both grids (rms error 0.08 and 0.10), held-out spectral gain
+    // >= 30 % in 85 %.
     let (mut within, mut spectral_gain, mut audits) = (0, 0, 0);
     for quantised in [false, true] {
         for case in 0..4 {

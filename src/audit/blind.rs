@@ -119,10 +119,17 @@ pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<Flow
                 damping_ratio_sd: 0.0,
             })
         }
-        Hidden::RoadWaviness => Some(Effect::RoadWaviness {
-            waviness: rng.gen_range(WAVINESS_RANGE),
-            axis,
-        }),
+        Hidden::RoadWaviness => {
+            let range = if rng.gen() {
+                WAVINESS_STEEPER
+            } else {
+                WAVINESS_FLATTER
+            };
+            Some(Effect::RoadWaviness {
+                waviness: rng.gen_range(range),
+                axis,
+            })
+        }
     };
     let mut actual = nominal.clone();
     if let Some(e) = &truth {
@@ -250,9 +257,11 @@ pub fn damping_within(fitted: f64, truth: f64, fitted_sd: f64) -> bool {
     err <= (0.3 * truth).max((2.0 * fitted_sd).min(0.6 * truth))
 }
 
-/// Road waviness the generator hides: steeper than the paper's 2, as the dashcam's spectrum is
-/// (docs/real_data.md) and a suspension's roll-off makes it.
-pub const WAVINESS_RANGE: std::ops::Range<f64> = 2.6..3.6;
+/// Road waviness the generator hides, 0.6-1.6 away from the paper's 2 (measured roads spread
+/// about ISO 8608's 2 both ways): steeper, as the dashcam's yaw spectrum is (docs/real_data.md)
+/// and a suspension's roll-off makes it, or flatter (rough short waves).
+pub const WAVINESS_STEEPER: std::ops::Range<f64> = 2.6..3.6;
+pub const WAVINESS_FLATTER: std::ops::Range<f64> = 1.0..1.4;
 /// Tolerance on a fitted waviness (ours: the issue names none for this effect).
 pub const WAVINESS_TOLERANCE: f64 = 0.25;
 
