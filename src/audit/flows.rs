@@ -45,8 +45,7 @@ impl Default for FlowAuditOptions {
 pub struct Evidence<'a> {
     pub measured: &'a Flows,
     pub nominal: &'a Scenario,
-    /// The model the null simulates (the calibrated baseline, or it with a fitted tilt).
-    pub baseline: &'a Scenario,
+    /// The grid the data are rounded to (0: continuous); the null's simulations are rounded alike.
     pub resolution_px: f64,
     pub geometry: &'a Geometry,
     pub data: &'a Stats,
@@ -58,12 +57,12 @@ pub struct Evidence<'a> {
 }
 
 impl<'a> Evidence<'a> {
-    /// `null`: the signatures of simulations of `baseline`, from which the mean spectra and the
+    /// `null`: the signatures of simulations of the model the signatures are tested against
+    /// (the calibrated baseline, or it with one effect), from which the mean spectra and the
     /// null's own peaks follow.
     fn new(
         measured: &'a Flows,
         nominal: &'a Scenario,
-        baseline: &'a Scenario,
         resolution_px: f64,
         geometry: &'a Geometry,
         data: &'a Stats,
@@ -93,7 +92,6 @@ impl<'a> Evidence<'a> {
         Self {
             measured,
             nominal,
-            baseline,
             resolution_px,
             geometry,
             data,
@@ -232,6 +230,22 @@ struct Scores {
     spectral_nats: f64,
 }
 
+/// Which of a peak and a tilt of one axis, both standing out against the baseline, to keep, given
+/// whether each still stands out against the model with the other: what the other explains is
+/// dropped; if each explains the other, the stronger (larger z against the baseline) stays.
+fn keep_peak_and_tilt(
+    peak_survives: bool,
+    tilt_survives: bool,
+    peak_z: f64,
+    tilt_z: f64,
+) -> (bool, bool) {
+    if peak_survives || tilt_survives {
+        (peak_survives, tilt_survives)
+    } else {
+        (peak_z >= tilt_z, peak_z < tilt_z)
+    }
+}
+
 /// What the held-out refit sees: the first part of the record, the baseline calibrated on it
 /// and the null statistics.
 struct FirstPart<'a> {
@@ -327,7 +341,6 @@ pub fn audit_flows(
     let ev = Evidence::new(
         measured,
         nominal,
-        &base_scenario,
         ctx.resolution_px,
         &geometry,
         &data,
@@ -345,18 +358,17 @@ pub fn audit_flows(
                 .scenario(nominal))
         }
     };
-    // A null for a model with one effect: its scenario and the signatures of its simulations.
-    let null_with = |e: &Effect| -> Result<(Scenario, Vec<Stats>), AuditError> {
+    // A null for the model with one effect: the signatures of its simulations.
+    let null_with = |e: &Effect| -> Result<Vec<Stats>, AuditError> {
         let s = model_at(Vec::new(), 0..n)(e)?;
         let flows: Vec<Flows> = (0..m_null)
             .into_par_iter()
             .map(|j| simulate(&s, null_seed(j), ctx.resolution_px))
             .collect::<Result<_, _>>()?;
-        let stats = flows
+        Ok(flows
             .par_iter()
             .map(|f| stats(f, 0..n, &geometry, nominal.fps))
-            .collect();
-        Ok((s, stats))
+            .collect())
     };
     let significant = |c: &Candidate| {
         c.effect
@@ -383,22 +395,20 @@ pub fn audit_flows(
                     tilt.effect.clone().expect("significant"),
                     peak.effect.clone().expect("significant"),
                 );
-                let (tilted, tilted_null) = null_with(&tilt_effect)?;
+                let tilted_null = null_with(&tilt_effect)?;
                 let ev_t = Evidence::new(
                     measured,
                     nominal,
-                    &tilted,
                     ctx.resolution_px,
                     &geometry,
                     &data,
                     &tilted_null,
                 );
                 let peak_given_tilt = vibration_mode::assess(&ev_t, axis);
-                let (peaked, peaked_null) = null_with(&peak_effect)?;
+                let peaked_null = null_with(&peak_effect)?;
                 let ev_p = Evidence::new(
                     measured,
                     nominal,
-                    &peaked,
                     ctx.resolution_px,
                     &geometry,
                     &data,
@@ -406,15 +416,12 @@ pub fn audit_flows(
                 );
                 let tilt_given_peak =
                     road_waviness::assess(&ev_p, axis, &model_at(vec![peak_effect], 0..n))?;
-                let (mut keep_peak, mut keep_tilt) = (
+                match keep_peak_and_tilt(
                     peak_given_tilt.as_ref().is_some_and(significant),
                     significant(&tilt_given_peak),
-                );
-                if !keep_peak && !keep_tilt {
-                    keep_peak = peak.z >= tilt.z;
-                    keep_tilt = !keep_peak;
-                }
-                match (keep_peak, keep_tilt) {
+                    peak.z,
+                    tilt.z,
+                ) {
                     (true, true) => {
                         band_nulls[axis as usize] = Some(tilted_null);
                         (tilt_given_peak, peak_given_tilt)
@@ -733,5 +740,20 @@ fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value>
             }))
         }
         Effect::CameraRoll { .. } | Effect::RoadImpulses { .. } => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::keep_peak_and_tilt;
+
+    #[test]
+    fn a_peak_and_a_tilt_keep_what_the_other_does_not_explain() {
+        assert_eq!(keep_peak_and_tilt(true, true, 9.0, 20.0), (true, true));
+        assert_eq!(keep_peak_and_tilt(true, false, 9.0, 20.0), (true, false));
+        assert_eq!(keep_peak_and_tilt(false, true, 20.0, 9.0), (false, true));
+        // Each explains the other: one of them stays, the stronger.
+        assert_eq!(keep_peak_and_tilt(false, false, 9.0, 20.0), (false, true));
+        assert_eq!(keep_peak_and_tilt(false, false, 20.0, 9.0), (true, false));
     }
 }

@@ -179,7 +179,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
             effect: None,
             z,
             evidence: format!(
-                "{tilt}: more than any road waviness in [{}, {}] gives, so the catalogue has no cause for it \
+                "{tilt}: beyond what any road waviness in [{}, {}] gives, so the catalogue has no cause for it \
                  (a suspension transfer function or a filter in the measurement chain would)",
                 WAVINESS.lo, WAVINESS.hi
             ),
