@@ -284,13 +284,14 @@ pub fn candidate(
 ) -> Candidate {
     let record_s = ev.data.residual.du.len() as f64 / ev.fps;
     let evidence = format!(
-        "the d{} spectrum has a band around {:.2} Hz, {peak_ratio:.1}x the calibrated model's at its \
+        "the d{} spectrum has a band around {:.2} Hz, {peak_ratio:.1}x {} at its \
          peak (z = {z:.1}), {:.2} Hz wide at half power ({:.0} frequency bins of this {record_s:.1} s record; \
          a sinusoid fills one or two): a road-excited body resonance at {:.2} +- {:.2} Hz, damping ratio \
          {:.2} +- {:.2}, of about {:.2} px rms; add it as a resonance (random amplitude), not as a \
          fixed sinusoid",
         axis.name(),
         band.freq_hz,
+        ev.against,
         2.0 * band.damping_ratio * band.freq_hz,
         band.width_bins,
         band.freq_hz,

@@ -47,6 +47,8 @@ pub struct Evidence<'a> {
     pub nominal: &'a Scenario,
     /// The grid the data are rounded to (0: continuous); the null's simulations are rounded alike.
     pub resolution_px: f64,
+    /// What the null simulates, for evidence sentences ("the calibrated model's", ...).
+    pub against: &'static str,
     pub geometry: &'a Geometry,
     pub data: &'a Stats,
     pub null: &'a [Stats],
@@ -63,6 +65,7 @@ impl<'a> Evidence<'a> {
     fn new(
         measured: &'a Flows,
         nominal: &'a Scenario,
+        against: &'static str,
         resolution_px: f64,
         geometry: &'a Geometry,
         data: &'a Stats,
@@ -93,6 +96,7 @@ impl<'a> Evidence<'a> {
             measured,
             nominal,
             resolution_px,
+            against,
             geometry,
             data,
             null,
@@ -246,61 +250,6 @@ fn keep_peak_and_tilt(
     }
 }
 
-/// What the held-out refit sees: the first part of the record, the baseline calibrated on it
-/// and the null statistics.
-struct FirstPart<'a> {
-    stats: &'a Stats,
-    /// A model calibrated on the first part, the baseline's geometry there, and the baseline
-    /// null's statistics over the first part (for a tilt's refit; empty if no effect needs them).
-    model_at: &'a road_waviness::ModelAt<'a>,
-    geometry: &'a Geometry,
-    null: &'a [Stats],
-    /// Per axis, the null whose spectra a band is fitted against (the tilted model's on an axis
-    /// with a road waviness), over the whole record.
-    band_nulls: [&'a [Stats]; 2],
-    null_tails: [f64; 2],
-    /// The part's share of the record.
-    frac: f64,
-    resolution_px: f64,
-}
-
-/// Refits an effect's parameters on a part of the record for the held-out score.
-fn refit(effect: &Effect, part: &FirstPart, nominal: &Scenario) -> Result<Effect, AuditError> {
-    let fps = nominal.fps;
-    let s = part.stats;
-    Ok(match *effect {
-        Effect::TransmitterOffset { .. } => {
-            transmitter_offset::fit(nominal.led_offset_m, s.offset_m)
-        }
-        Effect::VibrationMode { freq_hz, axis, .. } => {
-            vibration_mode::fit(axis.flows(&s.residual), freq_hz, fps, axis)
-        }
-        Effect::BodyResonance { freq_hz, axis, .. } => {
-            let residual = axis.flows(&s.residual);
-            let null = part.band_nulls[axis as usize];
-            let background = body_resonance::background(null, axis, 0..residual.len(), fps);
-            body_resonance::fit(residual, &background, fps, freq_hz).effect(axis)
-        }
-        Effect::CameraRoll { .. } => camera_roll::fit(s.roll_step_var_rad2, fps),
-        Effect::RoadImpulses { axis, .. } => road_impulses::fit(
-            s,
-            axis,
-            part.null_tails[axis as usize] * part.frac,
-            s.residual.du.len() as f64 / fps,
-        ),
-        Effect::RoadWaviness { axis, .. } => road_waviness::refit(
-            part.model_at,
-            part.geometry,
-            0..s.residual.du.len(),
-            s,
-            part.null,
-            axis,
-            nominal,
-            part.resolution_px,
-        )?,
-    })
-}
-
 /// Audits measured flows against the nominal scenario (whose `frames` must match them).
 pub fn audit_flows(
     nominal: &Scenario,
@@ -341,6 +290,7 @@ pub fn audit_flows(
     let ev = Evidence::new(
         measured,
         nominal,
+        "the calibrated model's",
         ctx.resolution_px,
         &geometry,
         &data,
@@ -385,7 +335,6 @@ pub fn audit_flows(
     // against simulations of the model with the other; what the other explains is dropped
     // (if each explains the other, the stronger stays).
     let mut tilts = Vec::new();
-    let mut band_nulls: [Option<Vec<Stats>>; 2] = [None, None];
     for axis in [ImageAxis::U, ImageAxis::V] {
         let tilt = road_waviness::assess(&ev, axis, &model_at(Vec::new(), 0..n))?;
         let peak = vibration_mode::assess(&ev, axis);
@@ -399,6 +348,7 @@ pub fn audit_flows(
                 let ev_t = Evidence::new(
                     measured,
                     nominal,
+                    "the calibrated model's with the tilt",
                     ctx.resolution_px,
                     &geometry,
                     &data,
@@ -409,6 +359,7 @@ pub fn audit_flows(
                 let ev_p = Evidence::new(
                     measured,
                     nominal,
+                    "the calibrated model's with the peak",
                     ctx.resolution_px,
                     &geometry,
                     &data,
@@ -422,10 +373,7 @@ pub fn audit_flows(
                     peak.z,
                     tilt.z,
                 ) {
-                    (true, true) => {
-                        band_nulls[axis as usize] = Some(tilted_null);
-                        (tilt_given_peak, peak_given_tilt)
-                    }
+                    (true, true) => (tilt_given_peak, peak_given_tilt),
                     (true, false) => (tilt_given_peak, Some(peak)),
                     _ => (tilt, peak_given_tilt),
                 }
@@ -509,33 +457,105 @@ pub fn audit_flows(
         )
         .0
     });
-    let held_model_at = model_at(Vec::new(), 0..half);
-    let any_tilt = effects
-        .iter()
-        .any(|e| matches!(e, Effect::RoadWaviness { .. }));
-    let null_first: Vec<Stats> = if any_tilt {
-        null_flows
+    // The refit sees only the first part: its own baseline, and nulls simulated from models
+    // calibrated there.
+    let fps = nominal.fps;
+    let first_null = |with: &[Effect]| -> Result<Vec<Stats>, AuditError> {
+        let s = ctx.calibrate(measured, with, 0..half)?.scenario(nominal);
+        let flows: Vec<Flows> = (0..m_null)
+            .into_par_iter()
+            .map(|j| simulate(&s, null_seed(j), ctx.resolution_px))
+            .collect::<Result<_, _>>()?;
+        Ok(flows
             .par_iter()
-            .map(|f| stats(f, 0..half, &held_geometry, nominal.fps))
-            .collect()
+            .map(|f| stats(f, 0..half, &held_geometry, fps))
+            .collect())
+    };
+    let spectral = |e: &Effect| {
+        matches!(
+            e,
+            Effect::BodyResonance { .. } | Effect::RoadWaviness { .. }
+        )
+    };
+    let base_first = if effects.iter().any(spectral) {
+        first_null(&[])?
     } else {
         Vec::new()
     };
-    let band_nulls = [0, 1].map(|i| band_nulls[i].as_deref().unwrap_or(null.as_slice()));
-    let part = FirstPart {
-        stats: &first,
-        model_at: &held_model_at,
-        geometry: &held_geometry,
-        null: &null_first,
-        band_nulls,
-        null_tails,
-        frac: half as f64 / n as f64,
-        resolution_px: ctx.resolution_px,
+    let tilted = |axis: ImageAxis| {
+        effects
+            .iter()
+            .any(|e| matches!(e, Effect::RoadWaviness { axis: a, .. } if *a == axis))
     };
-    let held_effects: Vec<Effect> = effects
-        .iter()
-        .map(|e| refit(e, &part, nominal))
-        .collect::<Result<_, _>>()?;
+    let waviness_refit = |with: Vec<Effect>, null: &[Stats], axis: ImageAxis| {
+        road_waviness::refit(
+            &model_at(with, 0..half),
+            &held_geometry,
+            0..half,
+            &first,
+            null,
+            axis,
+            nominal,
+            ctx.resolution_px,
+        )
+    };
+    let mut held_effects: Vec<Effect> = Vec::new();
+    for e in &effects {
+        let refitted = (|| -> Result<Effect, AuditError> {
+            Ok(match *e {
+                Effect::TransmitterOffset { .. } => {
+                    transmitter_offset::fit(nominal.led_offset_m, first.offset_m)
+                }
+                Effect::VibrationMode { freq_hz, axis, .. } => {
+                    vibration_mode::fit(axis.flows(&first.residual), freq_hz, fps, axis)
+                }
+                Effect::CameraRoll { .. } => camera_roll::fit(first.roll_step_var_rad2, fps),
+                Effect::RoadImpulses { axis, .. } => road_impulses::fit(
+                    &first,
+                    axis,
+                    null_tails[axis as usize] * half as f64 / n as f64,
+                    half as f64 / fps,
+                ),
+                Effect::BodyResonance { freq_hz, axis, .. } => {
+                    // On an axis with a tilt too, against the model with the tilt refitted on
+                    // the first part alone (as in-sample the band was fitted against the tilt).
+                    let tilted_null;
+                    let null = if tilted(axis) {
+                        let w = waviness_refit(Vec::new(), &base_first, axis)?;
+                        tilted_null = first_null(&[w])?;
+                        &tilted_null
+                    } else {
+                        &base_first
+                    };
+                    let residual = axis.flows(&first.residual);
+                    let background = body_resonance::background(null, axis, 0..half, fps);
+                    body_resonance::fit(residual, &background, fps, freq_hz).effect(axis)
+                }
+                Effect::RoadWaviness { axis, .. } => {
+                    // As in-sample, given the axis's peak when one is claimed with the tilt.
+                    let with: Vec<Effect> = held_effects
+                        .iter()
+                        .filter(|h| {
+                            matches!(h, Effect::VibrationMode { axis: a, .. }
+                                | Effect::BodyResonance { axis: a, .. } if *a == axis)
+                        })
+                        .cloned()
+                        .collect();
+                    let peaked_null;
+                    let null = if with.is_empty() {
+                        &base_first
+                    } else {
+                        peaked_null = first_null(&with)?;
+                        &peaked_null
+                    };
+                    waviness_refit(with, null, axis)?
+                }
+            })
+        })();
+        // A refit the first part cannot support (a model out of its domain) keeps the fit of
+        // the whole record.
+        held_effects.push(refitted.unwrap_or_else(|_| e.clone()));
+    }
     let held_ext = ctx
         .calibrate(measured, &held_effects, 0..half)
         .unwrap_or_else(|_| extended.clone());

@@ -7,9 +7,11 @@
 //! The fit is indirect inference: the waviness w at which simulations of the model with w on every
 //! degree of freedom that moves the axis, calibrated to the data's variances as every model is
 //! (so a grid's rounding flattens their spectra as much as the data's), tilt on average as the
-//! data do (the same seeds at every w). Flows of a road of slope w go as f^(2 - w) above the corner, so the
-//! first guess is w_nominal - tilt; the model's modes and corner flatten the measured tilt, so
-//! two secant steps on simulated tilts follow.
+//! data do (the same seeds at every w). Flows of a road of slope w go as f^(2 - w) above the
+//! corner, so the first guess is w_nominal - tilt; the model's modes and corner flatten the
+//! measured tilt, so two secant steps on simulated tilts follow, from a second simulated point
+//! 0.3 towards the nominal slope (the baseline's own null, of other seeds and the OU generator,
+//! enters only the first guess).
 
 use std::ops::Range;
 
@@ -26,6 +28,8 @@ use crate::stats::spectrum::Spectrum;
 pub const SIGNATURES: [&str; 2] = ["spectral_shape_u", "spectral_shape_v"];
 /// Simulations behind each simulated mean tilt.
 const PROBE_SEEDS: u64 = 8;
+/// Distance of the secant's second point from the first guess, towards the nominal slope.
+const ANCHOR_STEP: f64 = 0.3;
 /// Secant steps after the first guess.
 const SECANT_STEPS: usize = 2;
 
@@ -114,25 +118,33 @@ impl<'a> TiltProbe<'a> {
         Ok(tilts.iter().sum::<f64>() / tilts.len() as f64)
     }
 
-    /// The waviness whose simulations tilt as `measured` does, given the baseline null's mean
-    /// tilt `null_tilt` (the tilt at the nominal waviness).
-    pub fn fit(&self, measured: f64, null_tilt: f64) -> Result<f64, AuditError> {
+    /// The waviness whose simulations tilt as `measured` does (the data's tilt; `null_tilt`
+    /// the baseline null's mean). None when the simulated tilt does not respond to w (an axis
+    /// whose road term the calibration takes away). Every secant point is simulated with the
+    /// probe's seeds and generator; the baseline's null enters only the first guess.
+    pub fn fit(&self, measured: f64, null_tilt: f64) -> Result<Option<f64>, AuditError> {
         let (lo, hi) = (WAVINESS.lo, WAVINESS.hi);
-        let mut known = (road_waviness_of(self.nominal, self.axis), null_tilt);
-        let mut w = (known.0 - (measured - null_tilt)).clamp(lo, hi);
+        let nominal_w = road_waviness_of(self.nominal, self.axis);
+        let guess = (nominal_w - (measured - null_tilt)).clamp(lo, hi);
+        let toward_nominal = if guess > nominal_w { -1.0 } else { 1.0 };
+        let anchor = (guess + toward_nominal * ANCHOR_STEP).clamp(lo, hi);
+        let mut known = (anchor, self.mean_tilt_at(anchor)?);
+        let mut w = guess;
+        let mut informative = false;
         for _ in 0..SECANT_STEPS {
             let d = self.mean_tilt_at(w)?;
             // A steeper road tilts the flow spectrum down: a secant that does not fall carries
-            // no information (a guess at the bound, or a tilt within the simulations' noise).
+            // no information.
             let slope = (d - known.1) / (w - known.0);
             if !(slope.is_finite() && slope < 0.0) {
                 break;
             }
+            informative = true;
             let next = (w + (measured - d) / slope).clamp(lo, hi);
             known = (w, d);
             w = next;
         }
-        Ok(w)
+        Ok(informative.then_some(w))
     }
 }
 
@@ -157,11 +169,13 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
     let d = probe.tilt(&ev.data.psd[i]);
     let z = ((d - m) / sd).abs();
     let tilt = format!(
-        "the d{} spectrum tilts as f^{d:.2} against the calibrated model's between {BAND_LO_HZ} and {} Hz (z = {z:.1})",
+        "the d{} spectrum tilts as f^{d:.2} against {} between {BAND_LO_HZ} and {} Hz (z = {z:.1})",
         axis.name(),
+        ev.against,
         super::signatures::BAND_HI_HZ.min(0.45 * ev.fps),
     );
-    if z <= super::Z_CLAIM {
+    // A NaN tilt (a degenerate axis) does not stand out either.
+    if !z.is_finite() || z <= super::Z_CLAIM {
         return Ok(Candidate {
             signature: SIGNATURES[i],
             effect: None,
@@ -169,7 +183,17 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
             evidence: format!("{tilt}: within the model's own spread"),
         });
     }
-    let waviness = probe.fit(d, m)?;
+    let Some(waviness) = probe.fit(d, m)? else {
+        return Ok(Candidate {
+            signature: SIGNATURES[i],
+            effect: None,
+            z,
+            evidence: format!(
+                "{tilt}: but no road slope changes this axis's simulated spectrum (the calibration \
+                 leaves it no road term), so the catalogue has no cause for it"
+            ),
+        });
+    };
     let nominal_w = road_waviness_of(ev.nominal, axis);
     let at_bound = waviness <= WAVINESS.lo || waviness >= WAVINESS.hi;
     if at_bound {
@@ -226,6 +250,11 @@ pub fn refit(
     );
     let null_tilts: Vec<f64> = null.iter().map(|s| probe.tilt(&s.psd[i])).collect();
     let (m, _) = null_moments(&null_tilts, 1e-3);
-    let waviness = probe.fit(probe.tilt(&data.psd[i]), m)?;
-    Ok(Effect::RoadWaviness { waviness, axis })
+    match probe.fit(probe.tilt(&data.psd[i]), m)? {
+        Some(waviness) => Ok(Effect::RoadWaviness { waviness, axis }),
+        None => Err(AuditError::new(
+            "measured",
+            "the first part's spectrum does not respond to the road waviness",
+        )),
+    }
 }

@@ -103,10 +103,11 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
         unreachable!("fit returns a mode")
     };
     let evidence = format!(
-        "the d{} spectrum peaks at {freq_hz:.2} Hz, {:.1}x the calibrated model's there (z = {z:.1}): \
+        "the d{} spectrum peaks at {freq_hz:.2} Hz, {:.1}x {} there (z = {z:.1}): \
          a body or mount mode of about {amplitude_px:.2} px amplitude the model lacks; add a {freq_hz:.2} Hz mode",
         axis.name(),
         data.log_ratio.exp(),
+        ev.against,
     );
     Some(Candidate {
         signature: SIGNATURES[i],
