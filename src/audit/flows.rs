@@ -684,25 +684,13 @@ fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value>
     match *effect {
         Effect::VibrationMode { freq_hz, axis, .. }
         | Effect::BodyResonance { freq_hz, axis, .. } => {
-            let i = axis as usize;
-            let psd = &ev.data.psd[i];
-            let k = super::signatures::band(psd, ev.fps);
             let what = if matches!(effect, Effect::VibrationMode { .. }) {
                 "mode"
             } else {
                 "body resonance"
             };
-            Some(json!({
-                "title": format!("Residual d{} spectrum: a {freq_hz:.2} Hz {what} the model lacks", axis.name()),
-                "x_label": "frequency (Hz)",
-                "y_label": format!("PSD of residual d{} (px²/Hz)", axis.name()),
-                "x": k.iter().map(|&j| psd.freq_hz[j]).collect::<Vec<_>>(),
-                "y": k.iter().map(|&j| psd.psd[j]).collect::<Vec<_>>(),
-                "model": k.iter().map(|&j| ev.null_mean_psd[i][j]).collect::<Vec<_>>(),
-                "model_label": "calibrated baseline (null mean)",
-                "mark_x": freq_hz,
-                "log_y": true,
-            }))
+            let title = format!("a {freq_hz:.2} Hz {what} the model lacks");
+            Some(spectrum_figure(ev, axis, &title, Some(freq_hz)))
         }
         Effect::TransmitterOffset { .. } => {
             let g = &ev.geometry.drift_per_m;
@@ -745,22 +733,38 @@ fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value>
             }))
         }
         Effect::RoadWaviness { waviness, axis } => {
-            let i = axis as usize;
-            let psd = &ev.data.psd[i];
-            let k = band(psd, ev.fps);
-            Some(json!({
-                "title": format!("Residual d{} spectrum: the road's falls as f^-{waviness:.2}", axis.name()),
-                "x_label": "frequency (Hz)",
-                "y_label": format!("PSD of residual d{} (px²/Hz)", axis.name()),
-                "x": k.iter().map(|&j| psd.freq_hz[j]).collect::<Vec<_>>(),
-                "y": k.iter().map(|&j| psd.psd[j]).collect::<Vec<_>>(),
-                "model": k.iter().map(|&j| ev.null_mean_psd[i][j]).collect::<Vec<_>>(),
-                "model_label": "calibrated baseline (null mean)",
-                "log_y": true,
-            }))
+            let title = format!("the road's falls as f^-{waviness:.2}");
+            Some(spectrum_figure(ev, axis, &title, None))
         }
         Effect::CameraRoll { .. } | Effect::RoadImpulses { .. } => None,
     }
+}
+
+/// The residual spectrum of one axis over the search band against the calibrated baseline's,
+/// log scale, optionally marking the frequency that decided.
+fn spectrum_figure(
+    ev: &Evidence,
+    axis: ImageAxis,
+    title: &str,
+    mark_x: Option<f64>,
+) -> serde_json::Value {
+    let i = axis as usize;
+    let psd = &ev.data.psd[i];
+    let k = band(psd, ev.fps);
+    let mut figure = json!({
+        "title": format!("Residual d{} spectrum: {title}", axis.name()),
+        "x_label": "frequency (Hz)",
+        "y_label": format!("PSD of residual d{} (px²/Hz)", axis.name()),
+        "x": k.iter().map(|&j| psd.freq_hz[j]).collect::<Vec<_>>(),
+        "y": k.iter().map(|&j| psd.psd[j]).collect::<Vec<_>>(),
+        "model": k.iter().map(|&j| ev.null_mean_psd[i][j]).collect::<Vec<_>>(),
+        "model_label": "calibrated baseline (null mean)",
+        "log_y": true,
+    });
+    if let Some(x) = mark_x {
+        figure["mark_x"] = json!(x);
+    }
+    figure
 }
 
 #[cfg(test)]
