@@ -2,17 +2,28 @@
 //! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
 
 use occsim::audit::blind::{
-    flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel, PIXEL_NOISE_DN,
+    flow_case, params_within_tolerance, pixel_case, FlowCase, Hidden, HiddenPixel, PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{Effect, ImageAxis};
-use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
+use occsim::audit::{audit_flows, audit_illumination, AuditReport, FlowAuditOptions, Verdict};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::measure::csv::PeakSample;
 use occsim::physics::motion::Flows;
 use occsim::progress::Progress;
 use occsim::spec::parse_job;
 use serde_json::json;
+
+/// The audit of a blind case with the default options.
+fn audit_blind(c: &FlowCase) -> AuditReport {
+    audit_flows(
+        &c.nominal,
+        &c.measured,
+        FlowAuditOptions::default(),
+        &Progress::new(),
+    )
+    .unwrap()
+}
 
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
@@ -24,13 +35,7 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
         for (case, quantised) in [(0, false), (1, true)] {
             let c = flow_case(hidden, 1000 * hidden as u64 + case, quantised).unwrap();
             let truth = c.truth.clone().unwrap();
-            let r = audit_flows(
-                &c.nominal,
-                &c.measured,
-                FlowAuditOptions::default(),
-                &Progress::new(),
-            )
-            .unwrap();
+            let r = audit_blind(&c);
             let top = r
                 .findings
                 .first()
@@ -118,13 +123,7 @@ fn a_hidden_road_waviness_is_named_fitted_and_not_taken_for_a_peak() {
             )
             .unwrap();
             let truth = c.truth.clone().unwrap();
-            let r = audit_flows(
-                &c.nominal,
-                &c.measured,
-                FlowAuditOptions::default(),
-                &Progress::new(),
-            )
-            .unwrap();
+            let r = audit_blind(&c);
             let top = &r.findings[0];
             assert_eq!(top.effect, "road_waviness", "case {case}: {:?}", r.findings);
             // A steeper road's excess at low frequencies is not a mode or a band.
@@ -160,13 +159,7 @@ fn a_hidden_road_waviness_is_named_fitted_and_not_taken_for_a_peak() {
 fn clean_data_is_consistent_and_the_audit_is_deterministic() {
     for case in 0..3 {
         let c = flow_case(Hidden::Nothing, 90 + case, case == 2).unwrap();
-        let r = audit_flows(
-            &c.nominal,
-            &c.measured,
-            FlowAuditOptions::default(),
-            &Progress::new(),
-        )
-        .unwrap();
+        let r = audit_blind(&c);
         assert_eq!(
             r.verdict,
             Verdict::Consistent,
@@ -192,13 +185,7 @@ fn clean_data_is_consistent_and_the_audit_is_deterministic() {
             .build()
             .unwrap();
         pool.install(|| {
-            let r = audit_flows(
-                &c.nominal,
-                &c.measured,
-                FlowAuditOptions::default(),
-                &Progress::new(),
-            )
-            .unwrap();
+            let r = audit_blind(&c);
             serde_json::to_string(&r).unwrap()
         })
     };

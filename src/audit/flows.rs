@@ -172,6 +172,24 @@ impl Context<'_> {
         )
     }
 
+    /// The signatures over `range` of `runs` simulations of `s` (a null distribution).
+    fn null_stats(
+        &self,
+        s: &Scenario,
+        runs: usize,
+        seed: impl Fn(usize) -> u64 + Sync,
+        range: std::ops::Range<usize>,
+        geometry: &Geometry,
+    ) -> Result<Vec<Stats>, AuditError> {
+        (0..runs)
+            .into_par_iter()
+            .map(|j| {
+                let flows = simulate(s, seed(j), self.resolution_px)?;
+                Ok(stats(&flows, range.clone(), geometry, s.fps))
+            })
+            .collect()
+    }
+
     /// KL of `measured[range]` against the model's flows over the same range, pooled over
     /// [`KL_SIMULATIONS`] seeds: so many that the model's histogram is close to its expectation
     /// and only the data's side carries a sampling floor. Also the divergence of the spectral
@@ -311,14 +329,7 @@ pub fn audit_flows(
     // A null for the model with one effect: the signatures of its simulations.
     let null_with = |e: &Effect| -> Result<Vec<Stats>, AuditError> {
         let s = model_at(Vec::new(), 0..n)(e)?;
-        let flows: Vec<Flows> = (0..m_null)
-            .into_par_iter()
-            .map(|j| simulate(&s, null_seed(j), ctx.resolution_px))
-            .collect::<Result<_, _>>()?;
-        Ok(flows
-            .par_iter()
-            .map(|f| stats(f, 0..n, &geometry, nominal.fps))
-            .collect())
+        ctx.null_stats(&s, m_null, null_seed, 0..n, &geometry)
     };
     let significant = |c: &Candidate| {
         c.effect
@@ -462,14 +473,7 @@ pub fn audit_flows(
     let fps = nominal.fps;
     let first_null = |with: &[Effect]| -> Result<Vec<Stats>, AuditError> {
         let s = ctx.calibrate(measured, with, 0..half)?.scenario(nominal);
-        let flows: Vec<Flows> = (0..m_null)
-            .into_par_iter()
-            .map(|j| simulate(&s, null_seed(j), ctx.resolution_px))
-            .collect::<Result<_, _>>()?;
-        Ok(flows
-            .par_iter()
-            .map(|f| stats(f, 0..half, &held_geometry, fps))
-            .collect())
+        ctx.null_stats(&s, m_null, null_seed, 0..half, &held_geometry)
     };
     let spectral = |e: &Effect| {
         matches!(
