@@ -2,18 +2,23 @@
 //! generator of `occsim::audit::blind`), runs the audit blind and prints detection rates,
 //! parameter errors, held-out KL gains, the consistent rate on clean data and the time per
 //! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20] [flows|illumination]
-//! [effects=RoadWaviness,Nothing]` (the last keeps only the named flow effects).
+//! [effects=RoadWaviness,Nothing] [gyro=104.4]` (`effects=` keeps only the named flow effects;
+//! `gyro=` measures every case's flows with a gyro of that rate, as an IMU would, and audits
+//! them through its chain).
 
 use std::time::Instant;
 
 use occsim::audit::blind::{
-    damping_within, flow_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel,
+    damping_within, measured_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel,
     PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
-use occsim::audit::model::{calibrate, detect_resolution_px, simulate, split_seed, Effect};
+use occsim::audit::model::{
+    calibrate, detect_resolution_px, simulate, split_seed, Effect, Measurement,
+};
 use occsim::audit::KL_SIMULATIONS;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
+use occsim::measure::sampling::Gyro;
 use occsim::physics::motion::Flows;
 use occsim::progress::Progress;
 use occsim::stats::kl_flows;
@@ -49,6 +54,20 @@ fn main() {
         a.strip_prefix("effects=")
             .map(|l| l.split(',').map(String::from).collect())
     });
+    let gyro: Option<Gyro> = std::env::args().skip(1).find_map(|a| {
+        a.strip_prefix("gyro=").map(|r| Gyro {
+            sample_rate_hz: r.parse().expect("gyro=<sample rate in Hz>"),
+            resolution_px: 0.0,
+        })
+    });
+    let measurement = |quantised: bool| Measurement {
+        resolution_px: if quantised { 0.1 } else { 0.0 },
+        gyro,
+    };
+    let options = FlowAuditOptions {
+        gyro,
+        ..FlowAuditOptions::default()
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -72,9 +91,9 @@ fn main() {
                 let mut band_sd = Vec::new();
                 let mut waviness_errors: Vec<f64> = Vec::new();
                 for c in 0..cases {
-                    let case = flow_case(hidden, 1000 * hidden as u64 + c, quantised).expect("case");
+                    let case = measured_case(hidden, 1000 * hidden as u64 + c, measurement(quantised)).expect("case");
                     let (t, cpu) = (Instant::now(), thread_cpu_s());
-                    let r = audit_flows(&case.nominal, &case.measured, FlowAuditOptions::default(), &progress)
+                    let r = audit_flows(&case.nominal, &case.measured, options, &progress)
                         .expect("audit");
                     seconds.push(t.elapsed().as_secs_f64());
                     cpu_seconds.push(thread_cpu_s() - cpu);
@@ -121,9 +140,9 @@ fn main() {
                         let held = (&case.measured.du[half..], &case.measured.dv[half..]);
                         // The true effect, calibrated on the first half like the audit's own
                         // refit and scored the same way: what the figure allows at best.
-                        let true_ext = calibrate(&case.nominal, std::slice::from_ref(truth), &case.measured, 0..half, &calibration_seeds(&case)).expect("calibrate");
+                        let true_ext = calibrate(&case.nominal, std::slice::from_ref(truth), &case.measured, 0..half, &calibration_seeds(&case), measurement(false)).expect("calibrate");
                         let s = true_ext.scenario(&case.nominal);
-                        let res = detect_resolution_px(&case.measured);
+                        let res = Measurement { resolution_px: detect_resolution_px(&case.measured), gyro };
                         let mut pooled = Flows::default();
                         for i in 0..KL_SIMULATIONS {
                             let f = simulate(&s, split_seed(case.nominal.seed, 3000 + i as u64), res).expect("simulate");

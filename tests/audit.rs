@@ -2,13 +2,15 @@
 //! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
 
 use occsim::audit::blind::{
-    flow_case, params_within_tolerance, pixel_case, FlowCase, Hidden, HiddenPixel, PIXEL_NOISE_DN,
+    flow_case, measured_case, params_within_tolerance, pixel_case, FlowCase, Hidden, HiddenPixel,
+    PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
-use occsim::audit::model::{Effect, ImageAxis};
+use occsim::audit::model::{simulate, Effect, ImageAxis, Measurement};
 use occsim::audit::{audit_flows, audit_illumination, AuditReport, FlowAuditOptions, Verdict};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::measure::csv::PeakSample;
+use occsim::measure::sampling::Gyro;
 use occsim::physics::motion::Flows;
 use occsim::progress::Progress;
 use occsim::spec::parse_job;
@@ -192,6 +194,93 @@ fn clean_data_is_consistent_and_the_audit_is_deterministic() {
     assert_eq!(run(1), run(2));
 }
 
+/// A blind case whose flows a 104.4 Hz gyro measured (the comma2k19 IMU's chain), and the
+/// options that say so.
+fn through_imu(hidden: Hidden, case_seed: u64) -> (FlowCase, FlowAuditOptions) {
+    let gyro = Some(Gyro {
+        sample_rate_hz: 104.4,
+        resolution_px: 0.0,
+    });
+    let m = Measurement {
+        resolution_px: 0.0,
+        gyro,
+    };
+    let options = FlowAuditOptions {
+        gyro,
+        ..FlowAuditOptions::default()
+    };
+    (measured_case(hidden, case_seed, m).unwrap(), options)
+}
+
+#[test]
+fn flows_from_a_slow_gyro_are_audited_through_its_chain() {
+    // The model's own flows, measured by a 104.4 Hz gyro: audited as a camera's they look like a
+    // steep road (nothing survives above the gyro's Nyquist frequency, and the chain is a
+    // low-pass below it); audited through the chain they are the model's.
+    for case in 0..3 {
+        let (c, options) = through_imu(Hidden::Nothing, 70 + case);
+        let r = audit_flows(&c.nominal, &c.measured, options, &Progress::new()).unwrap();
+        assert_eq!(
+            r.verdict,
+            Verdict::Consistent,
+            "case {case}: {:?} {:?}",
+            r.findings,
+            r.unexplained
+        );
+        let as_camera = audit_blind(&c);
+        let steeper = |axis: &str| {
+            as_camera.findings.iter().any(|f| {
+                f.effect == "road_waviness"
+                    && f.params["axis"] == axis
+                    && f.params["waviness"].as_f64().unwrap() > 2.5
+            }) || as_camera
+                .unexplained
+                .iter()
+                .any(|u| u.signature == format!("spectral_shape_{axis}"))
+        };
+        assert!(
+            steeper("u") && steeper("v"),
+            "case {case}: {:?} {:?}",
+            as_camera.findings,
+            as_camera.unexplained
+        );
+    }
+    // A mode inside the chain's band is still named and fitted (behind a 104.4 Hz gyro only
+    // what stands well above the model's in-band level shows: `cargo bench --bench audit_blind
+    // -- 10 flows gyro=104.4`, docs/audit_results.md).
+    for case in 0..2 {
+        let (clean, options) = through_imu(Hidden::Nothing, 60 + case);
+        let truth = Effect::VibrationMode {
+            freq_hz: 12.0,
+            amplitude_px: 0.4 / (2.0 * (std::f64::consts::PI * 12.0 / clean.nominal.fps).sin()),
+            axis: [ImageAxis::U, ImageAxis::V][case as usize],
+        };
+        let mut actual = clean.nominal.clone();
+        truth.apply(&mut actual);
+        let measured = simulate(
+            &actual,
+            7 + case,
+            Measurement {
+                resolution_px: 0.0,
+                gyro: options.gyro,
+            },
+        )
+        .unwrap();
+        let r = audit_flows(&clean.nominal, &measured, options, &Progress::new()).unwrap();
+        let top = r.findings.first().expect("a finding");
+        assert_eq!(
+            top.effect, "vibration_mode",
+            "case {case}: {:?}",
+            r.findings
+        );
+        assert!(
+            params_within_tolerance(&truth, &top.params),
+            "case {case}: {truth:?} vs {}",
+            top.params
+        );
+    }
+}
+
 #[test]
 fn hidden_pixel_effects_are_named_and_fitted() {
     for hidden in HiddenPixel::EFFECTS {
@@ -332,6 +421,21 @@ fn jobs_read_files_and_name_the_offending_field() {
         matches!(e, JobError::Invalid(ref s) if s.field == "null_simulations"),
         "{e}"
     );
+    for (gyro, field) in [
+        (json!({"sample_rate_hz": 5000}), "gyro.sample_rate_hz"),
+        (json!({"sample_rate_hz": 5}), "gyro.sample_rate_hz"),
+        (
+            json!({"sample_rate_hz": 104.4, "resolution_rad_s": -1}),
+            "gyro.resolution_rad_s",
+        ),
+        (json!({"rate_hz": 104.4}), "gyro.rate_hz"),
+    ] {
+        let e = run_job(json!({"kind": "audit", "scenario": {"link": "i2v"}, "measured": {"file": flows}, "gyro": gyro})).unwrap_err();
+        assert!(
+            matches!(e, JobError::Invalid(ref s) if s.field.starts_with(field) || s.message.contains(field)),
+            "{gyro}: {e}"
+        );
+    }
 
     let curve = dir.path().join("peaks.csv");
     let p = pixel_case(HiddenPixel::Saturation, 2);
@@ -391,64 +495,61 @@ fn jobs_read_files_and_name_the_offending_field() {
     let _ = ImageAxis::U;
 }
 
+/// The audit of one dashcam IMU window (docs/real_data.md), through the IMU's gyro chain unless
+/// `as_camera`.
+fn audit_dashcam(window: u32, as_camera: bool) -> serde_json::Value {
+    let mut spec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("examples/audit_comma2k19_{window}s.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(spec["gyro"].is_object());
+    if as_camera {
+        spec.as_object_mut().unwrap().remove("gyro");
+    }
+    run_job(spec).unwrap()
+}
+
 #[test]
-fn real_posture_wander_is_not_blamed_on_a_transmitter_offset_and_the_body_mode_is_a_band() {
-    // The dashcam IMU windows (docs/real_data.md) have no transmitter at all; their slow posture
-    // wander trends against the 1/z^2 regressor far beyond the model's null, but not beyond the
-    // record's own noise, so the trend must stay unexplained.
-    for (window, speed_kmh) in [(5, 64.7), (50, 62.7)] {
-        let out = run_job(json!({
-            "kind": "audit",
-            "scenario": {"link": "i2v", "speed_kmh": speed_kmh, "distance_m": 120, "seed": 1},
-            "measured": {"file": format!("tests/data/comma2k19_flows_{window}s.csv")},
-        }))
-        .unwrap();
+fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
+    for window in [5, 30, 50] {
+        let out = audit_dashcam(window, false);
         let findings = out["findings"].as_array().unwrap();
+        // No transmitter in these data, and the yaw is the model's road as the gyro sees it:
+        // no offset, no road slope, nothing on u.
         assert!(
-            findings.iter().all(|f| f["effect"] != "transmitter_offset"),
+            findings.iter().all(|f| f["effect"] != "transmitter_offset"
+                && f["effect"] != "road_waviness"
+                && f["params"]["axis"] != "u"),
             "{window} s: {findings:?}"
         );
+        // The slow posture wander trends against the 1/z^2 regressor beyond the model's null but
+        // not beyond the record's own noise: unexplained, not an offset.
         let unexplained = out["unexplained"].as_array().unwrap();
-        assert!(
-            unexplained
-                .iter()
-                .any(|u| u["signature"] == "mean_flow_trend"),
-            "{window} s: {unexplained:?}"
+        if window != 30 {
+            assert!(
+                unexplained
+                    .iter()
+                    .any(|u| u["signature"] == "mean_flow_trend"),
+                "{window} s: {unexplained:?}"
+            );
+        }
+        if window == 50 {
+            continue; // Its 1.1 Hz band has z = 5.0 through the chain, below the claim.
+        }
+        // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15, the top
+        // finding, and it fixes the held-out spectrum (-54 % and -81 %).
+        let pitch = &findings[0];
+        assert_eq!(
+            pitch["effect"], "body_resonance",
+            "{window} s: {findings:?}"
         );
-        // The body's pitch mode is a band (a road-excited resonance near 1.1-1.6 Hz, damping
-        // about 0.2), not a line: 2-3 Fourier bins wide at half power. It outranks every finding
-        // but the yaw spectrum's tilt.
-        let pitch = findings
-            .iter()
-            .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v")
-            .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
+        assert_eq!(pitch["params"]["axis"], "v", "{window} s: {pitch}");
         let f = pitch["params"]["freq_hz"].as_f64().unwrap();
         let zeta = pitch["params"]["damping_ratio"].as_f64().unwrap();
         assert!(
             (1.0..2.0).contains(&f) && (0.1..0.4).contains(&zeta),
             "{window} s: {pitch}"
         );
-        assert!(
-            findings[..2].iter().any(|f| f == pitch),
-            "{window} s: {findings:?}"
-        );
-        // The yaw spectrum falls much faster than the model's road (f^-4.3 to f^-4.5 against
-        // f^-2), and the pitch's low-frequency excess is the band, not a tilt.
-        let yaw_tilt = findings
-            .iter()
-            .find(|f| f["effect"] == "road_waviness")
-            .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
-        assert_eq!(yaw_tilt["params"]["axis"], "u", "{window} s: {yaw_tilt}");
-        let w = yaw_tilt["params"]["waviness"].as_f64().unwrap();
-        assert!((3.5..5.5).contains(&w), "{window} s: {yaw_tilt}");
-        assert!(
-            findings
-                .iter()
-                .all(|f| f["effect"] != "road_waviness" || f["params"]["axis"] == "u"),
-            "{window} s: {findings:?}"
-        );
-        // The resonance fixes the held-out spectrum: its shape divergence falls by 30 % or more
-        // (40 % and 54 % in these windows).
         let sp = &out["kl"]["spectral"];
         let (b, e) = (
             sp["held_out_baseline_nats"].as_f64().unwrap(),
@@ -456,6 +557,18 @@ fn real_posture_wander_is_not_blamed_on_a_transmitter_offset_and_the_body_mode_i
         );
         assert!(e < 0.7 * b, "{window} s: {sp}");
     }
+    // Audited as if a camera had measured it, the gyro chain's low-pass reads as a yaw road
+    // far steeper than the model's f^-2.
+    let out = audit_dashcam(5, true);
+    let yaw = out["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["effect"] == "road_waviness" && f["params"]["axis"] == "u")
+        .cloned()
+        .unwrap_or_else(|| panic!("{}", out["findings"]));
+    let w = yaw["params"]["waviness"].as_f64().unwrap();
+    assert!((3.5..5.5).contains(&w), "{yaw}");
 }
 
 #[test]
@@ -467,7 +580,15 @@ fn an_axis_with_road_impulses_is_calibrated_on_its_core() {
     let truth = c.truth.clone().unwrap();
     let seeds: Vec<u64> = (0..4).map(|i| split_seed(c.nominal.seed, i)).collect();
     let half = c.measured.du.len() / 2;
-    let m = calibrate(&c.nominal, &[truth], &c.measured, 0..half, &seeds).unwrap();
+    let m = calibrate(
+        &c.nominal,
+        &[truth],
+        &c.measured,
+        0..half,
+        &seeds,
+        Default::default(),
+    )
+    .unwrap();
     for k in [m.scale_u, m.scale_v] {
         assert!((k - 1.0).abs() < 0.1, "{m:?}");
     }

@@ -10,7 +10,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::model::{quantise, simulate, Effect, ImageAxis};
+use super::model::{simulate, Effect, ImageAxis, Measurement};
 use super::AuditError;
 use crate::measure::csv::PeakSample;
 use crate::physics::camera::Camera;
@@ -60,6 +60,19 @@ fn signed(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 
 /// A blind flow case; `quantised` rounds the data to 0.1 px as the paper's POC did.
 pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<FlowCase, AuditError> {
+    let measurement = Measurement {
+        resolution_px: if quantised { 0.1 } else { 0.0 },
+        gyro: None,
+    };
+    measured_case(hidden, case_seed, measurement)
+}
+
+/// A blind flow case as `measurement` reports it (a grid, a gyro's chain).
+pub fn measured_case(
+    hidden: Hidden,
+    case_seed: u64,
+    measurement: Measurement,
+) -> Result<FlowCase, AuditError> {
     let mut rng = ChaCha8Rng::seed_from_u64(case_seed);
     let mut nominal = defaults::scenario(Link::I2v);
     nominal.seed = rng.gen();
@@ -135,11 +148,7 @@ pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<Flow
     if let Some(e) = &truth {
         e.apply(&mut actual);
     }
-    let mut measured = simulate(&actual, data_seed, 0.0)?;
-    if quantised {
-        quantise(&mut measured.du, 0.1);
-        quantise(&mut measured.dv, 0.1);
-    }
+    let measured = simulate(&actual, data_seed, measurement)?;
     Ok(FlowCase {
         nominal,
         truth,

@@ -19,7 +19,7 @@
 use std::f64::consts::TAU;
 
 use super::flows::{Candidate, Evidence};
-use super::model::{Effect, ImageAxis};
+use super::model::{Effect, ImageAxis, Measurement};
 use super::signatures::{detrend_quadratic, Stats};
 use crate::physics::vibration::Ar2;
 use crate::stats::optimise::maximise;
@@ -164,8 +164,16 @@ fn whittle(i: &[f64], b: &[f64], g: &[f64]) -> (f64, f64, f64) {
 }
 
 /// Fits a resonance near `near_hz` to `residual` (one axis's residual flows) against the
-/// baseline's expected periodogram `background` (same length of record).
-pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> BandFit {
+/// baseline's expected periodogram `background` (same length of record), the resonance's
+/// spectrum as `measurement` passes it (so the fit states the motion, not what a gyro made of
+/// it).
+pub fn fit(
+    residual: &[f64],
+    background: &[f64],
+    fps: f64,
+    near_hz: f64,
+    measurement: Measurement,
+) -> BandFit {
     let p = periodogram(&detrend_quadratic(residual), fps);
     // Below the Nyquist frequency with room: a fitted resonance must be one the spec accepts.
     let hi = (0.45 * fps).min(near_hz + WINDOW_HZ);
@@ -174,11 +182,16 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
         .collect();
     let i: Vec<f64> = bins.iter().map(|&k| p.psd[k]).collect();
     let b: Vec<f64> = bins.iter().map(|&k| background[k]).collect();
+    let passed: Vec<f64> = p
+        .freq_hz
+        .iter()
+        .map(|&f| measurement.amplitude_response(f, fps).powi(2))
+        .collect();
     let nll = |f0: f64, zeta: f64| {
         let ar = Ar2::resonance(f0, zeta, fps);
         let g: Vec<f64> = bins
             .iter()
-            .map(|&k| flow_gain(p.freq_hz[k], ar, fps))
+            .map(|&k| flow_gain(p.freq_hz[k], ar, fps) * passed[k])
             .collect();
         whittle(&i, &b, &g)
     };
@@ -225,7 +238,7 @@ pub fn fit(residual: &[f64], background: &[f64], fps: f64, near_hz: f64) -> Band
     let gains = |f0: f64, zeta: f64| -> Vec<f64> {
         let ar = Ar2::resonance(f0, zeta, fps);
         bins.iter()
-            .map(|&k| flow_gain(p.freq_hz[k], ar, fps))
+            .map(|&k| flow_gain(p.freq_hz[k], ar, fps) * passed[k])
             .collect()
     };
     let [freq_hz_sd, damping_ratio_sd] = standard_errors(&b, c, s, f0, zeta, gains);
@@ -380,7 +393,7 @@ mod tests {
             .zip(&noise)
             .map(|(a, b)| a + b)
             .collect();
-        let fit_band = fit(&band, &background, fps, 2.9);
+        let fit_band = fit(&band, &background, fps, 2.9, Measurement::default());
         assert!(fit_band.is_band(), "{fit_band:?}");
         assert!((fit_band.freq_hz - f0).abs() < 0.3, "{fit_band:?}");
         assert!(
@@ -395,7 +408,7 @@ mod tests {
                 .enumerate()
                 .map(|(k, n)| n + amp * (TAU * f * k as f64 / fps + 0.4).cos())
                 .collect();
-            let fit_line = fit(&line, &background, fps, f);
+            let fit_line = fit(&line, &background, fps, f, Measurement::default());
             assert!(!fit_line.is_band(), "{f} Hz: {fit_line:?}");
         }
     }
@@ -415,7 +428,7 @@ mod tests {
                 .iter()
                 .map(|v| v + noise.sample(&mut rng))
                 .collect();
-            let b = fit(&d, &background, fps, f0 + 1.0);
+            let b = fit(&d, &background, fps, f0 + 1.0, Measurement::default());
             assert!(b.is_band(), "seed {seed}: {b:?}");
             f.push(b.freq_hz);
             z.push(b.damping_ratio);

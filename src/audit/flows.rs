@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::model::{
-    calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Model,
+    calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Measurement, Model,
 };
 use super::signatures::{band, null_moments, peak, segment_len, stats, Geometry, Peak, Stats};
 use super::{
@@ -13,6 +13,7 @@ use super::{
     transmitter_offset, vibration_mode, z_threshold, AuditError, AuditReport, Finding, KlSummary,
     Marginals, ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
 };
+use crate::measure::sampling::Gyro;
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
 use crate::progress::Progress;
@@ -30,6 +31,10 @@ pub struct FlowAuditOptions {
     pub null_simulations: usize,
     /// Seeds the variance calibration pools.
     pub calibration_seeds: usize,
+    /// The measured flows come from a gyro (an IMU's), sampled, integrated and interpolated to
+    /// the frame rate; every simulation goes through the same chain (see [`Measurement`]).
+    /// None: the motion was measured at every frame (a camera).
+    pub gyro: Option<Gyro>,
 }
 
 impl Default for FlowAuditOptions {
@@ -37,6 +42,7 @@ impl Default for FlowAuditOptions {
         Self {
             null_simulations: 24,
             calibration_seeds: 4,
+            gyro: None,
         }
     }
 }
@@ -45,8 +51,10 @@ impl Default for FlowAuditOptions {
 pub struct Evidence<'a> {
     pub measured: &'a Flows,
     pub nominal: &'a Scenario,
-    /// The grid the data are rounded to (0: continuous); the null's simulations are rounded alike.
-    pub resolution_px: f64,
+    /// How the data were measured; the null's simulations are measured alike.
+    pub measurement: Measurement,
+    /// The top of the spectral search band (Hz).
+    pub band_hi_hz: f64,
     /// What the null simulates, for evidence sentences ("the calibrated model's", ...).
     pub against: &'static str,
     pub geometry: &'a Geometry,
@@ -66,12 +74,13 @@ impl<'a> Evidence<'a> {
         measured: &'a Flows,
         nominal: &'a Scenario,
         against: &'static str,
-        resolution_px: f64,
+        measurement: Measurement,
         geometry: &'a Geometry,
         data: &'a Stats,
         null: &'a [Stats],
     ) -> Self {
         let fps = nominal.fps;
+        let band_hi_hz = measurement.band_hi_hz(fps);
         let m = null.len();
         let bins = data.psd[0].psd.len();
         let mean_psd = |i: usize, skip: Option<usize>| -> Vec<f64> {
@@ -89,13 +98,14 @@ impl<'a> Evidence<'a> {
         };
         let null_peaks = [0, 1].map(|i| {
             (0..m)
-                .map(|j| peak(&null[j].psd[i], &mean_psd(i, Some(j)), fps))
+                .map(|j| peak(&null[j].psd[i], &mean_psd(i, Some(j)), band_hi_hz))
                 .collect::<Vec<_>>()
         });
         Self {
             measured,
             nominal,
-            resolution_px,
+            measurement,
+            band_hi_hz,
             against,
             geometry,
             data,
@@ -152,7 +162,7 @@ fn check_measured(measured: &Flows, nominal: &Scenario) -> Result<(), AuditError
 
 struct Context<'a> {
     nominal: &'a Scenario,
-    resolution_px: f64,
+    measurement: Measurement,
     calibration_seeds: Vec<u64>,
 }
 
@@ -169,6 +179,7 @@ impl Context<'_> {
             measured,
             range,
             &self.calibration_seeds,
+            self.measurement,
         )
     }
 
@@ -184,7 +195,7 @@ impl Context<'_> {
         (0..runs)
             .into_par_iter()
             .map(|j| {
-                let flows = simulate(s, seed(j), self.resolution_px)?;
+                let flows = simulate(s, seed(j), self.measurement)?;
                 Ok(stats(&flows, range.clone(), geometry, s.fps))
             })
             .collect()
@@ -204,7 +215,7 @@ impl Context<'_> {
         let s = model.scenario(self.nominal);
         let runs: Vec<Flows> = (0..KL_SIMULATIONS)
             .into_par_iter()
-            .map(|i| simulate(&s, seed(i), self.resolution_px))
+            .map(|i| simulate(&s, seed(i), self.measurement))
             .collect::<Result<_, _>>()?;
         let joint = |f: &Flows| counts_2d(&f.du[range.clone()], &f.dv[range.clone()]);
         let run_counts: Vec<_> = runs.iter().map(joint).collect();
@@ -228,7 +239,11 @@ impl Context<'_> {
                     *m += p / runs.len() as f64;
                 }
             }
-            spectral_nats += shape_divergence_nats(&data.psd, &mean, &band(&data, fps));
+            spectral_nats += shape_divergence_nats(
+                &data.psd,
+                &mean,
+                &band(&data, self.measurement.band_hi_hz(fps)),
+            );
         }
         Ok(Scores {
             nats: kl.kl_nats,
@@ -280,7 +295,10 @@ pub fn audit_flows(
     let m_null = options.null_simulations.max(4);
     let ctx = Context {
         nominal,
-        resolution_px: detect_resolution_px(measured),
+        measurement: Measurement {
+            resolution_px: detect_resolution_px(measured),
+            gyro: options.gyro,
+        },
         calibration_seeds: (0..options.calibration_seeds.max(1) as u64)
             .map(|i| split_seed(nominal.seed, i))
             .collect(),
@@ -297,7 +315,7 @@ pub fn audit_flows(
     let base_scenario = baseline.scenario(nominal);
     let null_flows: Vec<Flows> = (0..m_null)
         .into_par_iter()
-        .map(|i| simulate(&base_scenario, null_seed(i), ctx.resolution_px))
+        .map(|i| simulate(&base_scenario, null_seed(i), ctx.measurement))
         .collect::<Result<_, _>>()?;
     let null: Vec<Stats> = null_flows
         .par_iter()
@@ -309,7 +327,7 @@ pub fn audit_flows(
         measured,
         nominal,
         "the calibrated model's",
-        ctx.resolution_px,
+        ctx.measurement,
         &geometry,
         &data,
         &null,
@@ -360,7 +378,7 @@ pub fn audit_flows(
                     measured,
                     nominal,
                     "the calibrated model's with the tilt",
-                    ctx.resolution_px,
+                    ctx.measurement,
                     &geometry,
                     &data,
                     &tilted_null,
@@ -371,7 +389,7 @@ pub fn audit_flows(
                     measured,
                     nominal,
                     "the calibrated model's with the peak",
-                    ctx.resolution_px,
+                    ctx.measurement,
                     &geometry,
                     &data,
                     &peaked_null,
@@ -500,7 +518,7 @@ pub fn audit_flows(
             null,
             axis,
             nominal,
-            ctx.resolution_px,
+            ctx.measurement,
         )
     };
     let mut held_effects: Vec<Effect> = Vec::new();
@@ -510,9 +528,13 @@ pub fn audit_flows(
                 Effect::TransmitterOffset { .. } => {
                     transmitter_offset::fit(nominal.led_offset_m, first.offset_m)
                 }
-                Effect::VibrationMode { freq_hz, axis, .. } => {
-                    vibration_mode::fit(axis.flows(&first.residual), freq_hz, fps, axis)
-                }
+                Effect::VibrationMode { freq_hz, axis, .. } => vibration_mode::fit(
+                    axis.flows(&first.residual),
+                    freq_hz,
+                    fps,
+                    axis,
+                    ctx.measurement,
+                ),
                 Effect::CameraRoll { .. } => camera_roll::fit(first.roll_step_var_rad2, fps),
                 Effect::RoadImpulses { axis, .. } => road_impulses::fit(
                     &first,
@@ -533,7 +555,8 @@ pub fn audit_flows(
                     };
                     let residual = axis.flows(&first.residual);
                     let background = body_resonance::background(null, axis, 0..half, fps);
-                    body_resonance::fit(residual, &background, fps, freq_hz).effect(axis)
+                    body_resonance::fit(residual, &background, fps, freq_hz, ctx.measurement)
+                        .effect(axis)
                 }
                 Effect::RoadWaviness { axis, .. } => {
                     // As in-sample, given the axis's peak when one is claimed with the tilt.
@@ -573,7 +596,7 @@ pub fn audit_flows(
     progress.checkpoint(0.95).map_err(cancelled)?;
 
     // Histograms for figures: the data and one simulation of each model (the first KL seed).
-    let ext_flows = simulate(&extended.scenario(nominal), ext_seed(0), ctx.resolution_px)?;
+    let ext_flows = simulate(&extended.scenario(nominal), ext_seed(0), ctx.measurement)?;
     let hist = |f: &Flows| {
         json!({
             "du": Histogram1d::from_samples(&f.du),
@@ -637,7 +660,9 @@ pub fn audit_flows(
         },
         details: json!({
             "flow_pairs": n,
-            "resolution_px": ctx.resolution_px,
+            "resolution_px": ctx.measurement.resolution_px,
+            "gyro": ctx.measurement.gyro.map(|g| json!({"sample_rate_hz": g.sample_rate_hz, "resolution_px": g.resolution_px})),
+            "band_hz": [super::signatures::BAND_LO_HZ, ev.band_hi_hz],
             "null_simulations": m_null,
             "calibration": {
                 "baseline_scale": {"du": baseline.scale_u, "dv": baseline.scale_v},
@@ -754,7 +779,7 @@ fn spectrum_figure(
 ) -> serde_json::Value {
     let i = axis as usize;
     let psd = &ev.data.psd[i];
-    let k = band(psd, ev.fps);
+    let k = band(psd, ev.band_hi_hz);
     let mut figure = json!({
         "title": format!("Residual d{} spectrum: {title}", axis.name()),
         "x_label": "frequency (Hz)",

@@ -3,7 +3,9 @@
 
 use serde_json::{json, Value};
 
+use super::signatures::BAND_HI_HZ;
 use super::AuditError;
+use crate::measure::sampling::{through_gyro, Gyro, HALF_POWER_FRACTION};
 use crate::physics::motion::{analytic_flows, nominal_depth_m, Flows};
 use crate::physics::scenario::{Link, Scenario};
 use crate::physics::vibration::{
@@ -340,8 +342,59 @@ pub fn detect_resolution_px(f: &Flows) -> f64 {
     }
 }
 
-/// One simulated flow series of `s` at `seed`, on the data's grid.
-pub fn simulate(s: &Scenario, seed: u64, resolution_px: f64) -> Result<Flows, AuditError> {
+/// How the measured flows were made, so that every simulation the audit compares with them is
+/// made alike.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// The grid the flows are rounded to (0: continuous).
+    pub resolution_px: f64,
+    /// The flows come from a gyro's rates, sampled, integrated and interpolated to the frame
+    /// times (an IMU's; [`through_gyro`]); None: measured at every frame.
+    pub gyro: Option<Gyro>,
+}
+
+impl Measurement {
+    /// Continuous values through the same sampler: what the variance calibration works on.
+    pub fn continuous(self) -> Self {
+        Self {
+            resolution_px: 0.0,
+            gyro: self.gyro.map(Gyro::continuous),
+        }
+    }
+
+    /// The highest frequency the spectral signatures look at: [`BAND_HI_HZ`], below 0.45 of the
+    /// frame rate and below the half-power frequency of a slower gyro's chain.
+    pub fn band_hi_hz(&self, fps: f64) -> f64 {
+        let gyro_hz = self
+            .gyro
+            .map(|g| g.sample_rate_hz)
+            .filter(|&r| r < fps)
+            .map_or(f64::INFINITY, |r| HALF_POWER_FRACTION * r);
+        BAND_HI_HZ.min(0.45 * fps).min(gyro_hz)
+    }
+
+    /// The fraction of a sinusoid's amplitude at `f_hz` in the flows this measurement reports
+    /// (a gyro's chain; 1 for a camera): fitted amplitudes are divided by it, so an effect
+    /// states the motion, not what the gyro made of it.
+    pub fn amplitude_response(&self, f_hz: f64, fps: f64) -> f64 {
+        self.gyro
+            .filter(|g| g.sample_rate_hz < fps)
+            .map_or(1.0, |g| g.amplitude_response(f_hz))
+    }
+
+    /// Simulated flows as this measurement reports them: sampled, then rounded.
+    pub fn apply(&self, flows: &mut Flows, fps: f64) {
+        if let Some(gyro) = self.gyro {
+            flows.du = through_gyro(&flows.du, fps, gyro);
+            flows.dv = through_gyro(&flows.dv, fps, gyro);
+        }
+        quantise(&mut flows.du, self.resolution_px);
+        quantise(&mut flows.dv, self.resolution_px);
+    }
+}
+
+/// One simulated flow series of `s` at `seed`, as `measurement` reports it.
+pub fn simulate(s: &Scenario, seed: u64, measurement: Measurement) -> Result<Flows, AuditError> {
     let mut s = s.clone();
     s.seed = seed;
     let (_, mut flows) = analytic_flows(&s).map_err(|e| {
@@ -352,8 +405,7 @@ pub fn simulate(s: &Scenario, seed: u64, resolution_px: f64) -> Result<Flows, Au
             ),
         )
     })?;
-    quantise(&mut flows.du, resolution_px);
-    quantise(&mut flows.dv, resolution_px);
+    measurement.apply(&mut flows, s.fps);
     Ok(flows)
 }
 
@@ -378,7 +430,8 @@ fn covariance(x: &[f64], y: &[f64]) -> f64 {
 ///
 /// The flows are linear in the vibration amplitudes to first order (small angles), so with the
 /// fitted axes off (F0) and at scale 1 (F1) the flows at scale k are F0 + k (F1 - F0) and the
-/// variance is a quadratic in k, solved exactly; two simulations per seed, no iteration.
+/// variance is a quadratic in k, solved exactly; two simulations per seed, no iteration. A
+/// posture sampler is linear too, so the same holds for flows measured through one.
 ///
 /// An axis carrying road impulses is matched on its core variance instead (flows within the
 /// tail rule of `signatures`, model and data alike): the kicks' variance is set by a Poisson
@@ -391,6 +444,7 @@ pub fn calibrate(
     measured: &Flows,
     range: std::ops::Range<usize>,
     seeds: &[u64],
+    measurement: Measurement,
 ) -> Result<Model, AuditError> {
     let at = |k: f64| Model {
         scale_u: k,
@@ -400,7 +454,8 @@ pub fn calibrate(
     let (s0, s1) = (at(0.0).scenario(nominal), at(1.0).scenario(nominal));
     let mut runs = Vec::with_capacity(seeds.len());
     for &seed in seeds {
-        runs.push((simulate(&s0, seed, 0.0)?, simulate(&s1, seed, 0.0)?));
+        let m = measurement.continuous();
+        runs.push((simulate(&s0, seed, m)?, simulate(&s1, seed, m)?));
     }
     let scale = |axis: ImageAxis| {
         // Per seed: the series at scale 0 and its change per unit of scale.

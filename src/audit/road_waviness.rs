@@ -18,7 +18,7 @@ use std::ops::Range;
 use rayon::prelude::*;
 
 use super::flows::{Candidate, Evidence};
-use super::model::{road_waviness_of, simulate, split_seed, Effect, ImageAxis};
+use super::model::{road_waviness_of, simulate, split_seed, Effect, ImageAxis, Measurement};
 use super::signatures::{null_moments, peak, shape_slope, stats, Geometry, Stats, BAND_LO_HZ};
 use super::AuditError;
 use crate::physics::scenario::Scenario;
@@ -56,7 +56,8 @@ pub struct TiltProbe<'a> {
     pub peak_hz: f64,
     pub axis: ImageAxis,
     pub seeds: &'a [u64],
-    pub resolution_px: f64,
+    pub measurement: Measurement,
+    pub band_hi_hz: f64,
     pub fps: f64,
 }
 
@@ -73,7 +74,7 @@ impl<'a> TiltProbe<'a> {
         null: &[Stats],
         axis: ImageAxis,
         seeds: &'a [u64],
-        resolution_px: f64,
+        measurement: Measurement,
     ) -> Self {
         let i = axis as usize;
         let fps = nominal.fps;
@@ -81,7 +82,8 @@ impl<'a> TiltProbe<'a> {
         let reference: Vec<f64> = (0..bins)
             .map(|k| null.iter().map(|s| s.psd[i].psd[k]).sum::<f64>() / null.len() as f64)
             .collect();
-        let peak_hz = peak(&data.psd[i], &reference, fps).freq_hz;
+        let band_hi_hz = measurement.band_hi_hz(fps);
+        let peak_hz = peak(&data.psd[i], &reference, band_hi_hz).freq_hz;
         Self {
             nominal,
             model_at,
@@ -91,13 +93,14 @@ impl<'a> TiltProbe<'a> {
             peak_hz,
             axis,
             seeds,
-            resolution_px,
+            measurement,
+            band_hi_hz,
             fps,
         }
     }
 
     pub fn tilt(&self, psd: &Spectrum) -> f64 {
-        shape_slope(psd, &self.reference, self.fps, self.peak_hz)
+        shape_slope(psd, &self.reference, self.band_hi_hz, self.peak_hz)
     }
 
     /// The mean tilt of simulations of the model with road waviness `w` on the axis.
@@ -110,7 +113,7 @@ impl<'a> TiltProbe<'a> {
             .seeds
             .par_iter()
             .map(|&seed| {
-                let flows = simulate(&s, seed, self.resolution_px)?;
+                let flows = simulate(&s, seed, self.measurement)?;
                 let st = stats(&flows, self.range.clone(), self.geometry, self.fps);
                 Ok(self.tilt(&st.psd[self.axis as usize]))
             })
@@ -162,7 +165,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
         ev.null,
         axis,
         &seeds,
-        ev.resolution_px,
+        ev.measurement,
     );
     let null: Vec<f64> = ev.null.iter().map(|s| probe.tilt(&s.psd[i])).collect();
     let (m, sd) = null_moments(&null, 1e-3);
@@ -172,7 +175,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
         "the d{} spectrum tilts as f^{d:.2} against {} between {BAND_LO_HZ} and {} Hz (z = {z:.1})",
         axis.name(),
         ev.against,
-        super::signatures::BAND_HI_HZ.min(0.45 * ev.fps),
+        ev.band_hi_hz,
     );
     // A NaN tilt (a degenerate axis) does not stand out either.
     if !z.is_finite() || z <= super::Z_CLAIM {
@@ -233,7 +236,7 @@ pub fn refit(
     null: &[Stats],
     axis: ImageAxis,
     nominal: &Scenario,
-    resolution_px: f64,
+    measurement: Measurement,
 ) -> Result<Effect, AuditError> {
     let i = axis as usize;
     let seeds = probe_seeds(nominal);
@@ -246,7 +249,7 @@ pub fn refit(
         null,
         axis,
         &seeds,
-        resolution_px,
+        measurement,
     );
     let null_tilts: Vec<f64> = null.iter().map(|s| probe.tilt(&s.psd[i])).collect();
     let (m, _) = null_moments(&null_tilts, 1e-3);

@@ -298,17 +298,17 @@ fn chunk_correlation(x: &[f64], g: &[f64]) -> f64 {
     pearson(&mx, &mg)
 }
 
-/// Indices of the spectrum's bins inside the search band.
-pub fn band(s: &Spectrum, fps: f64) -> Vec<usize> {
-    let hi = BAND_HI_HZ.min(0.45 * fps);
+/// Indices of the spectrum's bins inside the search band, [`BAND_LO_HZ`] to `hi_hz`
+/// ([`super::model::Measurement::band_hi_hz`]).
+pub fn band(s: &Spectrum, hi_hz: f64) -> Vec<usize> {
     (0..s.freq_hz.len())
-        .filter(|&k| s.freq_hz[k] >= BAND_LO_HZ && s.freq_hz[k] <= hi)
+        .filter(|&k| s.freq_hz[k] >= BAND_LO_HZ && s.freq_hz[k] <= hi_hz)
         .collect()
 }
 
 /// The strongest excess of `psd` over `null_mean` in the band.
-pub fn peak(psd: &Spectrum, null_mean: &[f64], fps: f64) -> Peak {
-    band(psd, fps)
+pub fn peak(psd: &Spectrum, null_mean: &[f64], hi_hz: f64) -> Peak {
+    band(psd, hi_hz)
         .into_iter()
         .map(|k| Peak {
             log_ratio: (psd.psd[k] / null_mean[k].max(1e-300)).ln(),
@@ -325,9 +325,9 @@ pub fn peak(psd: &Spectrum, null_mean: &[f64], fps: f64) -> Peak {
 
 /// Slope of ln(PSD / null mean) against ln f over the band, leaving out the bins near the peak:
 /// the spectral shape the model gets wrong (a road spectrum steeper or flatter than modelled).
-pub fn shape_slope(psd: &Spectrum, null_mean: &[f64], fps: f64, peak_hz: f64) -> f64 {
+pub fn shape_slope(psd: &Spectrum, null_mean: &[f64], hi_hz: f64, peak_hz: f64) -> f64 {
     let df = psd.bin_width_hz();
-    let (xs, ys): (Vec<f64>, Vec<f64>) = band(psd, fps)
+    let (xs, ys): (Vec<f64>, Vec<f64>) = band(psd, hi_hz)
         .into_iter()
         .filter(|&k| (psd.freq_hz[k] - peak_hz).abs() > 2.5 * df)
         .map(|k| {
@@ -381,7 +381,7 @@ mod tests {
             y_m: -0.4,
         }
         .apply(&mut actual);
-        let flows = simulate(&actual, 1, 0.0).unwrap();
+        let flows = simulate(&actual, 1, Default::default()).unwrap();
         let g = Geometry::of(&nominal, &Model::baseline()).unwrap();
         let s = stats(&flows, 0..flows.du.len(), &g, nominal.fps);
         // The drift is exactly linear in the offset: f x (1/z_(k+1) - 1/z_k).

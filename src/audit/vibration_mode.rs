@@ -10,7 +10,7 @@ use std::f64::consts::PI;
 
 use super::body_resonance;
 use super::flows::{Candidate, Evidence};
-use super::model::{Effect, ImageAxis};
+use super::model::{Effect, ImageAxis, Measurement};
 use super::signatures::{null_moments, peak};
 
 pub const SIGNATURES: [&str; 2] = ["spectral_peak_u", "spectral_peak_v"];
@@ -40,7 +40,13 @@ fn dft_power(x: &[f64], freq_hz: f64, fps: f64) -> f64 {
 }
 
 /// Frequency and image amplitude of the strongest sinusoid near `near_hz` in the residual flow.
-pub fn fit(residual: &[f64], near_hz: f64, fps: f64, axis: ImageAxis) -> Effect {
+pub fn fit(
+    residual: &[f64],
+    near_hz: f64,
+    fps: f64,
+    axis: ImageAxis,
+    measurement: Measurement,
+) -> Effect {
     let n = residual.len() as f64;
     let steps = (2.0 * SEARCH_HZ / STEP_HZ) as usize;
     let grid: Vec<f64> = (0..=steps)
@@ -65,14 +71,16 @@ pub fn fit(residual: &[f64], near_hz: f64, fps: f64, axis: ImageAxis) -> Effect 
     let freq_hz = grid[best];
     Effect::VibrationMode {
         freq_hz,
-        amplitude_px: flow_amp / (2.0 * (PI * freq_hz / fps).sin()),
+        amplitude_px: flow_amp
+            / (2.0 * (PI * freq_hz / fps).sin())
+            / measurement.amplitude_response(freq_hz, fps).max(1e-6),
         axis,
     }
 }
 
 pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     let i = axis as usize;
-    let data = peak(&ev.data.psd[i], &ev.null_mean_psd[i], ev.fps);
+    let data = peak(&ev.data.psd[i], &ev.null_mean_psd[i], ev.band_hi_hz);
     let null: Vec<f64> = ev.null_peaks[i].iter().map(|p| p.log_ratio).collect();
     let (m, sd) = null_moments(&null, 1e-3);
     let z = (data.log_ratio - m) / sd;
@@ -81,7 +89,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     }
     let residual = axis.flows(&ev.data.residual);
     let background = body_resonance::background(ev.null, axis, 0..residual.len(), ev.fps);
-    let band = body_resonance::fit(residual, &background, ev.fps, data.freq_hz);
+    let band = body_resonance::fit(residual, &background, ev.fps, data.freq_hz, ev.measurement);
     if band.is_resonance() {
         let ratio = data.log_ratio.exp();
         return Some(body_resonance::candidate(
@@ -93,7 +101,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
             ev,
         ));
     }
-    let effect = fit(residual, data.freq_hz, ev.fps, axis);
+    let effect = fit(residual, data.freq_hz, ev.fps, axis, ev.measurement);
     let Effect::VibrationMode {
         freq_hz,
         amplitude_px,

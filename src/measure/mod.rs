@@ -8,6 +8,7 @@
 //! - [`poc`]: sub-pixel shift between frames (phase-only and cross-correlation).
 //! - [`render`]: frames of a scenario as a camera records them.
 //! - [`binary`], [`track`]: the paper's binary stages and the transmitter tracker.
+//! - [`sampling`]: flows as a gyro slower than the camera (an IMU) reports them.
 
 pub mod binary;
 pub mod csv;
@@ -18,4 +19,5 @@ pub mod open;
 pub mod photron;
 pub mod poc;
 pub mod render;
+pub mod sampling;
 pub mod track;

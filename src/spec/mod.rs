@@ -18,6 +18,7 @@ pub use error::{from_value, join, Range, SpecError};
 pub use scenario::{parse_scenario, ScenarioDto};
 
 use crate::audit::FlowAuditOptions;
+use crate::measure::sampling::Gyro;
 use crate::physics::camera::Camera;
 use crate::physics::illumination::{Led, LinkAngles};
 use crate::physics::pixel_aperture::PixelModel;
@@ -616,10 +617,33 @@ struct AuditDto {
     #[schema(value_type = Object)]
     measured: Value,
     null_simulations: Option<usize>,
+    /// The measured flows come from a gyro (an IMU), not a camera. Absent: the flows were
+    /// measured at every frame.
+    gyro: Option<GyroDto>,
+}
+
+/// A gyro behind measured flows: its angular rates, sampled and rounded, integrated by the
+/// trapezoid rule and interpolated linearly to the frame rate (`scripts/imu_to_flows.py`).
+/// Every simulation the audit compares with the flows goes through the same chain, and its
+/// spectra stop where the chain passes half the power (0.22 of the sample rate).
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+struct GyroDto {
+    /// Hz, e.g. 104.4 (the comma2k19 IMU's); at most the scenario's fps.
+    sample_rate_hz: f64,
+    /// One LSB of the logged rates, rad/s (0.0012 for the comma2k19 IMU); absent or 0:
+    /// continuous.
+    resolution_rad_s: Option<f64>,
 }
 
 /// Most null simulations one audit may ask for.
 pub const NULL_SIMULATIONS_MAX: usize = 1000;
+/// Slowest gyro an audit accepts: its band (1 Hz to 0.22 of the rate) must hold a few Welch
+/// bins.
+pub const GYRO_SAMPLE_RATE_MIN_HZ: f64 = 20.0;
+/// Coarsest gyro quantum an audit accepts (about 6 deg/s: beyond it no vehicle motion is
+/// resolved).
+pub const GYRO_RESOLUTION_MAX_RAD_S: f64 = 0.1;
 
 fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     let dto: AuditDto = from_value(value, "")?;
@@ -634,6 +658,36 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
         options.null_simulations = m;
     }
     let scenario = parse_scenario(&dto.scenario, "scenario")?;
+    if let Some(gyro) = &dto.gyro {
+        let rate = gyro.sample_rate_hz;
+        if !(GYRO_SAMPLE_RATE_MIN_HZ..=scenario.fps).contains(&rate) {
+            return Err(SpecError::new(
+                "gyro.sample_rate_hz",
+                format!(
+                    "must be in [{GYRO_SAMPLE_RATE_MIN_HZ}, scenario.fps = {}] Hz, got {rate}",
+                    scenario.fps
+                ),
+            ));
+        }
+        let lsb = gyro.resolution_rad_s.unwrap_or(0.0);
+        if !(0.0..=GYRO_RESOLUTION_MAX_RAD_S).contains(&lsb) {
+            return Err(SpecError::new(
+                "gyro.resolution_rad_s",
+                format!("must be in [0, {GYRO_RESOLUTION_MAX_RAD_S}] rad/s, got {lsb}"),
+            ));
+        }
+        if dto.measured.get("frames").is_some() {
+            return Err(SpecError::new(
+                "gyro",
+                "applies to flows derived from a gyro (an IMU), not to tracked frames",
+            ));
+        }
+        // A rate of one LSB turns the camera by LSB / fps per frame: a flow of that times f.
+        options.gyro = Some(Gyro {
+            sample_rate_hz: rate,
+            resolution_px: lsb * scenario.camera.focal_px() / scenario.fps,
+        });
+    }
     let measured = if dto.measured.get("frames").is_some() {
         let mut track = parse_track_at(&dto.measured, "measured")?;
         if dto.measured.get("fps").is_none() {
