@@ -16,6 +16,8 @@ Method (docs/real_data.md):
   sees a fixed light move left, du = -f_px d(yaw); a nose-up pitch moves it down, dv = +f_px
   d(pitch). f_px = 3500 is the paper's camera (35 mm lens, 10 um pixels), as if it rode in
   the comma car. The mean CAN speed of the window is printed for the scenario's speed_kmh.
+- Audit such flows with "gyro": {"sample_rate_hz": 104.4, "resolution_rad_s": 0.00121} (the
+  IMU's rate and LSB): occsim then measures its simulations through this same chain.
 """
 import argparse, csv
 
