@@ -246,6 +246,9 @@ fn audit_findings(out: &mut String, result: &Value) {
     if let Some(v) = result.get("verdict").and_then(Value::as_str) {
         let _ = write!(out, "<p>Verdict: <b>{}</b></p>", escape(v));
     }
+    if let Some(m) = measurement_note(&result["details"]) {
+        let _ = write!(out, "<p>{}</p>", escape(&m));
+    }
     if let Some(findings) = result.get("findings").and_then(Value::as_array) {
         out.push_str("<h2>Findings</h2><ol>");
         for f in findings {
@@ -277,6 +280,28 @@ fn audit_findings(out: &mut String, result: &Value) {
         out.push_str("<h2>KL divergence</h2>");
         scalars_table(out, kl, &[]);
     }
+}
+
+/// How a flow audit's data were measured and compared: the grid, a gyro's chain, the band.
+fn measurement_note(details: &Value) -> Option<String> {
+    let band = details.get("band_hz")?.as_array()?;
+    let (lo, hi) = (band.first()?.as_f64()?, band.get(1)?.as_f64()?);
+    let grid = match details.get("resolution_px").and_then(Value::as_f64) {
+        Some(r) if r > 0.0 => format!("flows on a {r} px grid"),
+        _ => "continuous flows".to_string(),
+    };
+    let how = match details.get("gyro").filter(|g| g.is_object()) {
+        Some(g) => format!(
+            "{grid} from a gyro at {} Hz (one LSB = {} px per frame): every simulation went \
+             through the same chain (sampled, rounded rates, trapezoid, interpolation)",
+            number(&g["sample_rate_hz"]),
+            number(&g["resolution_px"])
+        ),
+        None => format!("{grid}, measured at every frame"),
+    };
+    Some(format!(
+        "Measurement: {how}; spectra searched over {lo:.1}-{hi:.1} Hz."
+    ))
 }
 
 fn design_answer(out: &mut String, result: &Value) {
@@ -464,6 +489,25 @@ mod tests {
         assert!(html.contains("href=\"result.csv\""));
         assert!(html.contains("j&lt;1&gt;") && !html.contains("j<1>"));
         assert!(!html.contains("http://") && !html.contains("https://"));
+    }
+
+    #[test]
+    fn an_audit_page_says_how_the_flows_were_measured() {
+        let gyro = json!({"gyro": {"sample_rate_hz": 104.4, "resolution_px": 0.00424},
+            "resolution_px": 0.0, "band_hz": [1.0, 23.1246]});
+        let note = measurement_note(&gyro).unwrap();
+        assert!(
+            note.contains("gyro at 104.4 Hz") && note.contains("1.0-23.1 Hz"),
+            "{note}"
+        );
+        let camera = json!({"gyro": null, "resolution_px": 0.1, "band_hz": [1.0, 60.0]});
+        let note = measurement_note(&camera).unwrap();
+        assert!(
+            note.contains("0.1 px grid") && note.contains("every frame") && !note.contains("gyro"),
+            "{note}"
+        );
+        // Results from before the band was reported have no note.
+        assert_eq!(measurement_note(&json!({"resolution_px": 0.0})), None);
     }
 
     #[test]
