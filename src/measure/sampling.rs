@@ -158,6 +158,20 @@ mod tests {
     }
 
     #[test]
+    fn the_unrounded_chain_is_linear() {
+        // The audit's variance calibration relies on it (flows at scale k are F0 + k (F1 - F0)).
+        let (x, y) = (
+            flows_of_sine(3.0, 1000.0, 2000),
+            flows_of_sine(17.0, 1000.0, 2000),
+        );
+        let mix: Vec<f64> = x.iter().zip(&y).map(|(a, b)| 0.7 * a - 2.0 * b).collect();
+        let (fx, fy) = (through_gyro(&x, 1000.0, IMU), through_gyro(&y, 1000.0, IMU));
+        for (j, m) in through_gyro(&mix, 1000.0, IMU).iter().enumerate() {
+            assert!((m - (0.7 * fx[j] - 2.0 * fy[j])).abs() < 1e-12, "frame {j}");
+        }
+    }
+
+    #[test]
     fn a_quantised_gyro_adds_its_rounding_noise() {
         // Rates rounded to a quantum q carry white noise of variance q^2 / 12 per sample; the
         // trapezoid averages two samples (half the variance) and the flows within a sample
