@@ -228,15 +228,16 @@ fn flows_from_a_slow_gyro_are_audited_through_its_chain() {
             r.unexplained
         );
         let as_camera = audit_blind(&c);
+        // A steeper road claimed, or a tilt downwards ("tilts as f^-...") too steep for any.
         let steeper = |axis: &str| {
             as_camera.findings.iter().any(|f| {
                 f.effect == "road_waviness"
                     && f.params["axis"] == axis
                     && f.params["waviness"].as_f64().unwrap() > 2.5
-            }) || as_camera
-                .unexplained
-                .iter()
-                .any(|u| u.signature == format!("spectral_shape_{axis}"))
+            }) || as_camera.unexplained.iter().any(|u| {
+                u.signature == format!("spectral_shape_{axis}")
+                    && u.evidence.contains("tilts as f^-")
+            })
         };
         assert!(
             steeper("u") && steeper("v"),
@@ -247,26 +248,33 @@ fn flows_from_a_slow_gyro_are_audited_through_its_chain() {
     }
     // A mode inside the chain's band is still named and fitted (behind a 104.4 Hz gyro only
     // what stands well above the model's in-band level shows: `cargo bench --bench audit_blind
-    // -- 10 flows gyro=104.4`, docs/audit_results.md).
-    for case in 0..2 {
+    // -- 20 flows gyro=104.4`, docs/audit_results.md); one above the band's 23.1 Hz is not
+    // looked for, so not claimed.
+    for (case, freq_hz) in [(0, 12.0), (1, 12.0), (2, 30.0)] {
         let (clean, options) = through_imu(Hidden::Nothing, 60 + case);
         let truth = Effect::VibrationMode {
-            freq_hz: 12.0,
-            amplitude_px: 0.4 / (2.0 * (std::f64::consts::PI * 12.0 / clean.nominal.fps).sin()),
-            axis: [ImageAxis::U, ImageAxis::V][case as usize],
+            freq_hz,
+            amplitude_px: 0.4 / (2.0 * (std::f64::consts::PI * freq_hz / clean.nominal.fps).sin()),
+            axis: [ImageAxis::U, ImageAxis::V][case as usize % 2],
         };
         let mut actual = clean.nominal.clone();
         truth.apply(&mut actual);
-        let measured = simulate(
-            &actual,
-            7 + case,
-            Measurement {
-                resolution_px: 0.0,
-                gyro: options.gyro,
-            },
-        )
-        .unwrap();
+        let m = Measurement {
+            resolution_px: 0.0,
+            gyro: options.gyro,
+        };
+        let measured = simulate(&actual, 7 + case, m).unwrap();
         let r = audit_flows(&clean.nominal, &measured, options, &Progress::new()).unwrap();
+        if freq_hz > 23.1 {
+            assert!(
+                r.findings
+                    .iter()
+                    .all(|f| f.params["freq_hz"].as_f64().is_none_or(|f| f < 23.2)),
+                "case {case}: {:?}",
+                r.findings
+            );
+            continue;
+        }
         let top = r.findings.first().expect("a finding");
         assert_eq!(
             top.effect, "vibration_mode",
@@ -421,21 +429,41 @@ fn jobs_read_files_and_name_the_offending_field() {
         matches!(e, JobError::Invalid(ref s) if s.field == "null_simulations"),
         "{e}"
     );
+    let rate = "gyro.sample_rate_hz";
+    let lsb = "gyro.resolution_rad_s";
     for (gyro, field) in [
-        (json!({"sample_rate_hz": 5000}), "gyro.sample_rate_hz"),
-        (json!({"sample_rate_hz": 5}), "gyro.sample_rate_hz"),
+        (json!({"sample_rate_hz": 5000}), rate),
+        (json!({"sample_rate_hz": 5}), rate),
+        (json!({"sample_rate_hz": 0}), rate),
         (
             json!({"sample_rate_hz": 104.4, "resolution_rad_s": -1}),
-            "gyro.resolution_rad_s",
+            lsb,
+        ),
+        (
+            json!({"sample_rate_hz": 104.4, "resolution_rad_s": 0.5}),
+            lsb,
+        ),
+        // So fine a quantum would overflow the rounding: refused, not rounded by.
+        (
+            json!({"sample_rate_hz": 104.4, "resolution_rad_s": 1e-320}),
+            lsb,
         ),
         (json!({"rate_hz": 104.4}), "gyro.rate_hz"),
     ] {
         let e = run_job(json!({"kind": "audit", "scenario": {"link": "i2v"}, "measured": {"file": flows}, "gyro": gyro})).unwrap_err();
         assert!(
-            matches!(e, JobError::Invalid(ref s) if s.field.starts_with(field) || s.message.contains(field)),
+            matches!(e, JobError::Invalid(ref s) if s.field == field),
             "{gyro}: {e}"
         );
     }
+    let e = run_job(json!({"kind": "audit", "scenario": {"link": "i2v"},
+        "measured": {"frames": {"file": "tests/data/photron/ball_12bit.cihx"}},
+        "gyro": {"sample_rate_hz": 100}}))
+    .unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "gyro"),
+        "{e}"
+    );
 
     let curve = dir.path().join("peaks.csv");
     let p = pixel_case(HiddenPixel::Saturation, 2);
@@ -537,7 +565,7 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
             continue; // Its 1.1 Hz band has z = 5.0 through the chain, below the claim.
         }
         // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15, the top
-        // finding, and it fixes the held-out spectrum (-54 % and -81 %).
+        // finding, and it fixes the held-out spectrum (-54 % and -80 %).
         let pitch = &findings[0];
         assert_eq!(
             pitch["effect"], "body_resonance",

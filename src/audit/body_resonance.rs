@@ -175,8 +175,11 @@ pub fn fit(
     measurement: Measurement,
 ) -> BandFit {
     let p = periodogram(&detrend_quadratic(residual), fps);
-    // Below the Nyquist frequency with room: a fitted resonance must be one the spec accepts.
-    let hi = (0.45 * fps).min(near_hz + WINDOW_HZ);
+    // Below the Nyquist frequency with room: a fitted resonance must be one the spec accepts;
+    // behind a gyro, below its chain's half-power frequency as the search band is.
+    let hi = (0.45 * fps)
+        .min(near_hz + WINDOW_HZ)
+        .min(measurement.gyro_half_power_hz(fps).unwrap_or(f64::INFINITY));
     let bins: Vec<usize> = (1..p.freq_hz.len())
         .filter(|&k| p.freq_hz[k] >= LOWEST_HZ && p.freq_hz[k] <= hi)
         .collect();
@@ -411,6 +414,78 @@ mod tests {
             let fit_line = fit(&line, &background, fps, f, Measurement::default());
             assert!(!fit_line.is_band(), "{f} Hz: {fit_line:?}");
         }
+    }
+
+    #[test]
+    fn fits_behind_a_gyro_state_the_motion_not_what_the_gyro_reported() {
+        use crate::audit::vibration_mode;
+        use crate::measure::sampling::{through_gyro, Gyro};
+        use crate::stats::spectrum::periodogram;
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let fps = 1000.0;
+        let gyro = Gyro {
+            sample_rate_hz: 104.4,
+            resolution_px: 0.0,
+        };
+        let behind = Measurement {
+            resolution_px: 0.0,
+            gyro: Some(gyro),
+        };
+        let n = 50_000;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let white = Normal::new(0.0, 0.02).unwrap();
+        let mut noise = |n: usize| -> Vec<f64> { (0..n).map(|_| white.sample(&mut rng)).collect() };
+        // The background: the noise's mean periodogram through the chain.
+        let mut background = vec![0.0; n / 2 + 1];
+        for _ in 0..8 {
+            let p = periodogram(&detrend_quadratic(&through_gyro(&noise(n), fps, gyro)), fps);
+            background
+                .iter_mut()
+                .zip(&p.psd)
+                .for_each(|(b, v)| *b += v / 8.0);
+        }
+        // A 20 Hz mode: the chain passes 0.78 of it; the fit divides that out.
+        let (f, amplitude_px) = (20.0, 0.5);
+        let line: Vec<f64> = (0..n)
+            .map(|k| {
+                let x = |k: usize| amplitude_px * (TAU * f * k as f64 / fps + 0.4).cos();
+                x(k + 1) - x(k)
+            })
+            .zip(noise(n))
+            .map(|(a, b)| a + b)
+            .collect();
+        let measured = through_gyro(&line, fps, gyro);
+        let amplitude =
+            |m: Measurement| match vibration_mode::fit(&measured, f, fps, ImageAxis::U, m) {
+                Effect::VibrationMode { amplitude_px, .. } => amplitude_px,
+                _ => unreachable!(),
+            };
+        let (motion, reported) = (amplitude(behind), amplitude(Measurement::default()));
+        assert!((motion / amplitude_px - 1.0).abs() < 0.03, "{motion}");
+        let passed = gyro.amplitude_response(f);
+        assert!(
+            (reported / motion - passed).abs() < 0.01,
+            "{reported} {motion} {passed}"
+        );
+        // An 18 Hz band, damping 0.15: the rms is the motion's.
+        let (f0, zeta, rms) = (18.0, 0.15, 0.2);
+        let band: Vec<f64> = flows(&resonance(f0, zeta, rms, 11, n + 1))
+            .iter()
+            .zip(noise(n))
+            .map(|(a, b)| a + b)
+            .collect();
+        let measured = through_gyro(&band, fps, gyro);
+        let fit_at = |m: Measurement| fit(&measured, &background, fps, f0, m);
+        let (motion, reported) = (fit_at(behind), fit_at(Measurement::default()));
+        assert!(motion.is_band(), "{motion:?}");
+        assert!((motion.freq_hz / f0 - 1.0).abs() < 0.05, "{motion:?}");
+        assert!((motion.rms_px / rms - 1.0).abs() < 0.1, "{motion:?}");
+        // Unaware of the chain the fit reads the smaller band the gyro reported.
+        assert!(
+            reported.rms_px < 0.9 * motion.rms_px,
+            "{reported:?} vs {motion:?}"
+        );
     }
 
     #[test]

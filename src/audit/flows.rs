@@ -412,10 +412,26 @@ pub fn audit_flows(
         tilts.push(tilt);
         candidates.extend(peak);
     }
+    // Behind a gyro the roll and impulse fits read what the gyro reported, not the motion (the
+    // roll's coupling is high-passed, a kick is spread over a sample interval and low-passed),
+    // and the chain cannot be divided out of them: their signatures are reported, not claimed.
+    let unless_behind_gyro = |mut c: Candidate| {
+        if ctx.measurement.gyro.is_some() {
+            if let Some(e) = c.effect.take() {
+                c.evidence = format!(
+                    "{}; but behind a gyro the {} fit states what the gyro reported, not the \
+                     motion, so it is not claimed",
+                    c.evidence,
+                    e.name()
+                );
+            }
+        }
+        c
+    };
     for axis in [ImageAxis::U, ImageAxis::V] {
-        candidates.extend(road_impulses::assess(&ev, axis));
+        candidates.extend(road_impulses::assess(&ev, axis).map(unless_behind_gyro));
     }
-    candidates.extend(camera_roll::assess(&ev));
+    candidates.extend(camera_roll::assess(&ev).map(unless_behind_gyro));
     candidates.extend(mean_flow_signatures(&ev));
     candidates.extend(tilts);
 

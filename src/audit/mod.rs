@@ -98,7 +98,7 @@ pub struct KlSummary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub marginal: Option<Marginals>,
     /// Flow audits: the divergence (nats) of the data's flow spectra from each model's, shape
-    /// only (each PSD normalised over the 1-60 Hz search band; du's and dv's summed): what the
+    /// only (each PSD normalised over the search band, `details.band_hz`; du's and dv's summed): what the
     /// histogram KL cannot see, e.g. a vibration mode of the same variance as the motion it
     /// replaces.
     #[serde(skip_serializing_if = "Option::is_none")]

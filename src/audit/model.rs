@@ -365,12 +365,16 @@ impl Measurement {
     /// The highest frequency the spectral signatures look at: [`BAND_HI_HZ`], below 0.45 of the
     /// frame rate and below the half-power frequency of a slower gyro's chain.
     pub fn band_hi_hz(&self, fps: f64) -> f64 {
-        let gyro_hz = self
-            .gyro
+        let gyro_hz = self.gyro_half_power_hz(fps).unwrap_or(f64::INFINITY);
+        BAND_HI_HZ.min(0.45 * fps).min(gyro_hz)
+    }
+
+    /// The half-power frequency of a gyro's chain; None for flows measured at every frame.
+    pub fn gyro_half_power_hz(&self, fps: f64) -> Option<f64> {
+        self.gyro
             .map(|g| g.sample_rate_hz)
             .filter(|&r| r < fps)
-            .map_or(f64::INFINITY, |r| HALF_POWER_FRACTION * r);
-        BAND_HI_HZ.min(0.45 * fps).min(gyro_hz)
+            .map(|r| HALF_POWER_FRACTION * r)
     }
 
     /// The fraction of a sinusoid's amplitude at `f_hz` in the flows this measurement reports
@@ -431,7 +435,7 @@ fn covariance(x: &[f64], y: &[f64]) -> f64 {
 /// The flows are linear in the vibration amplitudes to first order (small angles), so with the
 /// fitted axes off (F0) and at scale 1 (F1) the flows at scale k are F0 + k (F1 - F0) and the
 /// variance is a quadratic in k, solved exactly; two simulations per seed, no iteration. A
-/// posture sampler is linear too, so the same holds for flows measured through one.
+/// gyro's chain is linear too (unrounded, as it is used here), so the same holds behind one.
 ///
 /// An axis carrying road impulses is matched on its core variance instead (flows within the
 /// tail rule of `signatures`, model and data alike): the kicks' variance is set by a Poisson

@@ -1,9 +1,9 @@
 //! A gyro slower than the camera: flows derived from an IMU are the camera's angular rates
-//! sampled at `rate_hz` < fps, integrated to angles by the trapezoid rule and interpolated
-//! linearly to the frame times (`scripts/imu_to_flows.py`). Nothing above the gyro's Nyquist
-//! frequency survives, and the chain is a low-pass below it: the trapezoid rule passes
-//! x cot x (x = pi f / rate_hz: 0.87 at 20 Hz and 0 at Nyquist for 104.4 Hz), the linear
-//! interpolation sinc^2(f / rate_hz). A model compared with such flows must be measured through
+//! sampled at `sample_rate_hz` < fps, integrated to angles by the trapezoid rule and
+//! interpolated linearly to the frame times (`scripts/imu_to_flows.py`). Nothing above the
+//! gyro's Nyquist frequency survives, and the chain is a low-pass below it: the trapezoid rule
+//! passes x cot x of a sinusoid's amplitude (x = pi f / sample_rate_hz: 0.88 at 20 Hz and 0 at
+//! Nyquist for 104.4 Hz), the linear interpolation sinc^2(f / sample_rate_hz) (0.89 at 20 Hz). A model compared with such flows must be measured through
 //! the same chain, or the data's spectrum looks steeper than any road. The gyro's own filter is
 //! not modelled; its quantisation is (a rate of a few LSB is not smooth).
 
@@ -28,7 +28,7 @@ impl Gyro {
     /// interpolation), x = pi f / rate.
     pub fn amplitude_response(&self, f_hz: f64) -> f64 {
         let x = std::f64::consts::PI * f_hz / self.sample_rate_hz;
-        if x <= 0.0 {
+        if !x.is_finite() || x <= 0.0 {
             1.0
         } else if x >= std::f64::consts::FRAC_PI_2 {
             0.0
@@ -50,16 +50,18 @@ impl Gyro {
 /// them: the rate (flow per frame) is sampled at k / rate (k = 0, 1, ...; flow j is the rate at
 /// frame j + 1/2, linearly between, held past the ends) and rounded to the gyro's resolution,
 /// integrated by the trapezoid rule from 0 at frame 0, and the integral interpolated linearly
-/// back at every frame (held past the last sample). A rate at or above `fps` leaves the flows
-/// as they are.
+/// back at every frame (the last sample lies at or after the last frame). A rate at or above
+/// `fps`, or one that is not a positive number, leaves the flows as they are; so does a
+/// resolution too fine to round to.
 pub fn through_gyro(flows: &[f64], fps: f64, gyro: Gyro) -> Vec<f64> {
     let n = flows.len();
-    if n == 0 || gyro.sample_rate_hz >= fps {
+    let rate = gyro.sample_rate_hz;
+    if n == 0 || !(rate > 0.0 && rate < fps) {
         return flows.to_vec();
     }
     let q = gyro.resolution_px;
     let sample = |x: f64| {
-        if q > 0.0 {
+        if q.is_normal() && q > 0.0 {
             (x / q).round() * q
         } else {
             x
@@ -125,10 +127,7 @@ mod tests {
         let flows = vec![0.3; 1000];
         let out = through_gyro(&flows, 1000.0, IMU);
         assert_eq!(out.len(), 1000);
-        // Frames after the last sample inside the record hold the final angle.
-        let frames_per_sample: f64 = 1000.0 / 104.4;
-        let inside = ((1000.0 / frames_per_sample).floor() * frames_per_sample).floor() as usize;
-        for (j, f) in out.iter().enumerate().take(inside) {
+        for (j, f) in out.iter().enumerate() {
             assert!((f - 0.3).abs() < 1e-12, "frame {j}: {f}");
         }
         // A camera-rate gyro changes nothing.
@@ -155,6 +154,28 @@ mod tests {
         // At Nyquist the rate samples alternate in sign and the trapezoid sums them to nothing.
         let k = kept(rate / 2.0);
         assert!(k < 0.01, "{} Hz kept {k}", rate / 2.0);
+    }
+
+    #[test]
+    fn a_gyro_that_is_no_gyro_leaves_the_flows() {
+        let flows = flows_of_sine(3.0, 1000.0, 300);
+        for rate in [0.0, -5.0, f64::NAN, f64::INFINITY] {
+            let g = Gyro {
+                sample_rate_hz: rate,
+                ..IMU
+            };
+            assert_eq!(through_gyro(&flows, 1000.0, g), flows, "{rate}");
+            assert_eq!(g.amplitude_response(10.0), 1.0, "{rate}");
+        }
+        // A quantum too small to divide by is no rounding.
+        let fine = Gyro {
+            resolution_px: 1e-320,
+            ..IMU
+        };
+        assert_eq!(
+            through_gyro(&flows, 1000.0, fine),
+            through_gyro(&flows, 1000.0, IMU)
+        );
     }
 
     #[test]

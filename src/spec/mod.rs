@@ -644,6 +644,9 @@ pub const GYRO_SAMPLE_RATE_MIN_HZ: f64 = 20.0;
 /// Coarsest gyro quantum an audit accepts (about 6 deg/s: beyond it no vehicle motion is
 /// resolved).
 pub const GYRO_RESOLUTION_MAX_RAD_S: f64 = 0.1;
+/// Finest nonzero gyro quantum (about half a millionth of a degree per second, far below any
+/// MEMS gyro's LSB; finer is taken for a typo, not rounded by).
+pub const GYRO_RESOLUTION_MIN_RAD_S: f64 = 1e-8;
 
 fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     let dto: AuditDto = from_value(value, "")?;
@@ -664,16 +667,19 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
             return Err(SpecError::new(
                 "gyro.sample_rate_hz",
                 format!(
-                    "must be in [{GYRO_SAMPLE_RATE_MIN_HZ}, scenario.fps = {}] Hz, got {rate}",
+                    "must be in [{GYRO_SAMPLE_RATE_MIN_HZ}, scenario.fps = {}] Hz, got {rate:e}",
                     scenario.fps
                 ),
             ));
         }
         let lsb = gyro.resolution_rad_s.unwrap_or(0.0);
-        if !(0.0..=GYRO_RESOLUTION_MAX_RAD_S).contains(&lsb) {
+        if !(lsb == 0.0 || (GYRO_RESOLUTION_MIN_RAD_S..=GYRO_RESOLUTION_MAX_RAD_S).contains(&lsb)) {
             return Err(SpecError::new(
                 "gyro.resolution_rad_s",
-                format!("must be in [0, {GYRO_RESOLUTION_MAX_RAD_S}] rad/s, got {lsb}"),
+                format!(
+                    "must be 0 (continuous) or in [{GYRO_RESOLUTION_MIN_RAD_S:e}, \
+                     {GYRO_RESOLUTION_MAX_RAD_S}] rad/s, got {lsb:e}"
+                ),
             ));
         }
         if dto.measured.get("frames").is_some() {
