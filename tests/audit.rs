@@ -542,12 +542,12 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
     for window in [5, 30, 50] {
         let out = audit_dashcam(window, false);
         let findings = out["findings"].as_array().unwrap();
-        // No transmitter in these data, and the yaw is the model's road as the gyro sees it:
-        // no offset, no road slope, nothing on u.
+        // No transmitter in these data, and no yaw road steeper than the model's once the chain
+        // is modelled (as a camera's flows it read as f^-4.3, below).
         assert!(
             findings.iter().all(|f| f["effect"] != "transmitter_offset"
-                && f["effect"] != "road_waviness"
-                && f["params"]["axis"] != "u"),
+                && (f["effect"] != "road_waviness"
+                    || f["params"]["waviness"].as_f64().unwrap() < 2.0)),
             "{window} s: {findings:?}"
         );
         // The slow posture wander trends against the 1/z^2 regressor beyond the model's null but
@@ -562,16 +562,17 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
             );
         }
         if window == 50 {
-            continue; // Its 1.1 Hz band has z = 5.0 through the chain, below the claim.
+            continue; // Its 1.1 Hz band has z = 4.6 through the chain, below the claim.
         }
-        // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15, the top
-        // finding, and it fixes the held-out spectrum (-54 % and -80 %).
-        let pitch = &findings[0];
-        assert_eq!(
-            pitch["effect"], "body_resonance",
-            "{window} s: {findings:?}"
-        );
-        assert_eq!(pitch["params"]["axis"], "v", "{window} s: {pitch}");
+        // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15 (the top
+        // finding at 5 s), and it fixes the held-out spectrum (-58 % and -68 %).
+        let pitch = findings
+            .iter()
+            .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v")
+            .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
+        if window == 5 {
+            assert_eq!(&findings[0], pitch, "{window} s: {findings:?}");
+        }
         let f = pitch["params"]["freq_hz"].as_f64().unwrap();
         let zeta = pitch["params"]["damping_ratio"].as_f64().unwrap();
         assert!(

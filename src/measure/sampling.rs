@@ -3,15 +3,20 @@
 //! interpolated linearly to the frame times (`scripts/imu_to_flows.py`). Nothing above the
 //! gyro's Nyquist frequency survives, and the chain is a low-pass below it: the trapezoid rule
 //! passes x cot x of a sinusoid's amplitude (x = pi f / sample_rate_hz: 0.88 at 20 Hz and 0 at
-//! Nyquist for 104.4 Hz), the linear interpolation sinc^2(f / sample_rate_hz) (0.89 at 20 Hz). A model compared with such flows must be measured through
-//! the same chain, or the data's spectrum looks steeper than any road. The gyro's own filter is
-//! not modelled; its quantisation is (a rate of a few LSB is not smooth).
+//! Nyquist for 104.4 Hz), the linear interpolation sinc^2(f / sample_rate_hz) (0.89 at 20 Hz).
+//! A model compared with such flows must be measured through the same chain, or the data's
+//! spectrum looks steeper than any road. The gyro's own anti-alias filter is taken as ideal:
+//! nothing above its Nyquist frequency folds into the samples (a MEMS gyro filters before it
+//! decimates; point samples of a model's white road would fold ten times its in-band power into
+//! the band). Its quantisation is modelled: a rate of a few LSB is not smooth.
 
 /// The frequency, as a fraction of the gyro's rate, at which the chain passes half the power
 /// ((x cot x sinc^2(x / pi))^2 = 1/2): 23.1 Hz for 104.4 Hz. Above it the flows carry more of
 /// what the chain does not model (the gyro's own filter, its timestamps' jitter, its noise) than
 /// of the motion.
 pub const HALF_POWER_FRACTION: f64 = 0.2215;
+
+use crate::stats::spectrum::low_pass;
 
 /// A gyro, in the flows' units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,7 +52,8 @@ impl Gyro {
 }
 
 /// The flows `flows` (one per frame pair at `fps`, px per frame) as the chain above reports
-/// them: the rate (flow per frame) is sampled at k / rate (k = 0, 1, ...; flow j is the rate at
+/// them: the rate (flow per frame), low-passed at the gyro's Nyquist frequency (ideal, the
+/// record taken as circular), is sampled at k / rate (k = 0, 1, ...; flow j is the rate at
 /// frame j + 1/2, linearly between, held past the ends) and rounded to the gyro's resolution,
 /// integrated by the trapezoid rule from 0 at frame 0, and the integral interpolated linearly
 /// back at every frame (the last sample lies at or after the last frame). A rate at or above
@@ -79,6 +85,7 @@ pub fn through_gyro(flows: &[f64], fps: f64, gyro: Gyro) -> Vec<f64> {
         let i = x.floor() as usize;
         ys[i] + (x - i as f64) * (ys[i + 1] - ys[i])
     };
+    let flows = &low_pass(flows, fps, 0.5 * rate);
     let frames_per_sample = fps / gyro.sample_rate_hz;
     let sample_count = (n as f64 / frames_per_sample).ceil() as usize + 1;
     let mut angle = Vec::with_capacity(sample_count);
@@ -151,6 +158,10 @@ mod tests {
         }
         let half_power = kept(HALF_POWER_FRACTION * rate).powi(2);
         assert!((half_power - 0.5).abs() < 0.01, "{half_power}");
+        // Above Nyquist nothing folds into the band: a 90 Hz mode would alias to 14.4 Hz.
+        let fast = flows_of_sine(90.0, fps, 5000);
+        let folded = amplitude_at(&through_gyro(&fast, fps, IMU), rate - 90.0, fps);
+        assert!(folded < 0.01 * amplitude_at(&fast, 90.0, fps), "{folded}");
         // At Nyquist the rate samples alternate in sign and the trapezoid sums them to nothing.
         let k = kept(rate / 2.0);
         assert!(k < 0.01, "{} Hz kept {k}", rate / 2.0);

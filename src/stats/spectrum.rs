@@ -98,6 +98,26 @@ pub fn periodogram(x: &[f64], fs_hz: f64) -> Spectrum {
     }
 }
 
+/// An ideal low-pass: the DFT bins above `cutoff_hz` set to zero (the series taken as
+/// circular). The mean passes exactly. An empty series stays empty.
+pub fn low_pass(x: &[f64], fs_hz: f64, cutoff_hz: f64) -> Vec<f64> {
+    let n = x.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let mut planner = FftPlanner::new();
+    let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
+    planner.plan_fft_forward(n).process(&mut buf);
+    for (k, c) in buf.iter_mut().enumerate() {
+        // Bin k and its mirror n - k hold the same frequency.
+        if k.min(n - k) as f64 * fs_hz / n as f64 > cutoff_hz {
+            *c = Complex::new(0.0, 0.0);
+        }
+    }
+    planner.plan_fft_inverse(n).process(&mut buf);
+    buf.iter().map(|c| c.re / n as f64).collect()
+}
+
 /// KL divergence (nats) of the spectral shape of `measured` from that of `model` over the
 /// bins `bins`: each PSD is normalised to sum to 1 over those bins, so only where the power
 /// sits counts, not how much there is. A histogram of flows cannot tell a vibration mode from
@@ -124,6 +144,21 @@ pub fn shape_divergence_nats(measured: &[f64], model: &[f64], bins: &[usize]) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_low_pass_keeps_what_is_below_its_cutoff_and_removes_what_is_above() {
+        let fs = 1000.0;
+        let sine = |f: f64, k: usize| (std::f64::consts::TAU * f * k as f64 / fs).sin();
+        // Whole cycles in 1000 samples, so each tone sits on one bin.
+        let x: Vec<f64> = (0..1000)
+            .map(|k| 0.5 + sine(20.0, k) + sine(80.0, k))
+            .collect();
+        let y = low_pass(&x, fs, 52.2);
+        for (k, v) in y.iter().enumerate() {
+            assert!((v - 0.5 - sine(20.0, k)).abs() < 1e-9, "sample {k}: {v}");
+        }
+        assert!(low_pass(&[], fs, 10.0).is_empty());
+    }
 
     #[test]
     fn a_sinusoid_peaks_at_its_frequency_and_carries_its_power() {
