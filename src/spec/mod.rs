@@ -622,8 +622,9 @@ struct AuditDto {
     gyro: Option<GyroDto>,
 }
 
-/// A gyro behind measured flows: its angular rates, sampled and rounded, integrated by the
-/// trapezoid rule and interpolated linearly to the frame rate (`scripts/imu_to_flows.py`).
+/// A gyro behind measured flows: its angular rates, low-passed at its Nyquist frequency (its
+/// anti-alias filter, taken as ideal), sampled and rounded, integrated by the trapezoid rule and
+/// interpolated linearly to the frame rate (`scripts/imu_to_flows.py`).
 /// Every simulation the audit compares with the flows goes through the same chain, and its
 /// spectra stop where the chain passes half the power (0.22 of the sample rate).
 #[derive(Deserialize, utoipa::ToSchema)]
