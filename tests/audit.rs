@@ -194,6 +194,39 @@ fn clean_data_is_consistent_and_the_audit_is_deterministic() {
     assert_eq!(run(1), run(2));
 }
 
+#[test]
+fn a_record_whose_variance_changes_is_said_to_be_non_stationary_and_not_blamed_on_an_effect() {
+    // Clean data whose second half moves twice as much (a rougher road from mid-record).
+    let c = flow_case(Hidden::Nothing, 93, false).unwrap();
+    let mut measured = c.measured.clone();
+    let half = measured.du.len() / 2;
+    for x in [&mut measured.du, &mut measured.dv] {
+        let mean = x.iter().sum::<f64>() / x.len() as f64;
+        x[half..]
+            .iter_mut()
+            .for_each(|v| *v = mean + 2.0 * (*v - mean));
+    }
+    let r = audit_flows(
+        &c.nominal,
+        &measured,
+        FlowAuditOptions::default(),
+        &Progress::new(),
+    )
+    .unwrap();
+    for axis in ["u", "v"] {
+        let u = r
+            .unexplained
+            .iter()
+            .find(|u| u.signature == format!("variance_change_{axis}"))
+            .unwrap_or_else(|| panic!("{axis}: {:?}", r.unexplained));
+        assert!(u.z > 5.0, "{axis}: {}", u.evidence);
+        // The second half's variance is 4 times the first's, and the evidence says so.
+        assert!(u.evidence.contains("the second half 4."), "{}", u.evidence);
+    }
+    assert_eq!(r.verdict, Verdict::Discrepant);
+    assert!(r.findings.is_empty(), "{:?}", r.findings);
+}
+
 /// A blind case whose flows a 104.4 Hz gyro measured (the comma2k19 IMU's chain), and the
 /// options that say so.
 fn through_imu(hidden: Hidden, case_seed: u64) -> (FlowCase, FlowAuditOptions) {
@@ -561,9 +594,19 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
                 "{window} s: {unexplained:?}"
             );
         }
+        // The yaw's variance triples within each window (speed, steering): a stationary model
+        // cannot follow that, and it is said, not blamed on an effect. In the first two
+        // windows the pitch band's slow beats explain dv's changing variance.
+        let non_stationary = |axis: &str| {
+            unexplained
+                .iter()
+                .any(|u| u["signature"] == format!("variance_change_{axis}"))
+        };
+        assert!(non_stationary("u"), "{window} s: {unexplained:?}");
         if window == 50 {
             continue; // Its 1.1 Hz band has z = 4.6 through the chain, below the claim.
         }
+        assert!(!non_stationary("v"), "{window} s: {unexplained:?}");
         // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15 (the top
         // finding at 5 s), and it fixes the held-out spectrum (-58 % and -68 %).
         let pitch = findings

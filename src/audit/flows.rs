@@ -7,11 +7,15 @@ use serde_json::json;
 use super::model::{
     calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Measurement, Model,
 };
-use super::signatures::{band, null_moments, peak, segment_len, stats, Geometry, Peak, Stats};
+use super::signatures::{
+    band, null_moments, peak, segment_len, stats, variance_spread, variance_windows,
+    window_variances, Geometry, Peak, Stats,
+};
 use super::{
-    body_resonance, camera_roll, confidence, road_impulses, road_waviness, sort_findings,
-    transmitter_offset, vibration_mode, z_threshold, AuditError, AuditReport, Finding, KlSummary,
-    Marginals, ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
+    body_resonance, camera_roll, confidence, road_impulses, road_waviness, significant_digits,
+    sort_findings, transmitter_offset, vibration_mode, z_threshold, AuditError, AuditReport,
+    Finding, KlSummary, Marginals, ModelScores, SamplingFloors, Unexplained, Verdict,
+    KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::measure::sampling::Gyro;
 use crate::physics::motion::Flows;
@@ -164,15 +168,28 @@ struct Context<'a> {
     nominal: &'a Scenario,
     measurement: Measurement,
     calibration_seeds: Vec<u64>,
+    progress: &'a Progress,
 }
 
 impl Context<'_> {
+    /// One simulation of `s` as the data were measured; a cancelled job stops here, so a
+    /// cancel takes effect within one simulation however long the record.
+    fn simulate(&self, s: &Scenario, seed: u64) -> Result<Flows, AuditError> {
+        if self.progress.is_cancelled() {
+            return Err(cancelled(crate::progress::Cancelled));
+        }
+        simulate(s, seed, self.measurement)
+    }
+
     fn calibrate(
         &self,
         measured: &Flows,
         effects: &[Effect],
         range: std::ops::Range<usize>,
     ) -> Result<Model, AuditError> {
+        if self.progress.is_cancelled() {
+            return Err(cancelled(crate::progress::Cancelled));
+        }
         calibrate(
             self.nominal,
             effects,
@@ -195,7 +212,7 @@ impl Context<'_> {
         (0..runs)
             .into_par_iter()
             .map(|j| {
-                let flows = simulate(s, seed(j), self.measurement)?;
+                let flows = self.simulate(s, seed(j))?;
                 Ok(stats(&flows, range.clone(), geometry, s.fps))
             })
             .collect()
@@ -215,7 +232,7 @@ impl Context<'_> {
         let s = model.scenario(self.nominal);
         let runs: Vec<Flows> = (0..KL_SIMULATIONS)
             .into_par_iter()
-            .map(|i| simulate(&s, seed(i), self.measurement))
+            .map(|i| self.simulate(&s, seed(i)))
             .collect::<Result<_, _>>()?;
         let joint = |f: &Flows| counts_2d(&f.du[range.clone()], &f.dv[range.clone()]);
         let run_counts: Vec<_> = runs.iter().map(joint).collect();
@@ -225,7 +242,13 @@ impl Context<'_> {
         let seg = segment_len(range.len());
         let mut spectral_nats = 0.0;
         let mut marginal_nats = [0.0; 2];
+        let windows = variance_windows(range.len(), fps);
+        let mut variance_spreads = [Vec::new(), Vec::new()];
         for axis in [ImageAxis::U, ImageAxis::V] {
+            variance_spreads[axis as usize] = runs
+                .iter()
+                .map(|f| variance_spread(&axis.flows(f)[range.clone()], windows))
+                .collect();
             let of = |f: &Flows| counts_1d(&axis.flows(f)[range.clone()]);
             let runs_1d: Vec<_> = runs.iter().map(of).collect();
             marginal_nats[axis as usize] = kl_counts_nats(&of(measured), &pool_counts(&runs_1d));
@@ -251,6 +274,7 @@ impl Context<'_> {
             floor: sampling_floor(&run_counts),
             marginal_nats,
             spectral_nats,
+            variance_spreads,
         })
     }
 }
@@ -265,6 +289,9 @@ struct Scores {
     /// The 1-D KLs of du and dv (the paper's histograms).
     marginal_nats: [f64; 2],
     spectral_nats: f64,
+    /// Each run's [`variance_spread`] of du and dv: the model's null for the stationarity
+    /// signature.
+    variance_spreads: [Vec<f64>; 2],
 }
 
 /// Which of a peak and a tilt of one axis, both standing out against the baseline, to keep, given
@@ -302,6 +329,7 @@ pub fn audit_flows(
         calibration_seeds: (0..options.calibration_seeds.max(1) as u64)
             .map(|i| split_seed(nominal.seed, i))
             .collect(),
+        progress,
     };
     let null_seed = |i: usize| split_seed(nominal.seed, 1000 + i as u64);
     let ext_seed = |i: usize| split_seed(nominal.seed, 2000 + i as u64);
@@ -315,7 +343,7 @@ pub fn audit_flows(
     let base_scenario = baseline.scenario(nominal);
     let null_flows: Vec<Flows> = (0..m_null)
         .into_par_iter()
-        .map(|i| simulate(&base_scenario, null_seed(i), ctx.measurement))
+        .map(|i| ctx.simulate(&base_scenario, null_seed(i)))
         .collect::<Result<_, _>>()?;
     let null: Vec<Stats> = null_flows
         .par_iter()
@@ -491,6 +519,18 @@ pub fn audit_flows(
         Some(ctx.kl(measured, &extended, ext_seed, 0..n)?)
     };
     let ext = ext.as_ref().unwrap_or(&base);
+    // Stationarity: tested against both models' KL runs, so an effect that makes the variance
+    // wander (a band's slow beats, a burst of kicks) explains what it makes.
+    for c in variance_change_signatures(measured, nominal.fps, &base, ext, !effects.is_empty()) {
+        if c.z > Z_CLAIM {
+            unexplained.push(Unexplained {
+                signature: c.signature,
+                z: c.z,
+                evidence: c.evidence.clone(),
+            });
+        }
+        candidates.push(c);
+    }
     let half = n / 2;
     let held_base = ctx.calibrate(measured, &[], 0..half)?;
     let held_geometry = Geometry::of(nominal, &held_base)?;
@@ -680,6 +720,11 @@ pub fn audit_flows(
             "gyro": ctx.measurement.gyro.map(|g| json!({"sample_rate_hz": g.sample_rate_hz, "resolution_px": g.resolution_px})),
             "band_hz": [super::signatures::BAND_LO_HZ, ev.band_hi_hz],
             "null_simulations": m_null,
+            // 1: the axis's flows all fall in one 0.1 px bin, and the histogram KLs cannot see it.
+            "histogram_bins": {
+                "du": counts_1d(&measured.du).len(),
+                "dv": counts_1d(&measured.dv).len(),
+            },
             "calibration": {
                 "baseline_scale": {"du": baseline.scale_u, "dv": baseline.scale_v},
                 "extended_scale": {"du": extended.scale_u, "dv": extended.scale_v},
@@ -709,10 +754,67 @@ fn mean_flow_signatures(ev: &Evidence) -> Vec<Candidate> {
             effect: None,
             z,
             evidence: format!(
-                "a steady mean d{} of {:.3} px per frame beyond what the model's geometry gives (z = {z:.1}): \
+                "a steady mean d{} of {} px per frame beyond what the model's geometry gives (z = {z:.1}): \
                  a drift the catalogue has no cause for (a curve, a relative speed, a slow posture change)",
                 axis.name(),
-                ev.data.mean_px[i]
+                super::significant_digits(ev.data.mean_px[i], 2)
+            ),
+        });
+    }
+    out
+}
+
+/// The stationarity signature, outside the catalogue: the variance of an axis changes over the
+/// record more than the model's runs do ([`variance_spread`], one-sided). With effects claimed
+/// its z is the smaller of those against the baseline's and the extended model's runs.
+fn variance_change_signatures(
+    measured: &Flows,
+    fps: f64,
+    base: &Scores,
+    ext: &Scores,
+    extended: bool,
+) -> Vec<Candidate> {
+    let n = measured.du.len();
+    let windows = variance_windows(n, fps);
+    let mut out = Vec::new();
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        let i = axis as usize;
+        let x = axis.flows(measured);
+        let spread = variance_spread(x, windows);
+        let z_of = |runs: &[f64]| {
+            let (m, sd) = null_moments(runs, 1e-9);
+            ((spread - m) / sd).max(0.0)
+        };
+        let (m, sd) = null_moments(&base.variance_spreads[i], 1e-9);
+        let z_base = z_of(&base.variance_spreads[i]);
+        let z_ext = z_of(&ext.variance_spreads[i]);
+        let z = if extended { z_base.min(z_ext) } else { z_base };
+        let v = window_variances(x, windows);
+        let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &w| {
+            (lo.min(w), hi.max(w))
+        });
+        let half = super::model::variance(&x[..n / 2]);
+        let second = super::model::variance(&x[n / 2..]);
+        let extended_note = if extended {
+            format!(", z = {z_ext:.1} against the extended model's")
+        } else {
+            String::new()
+        };
+        out.push(Candidate {
+            signature: ["variance_change_u", "variance_change_v"][i],
+            effect: None,
+            z,
+            evidence: format!(
+                "the d{a} variance changes over the record: its {windows} windows of {w} s span \
+                 a factor of {ratio:.1} (the second half {second_ratio:.2} times the first), the \
+                 sd of its log is {spread:.2} against the calibrated model's {m:.2} +- {sd:.2} \
+                 (z = {z_base:.1}{extended_note}): the motion is not stationary (a change of \
+                 road surface, speed or driving), which no stationary model follows and a \
+                 held-out score also measures; audit stretches of steady driving separately",
+                a = axis.name(),
+                w = significant_digits((n / windows) as f64 / fps, 2),
+                ratio = hi / lo.max(1e-300),
+                second_ratio = second / half.max(1e-300),
             ),
         });
     }

@@ -425,6 +425,21 @@ pub fn audit_illumination(
     max_value: f64,
 ) -> Result<AuditReport, AuditError> {
     check(samples, max_value)?;
+    // The illumination job's range: beyond the focal length (a real image), at most 100 km.
+    for (i, s) in samples.iter().enumerate() {
+        let d = s.distance_m;
+        if d <= camera.focal_length_mm * 1e-3 || d > 100_000.0 {
+            return Err(AuditError::new(
+                "measured",
+                format!(
+                    "row {}: distance_m = {d} must exceed the focal length ({} mm) for a real \
+                     image and be at most 100000 m",
+                    i + 2,
+                    camera.focal_length_mm
+                ),
+            ));
+        }
+    }
     let area = |d: f64| pixel_illumination(camera, led, LinkAngles::default(), d).projected_area_px;
     let all = Data {
         samples: samples.iter().map(|s| (s, area(s.distance_m))).collect(),

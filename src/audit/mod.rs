@@ -37,6 +37,15 @@ use crate::stats::kl::SamplingFloor;
 pub use flows::{audit_flows, FlowAuditOptions};
 pub use illumination::audit_illumination;
 
+/// `x` with `digits` significant digits, for evidence sentences ("0.00042", "0.093", "12").
+pub fn significant_digits(x: f64, digits: i32) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let decimals = (digits - 1 - x.abs().log10().floor() as i32).max(0) as usize;
+    format!("{x:.decimals$}")
+}
+
 /// Smallest z-score at which a signature counts as evidence at all.
 pub const Z_CLAIM: f64 = 5.0;
 /// Seeds pooled into a model's histogram for KL: 32 runs put about 32 model samples behind every
@@ -182,4 +191,15 @@ pub fn sort_findings(findings: &mut [Finding]) {
             .total_cmp(&a.confidence)
             .then(b.z.total_cmp(&a.z))
     });
+}
+
+#[cfg(test)]
+mod digits_tests {
+    #[test]
+    fn evidence_numbers_keep_their_significant_digits() {
+        assert_eq!(super::significant_digits(0.000423, 2), "0.00042");
+        assert_eq!(super::significant_digits(-0.0932, 2), "-0.093");
+        assert_eq!(super::significant_digits(12.3, 2), "12");
+        assert_eq!(super::significant_digits(0.0, 2), "0");
+    }
 }

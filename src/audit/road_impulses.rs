@@ -37,10 +37,16 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     else {
         unreachable!("fit returns impulses")
     };
+    let count = ev.data.tail_count[i];
+    let runs = if count == 1.0 { "run" } else { "runs" };
+    let cause = if count > m {
+        format!("road impulses of about {amplitude_px:.2} px at {rate_hz:.1} per second")
+    } else {
+        "no more than the model's".to_string()
+    };
     let evidence = format!(
-        "{} runs of d{} flows beyond {} robust sds ({:.2} px) where the calibrated model gives {m:.1} (z = {z:.1}): \
-         road impulses of about {amplitude_px:.2} px at {rate_hz:.1} per second",
-        ev.data.tail_count[i],
+        "{count} {runs} of d{} flows beyond {} robust sds ({:.2} px) where the calibrated model gives {m:.1} (z = {z:.1}): \
+         {cause}",
         axis.name(),
         super::signatures::TAIL_SDS,
         super::signatures::TAIL_SDS * ev.data.robust_sd_px[i],

@@ -172,7 +172,7 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
     let d = probe.tilt(&ev.data.psd[i]);
     let z = ((d - m) / sd).abs();
     let tilt = format!(
-        "the d{} spectrum tilts as f^{d:.2} against {} between {BAND_LO_HZ} and {} Hz (z = {z:.1})",
+        "the d{} spectrum tilts as f^{d:.2} against {} between {BAND_LO_HZ} and {:.1} Hz (z = {z:.1})",
         axis.name(),
         ev.against,
         ev.band_hi_hz,

@@ -284,6 +284,44 @@ pub fn core_variance(x: &[f64]) -> f64 {
     super::model::variance(&core)
 }
 
+/// Length of the windows whose variances the stationarity signature compares (s): long enough
+/// for a variance, short enough that a change of road or speed within a 5 s record shows.
+pub const VARIANCE_WINDOW_S: f64 = 0.5;
+
+/// Windows of [`VARIANCE_WINDOW_S`] in `n` flows at `fps`: at least 4, at most 100.
+pub fn variance_windows(n: usize, fps: f64) -> usize {
+    ((n as f64 / (VARIANCE_WINDOW_S * fps)) as usize).clamp(4, 100)
+}
+
+/// Core variances ([`core_variance`]: each about its own mean, kicks left out) of `windows`
+/// equal consecutive windows of `x` (a remainder at the end is left out).
+pub fn window_variances(x: &[f64], windows: usize) -> Vec<f64> {
+    let len = x.len() / windows.max(1);
+    if len < 2 {
+        return Vec::new();
+    }
+    x.chunks_exact(len)
+        .take(windows)
+        .map(core_variance)
+        .collect()
+}
+
+/// How much the variance of `x` changes over the record: the sd of the natural log of its
+/// window variances. A stationary model's flows keep it near its sampling spread; a change of
+/// road surface, speed or driving raises it. Variances are floored at 1e-6 of the whole
+/// record's, so a window of flows all rounded to zero stays finite.
+pub fn variance_spread(x: &[f64], windows: usize) -> f64 {
+    let floor = (super::model::variance(x) * 1e-6).max(1e-300);
+    let logs: Vec<f64> = window_variances(x, windows)
+        .iter()
+        .map(|v| v.max(floor).ln())
+        .collect();
+    if logs.len() < 2 {
+        return 0.0;
+    }
+    super::model::variance(&logs).sqrt()
+}
+
 /// Correlation of ten chunk means of the flow with those of the drift regressor.
 fn chunk_correlation(x: &[f64], g: &[f64]) -> f64 {
     let chunks = 10.min(x.len());
@@ -394,6 +432,29 @@ mod tests {
     fn a_run_of_tail_flows_is_one_event() {
         let x = [0.0, 2.0, 0.0, 1.5, 1.5, -1.0, 0.1, -3.0];
         assert_eq!(tail_events(&x, 0.0, 0.5), vec![2.0, 4.0, 3.0]);
+    }
+
+    #[test]
+    fn the_variance_spread_sees_a_variance_that_changes_and_not_a_steady_one() {
+        // A deterministic broadband series: steady variance, then the same at 3x the variance.
+        let steady: Vec<f64> = (0..4000)
+            .map(|k| ((k * 7919) % 1000) as f64 / 1000.0 - 0.5)
+            .collect();
+        let windows = variance_windows(steady.len(), 1000.0);
+        assert_eq!(windows, 8);
+        assert!(variance_spread(&steady, windows) < 0.05);
+        let changing: Vec<f64> = steady
+            .iter()
+            .enumerate()
+            .map(|(k, v)| if k < 2000 { *v } else { v * 3f64.sqrt() })
+            .collect();
+        // Four windows at ln 1 and four at ln 3: sd = ln 3 / 2 * sqrt(8 / 7).
+        let expected = 3f64.ln() / 2.0 * (8.0f64 / 7.0).sqrt();
+        assert!((variance_spread(&changing, windows) - expected).abs() < 0.05);
+        // Windows are at least 4, at most 100; a series of zeros stays finite.
+        assert_eq!(variance_windows(256, 1000.0), 4);
+        assert_eq!(variance_windows(1_000_000, 1000.0), 100);
+        assert_eq!(variance_spread(&[0.0; 400], 4), 0.0);
     }
 
     #[test]
