@@ -116,6 +116,20 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"wobble":{}}}}}"#,
             "scenario.vibration.camera.wobble",
         ),
+        // A frame rate too slow for the default vibration's modes names the frame rate.
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","fps":1e-300}}"#,
+            "scenario.fps: is 1e-300 Hz, too slow for the link's default vibration",
+        ),
+        // Vibration that carries the transmitter out of the image names the vibration.
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"pitch":{"modes":[{"freq_hz":100,"amplitude_mrad":10000}]}}}}}"#,
+            "scenario.vibration: the transmitter leaves the image",
+        ),
+        (
+            r#"{"kind":"design","question":"focal_length","target_distance_m":0.5,"focal_length_range_mm":[1000,5000]}"#,
+            "target_distance_m: must exceed the shortest of focal_length_range_mm",
+        ),
         (
             r#"{"kind":"simulate","scenario":{"link":"i2v","led_offset_m":[0, 5000]}}"#,
             "scenario.led_offset_m[1]",

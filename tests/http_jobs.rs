@@ -99,6 +99,18 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
     let meta = app.dataset(&id).await;
     assert_eq!(meta.status, StatusCode::OK);
     assert_eq!(meta.body["filename"], "flows.csv");
+    // A flow series named where a peak curve is read is refused at submit, naming the field.
+    let wrong = app
+        .submit(&json!({"kind": "illumination_audit", "measured": {"dataset": id}}))
+        .await;
+    assert_eq!(
+        wrong.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        wrong.text
+    );
+    assert_eq!(wrong.field(), "measured");
+    assert!(wrong.text.contains("holds a flow series"), "{}", wrong.text);
 
     let spec = json!({"kind": "simulate", "scenario": {"link": "v2v", "frames": 500, "seed": 2},
                       "measured": {"dataset": id}});
@@ -124,14 +136,35 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
     let up = app.upload(&[("file", "frames.npy", npy)]).await;
     assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
     assert_eq!(up.body["details"]["shape"], json!([2, 4, 4]));
+    // A real Photron pair: the .cihx starts with a binary preamble before its XML.
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/photron");
+    let read = |f: &str| std::fs::read(data.join(f)).unwrap();
+    let up = app
+        .upload(&[
+            ("header", "ball_12bit.cihx", read("ball_12bit.cihx")),
+            ("raw", "ball_12bit.mraw", read("ball_12bit.mraw")),
+        ])
+        .await;
+    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
+    assert_eq!(up.body["format"], "photron");
+    assert_eq!(up.body["details"]["storage_bits"], 12);
+    // A header the reader cannot parse, or an .mraw shorter than a frame, is refused.
     let up = app
         .upload(&[
             ("header", "run.cihx", b"<cih></cih>".to_vec()),
             ("raw", "run.mraw", vec![0; 64]),
         ])
         .await;
-    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
-    assert_eq!(up.body["format"], "photron");
+    assert_eq!(up.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", up.text);
+    assert_eq!(up.field(), "file");
+    let up = app
+        .upload(&[
+            ("header", "ball_12bit.cihx", read("ball_12bit.cihx")),
+            ("raw", "ball_12bit.mraw", vec![0; 64]),
+        ])
+        .await;
+    assert_eq!(up.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", up.text);
+    assert!(up.text.contains("less than one"), "{}", up.text);
     let bad = app
         .upload(&[("file", "flows.csv", b"a,b\n1,2\n".to_vec())])
         .await;

@@ -232,16 +232,31 @@ async fn check(parts: Vec<Part>) -> Result<Checked> {
             if raw.bytes == 0 {
                 return Err(invalid("the .mraw file is empty".into()));
             }
-            let text = tokio::fs::read(&header.path)
+            let bytes = tokio::fs::read(&header.path)
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot read the upload: {e}"))?;
-            if text.is_empty() || std::str::from_utf8(&text[..text.len().min(4096)]).is_err() {
+            // The reader's own parser: a .cihx is a binary preamble then XML, a .cih text.
+            let parsed = crate::measure::photron::parse_header(&bytes, &header.filename)
+                .map_err(|e| invalid(e.to_string()))?;
+            if (raw.bytes as u64) < parsed.frame_bytes() {
                 return Err(invalid(format!(
-                    ".{} must be the camera's text or XML header",
-                    header.ext
+                    "the .mraw has {} bytes, less than one {} x {} frame of {} bits ({} bytes)",
+                    raw.bytes,
+                    parsed.width_px,
+                    parsed.height_px,
+                    parsed.storage_bits,
+                    parsed.frame_bytes()
                 )));
             }
-            let details = json!({"header": header.ext, "mraw_bytes": raw.bytes});
+            let details = json!({
+                "header": header.ext,
+                "mraw_bytes": raw.bytes,
+                "width_px": parsed.width_px,
+                "height_px": parsed.height_px,
+                "frames": parsed.frames,
+                "storage_bits": parsed.storage_bits,
+                "record_rate_hz": parsed.record_rate_hz,
+            });
             Ok((
                 "photron",
                 header.filename.clone(),
@@ -270,9 +285,22 @@ fn check_csv(path: &Path) -> std::result::Result<Value, String> {
         Ok(flows) => Ok(json!({"content": "flows", "rows": flows.du.len()})),
         Err(flow_error) => match read_peaks(open()?, "the CSV") {
             Ok(peaks) => Ok(json!({"content": "peaks", "rows": peaks.len()})),
-            Err(_) => Err(format!(
-                "not a flow series (frame,du,dv) nor a peak curve (distance_m,peak): {flow_error}"
-            )),
+            Err(peak_error) => {
+                // Report the error of the kind the header asks for.
+                let mut first = String::new();
+                std::io::BufRead::read_line(&mut open()?, &mut first).ok();
+                let error = if first
+                    .trim_start_matches('\u{feff}')
+                    .starts_with("distance_m")
+                {
+                    peak_error.to_string()
+                } else {
+                    flow_error.to_string()
+                };
+                Err(format!(
+                    "not a flow series (frame,du,dv) nor a peak curve (distance_m,peak): {error}"
+                ))
+            }
         },
     }
 }

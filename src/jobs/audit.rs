@@ -48,6 +48,17 @@ pub fn run_on(
 ) -> Result<AuditResult, JobError> {
     let mut scenario = spec.scenario.clone();
     if !spec.frames_given {
+        let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
+        if measured.du.len() > max_pairs {
+            return Err(JobError::Invalid(SpecError::new(
+                "measured",
+                format!(
+                    "has {} flow pairs; an audit takes at most {max_pairs} (the scenario's \
+                     frame limit): audit a part of the record",
+                    measured.du.len()
+                ),
+            )));
+        }
         scenario.frames = measured.du.len() as u32 + 1;
     }
     let report = audit_flows(&scenario, measured, spec.options, ctx.progress).map_err(invalid)?;

@@ -116,9 +116,10 @@ impl Queue {
         let mut datasets = Vec::new();
         for (field, source) in &sources {
             if let Source::Dataset(id) = source {
-                if self.store.dataset(id).await?.is_none() {
+                let Some(row) = self.store.dataset(id).await? else {
                     return Err(SubmitError::Invalid(unknown_dataset(field, id)));
-                }
+                };
+                check_dataset_kind(&parsed, field, &row).map_err(SubmitError::Invalid)?;
                 datasets.push(id.clone());
             }
         }
@@ -519,6 +520,49 @@ fn failed(e: &JobError) -> Outcome {
             field: None,
         },
     }
+}
+
+/// A dataset named where the job reads frames must hold frames, and a CSV must hold what the
+/// job reads there: a peak curve for an illumination audit, flows elsewhere.
+fn check_dataset_kind(
+    spec: &JobSpec,
+    field: &str,
+    row: &crate::store::datasets::DatasetRow,
+) -> Result<(), SpecError> {
+    let wants_frames = field == "frames" || field.ends_with(".frames");
+    let holds = match row.format.as_str() {
+        "csv" => serde_json::from_str::<Value>(&row.details)
+            .ok()
+            .and_then(|d| d.get("content").and_then(Value::as_str).map(str::to_owned))
+            .unwrap_or_default(),
+        _ => "frames".to_owned(),
+    };
+    let wants = if wants_frames {
+        "frames"
+    } else if matches!(spec, JobSpec::IlluminationAudit(_)) {
+        "peaks"
+    } else {
+        "flows"
+    };
+    if holds == wants {
+        return Ok(());
+    }
+    let describe = |c: &str| match c {
+        "frames" => "frames (.npy or a Photron pair)",
+        "peaks" => "a peak curve (distance_m,peak)",
+        "flows" => "a flow series (frame,du,dv)",
+        _ => "data of another kind",
+    };
+    Err(SpecError::new(
+        field,
+        format!(
+            "dataset '{}' ({}) holds {}; here the job reads {}",
+            row.id,
+            row.filename,
+            describe(&holds),
+            describe(wants)
+        ),
+    ))
 }
 
 fn unknown_dataset(field: &str, id: &str) -> SpecError {

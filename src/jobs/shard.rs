@@ -189,7 +189,8 @@ pub fn merge(results: &[Value]) -> Result<Value, String> {
             first.count
         ));
     }
-    let mut points: Vec<(u64, &Value)> = Vec::with_capacity(first.total_points);
+    // Sized by what the files hold, not by what their `shard` fields claim.
+    let mut points: Vec<(u64, &Value)> = Vec::new();
     for (k, r) in results.iter().enumerate() {
         let ps = r
             .get("points")

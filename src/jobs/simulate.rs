@@ -81,15 +81,27 @@ pub struct SimulateResult {
 /// reported at `path` (`scenario`, `base`).
 pub fn scenario_flows(s: &Scenario, path: &str) -> Result<Flows, JobError> {
     analytic_flows(s).map(|(_, flows)| flows).map_err(|e| {
-        let field = match e {
-            MotionError::Reached { .. } => join(path, "distance_m"),
-            MotionError::LeavesImage { .. } => join(path, "led_offset_m"),
+        // Would the transmitter stay in the image without vibration? Then the vibration
+        // carries it out, not the geometry.
+        let still = || {
+            let mut q = s.clone();
+            q.vibration = crate::physics::vibration::Vibration::default();
+            analytic_flows(&q).is_ok()
         };
-        let hint = match e {
-            MotionError::Reached { .. } => "; make distance_m larger or lower speed_kmh or frames",
-            MotionError::LeavesImage { .. } => {
-                "; move the transmitter nearer the axis, shorten the record or use a wider image"
-            }
+        let (field, hint) = match e {
+            MotionError::Reached { .. } => (
+                join(path, "distance_m"),
+                "; make distance_m larger or lower speed_kmh or frames",
+            ),
+            MotionError::LeavesImage { .. } if still() => (
+                join(path, "vibration"),
+                "; the vibration's amplitudes carry the transmitter out of the image (without \
+                 vibration it stays in): make them smaller",
+            ),
+            MotionError::LeavesImage { .. } => (
+                join(path, "led_offset_m"),
+                "; move the transmitter nearer the axis, shorten the record or use a wider image",
+            ),
         };
         JobError::Invalid(SpecError::new(field, format!("{e}{hint}")))
     })
@@ -102,12 +114,25 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
         Method::Image => {
             // Validates the motion (the same errors as analytic), then renders and measures.
             scenario_flows(&spec.scenario, "scenario")?;
-            crate::measure::render::image_flows(
+            use crate::measure::render::{image_flows, ImageFlowsError, MAX_RENDER_WINDOW_PX};
+            image_flows(
                 &spec.scenario,
                 &spec.render,
                 crate::measure::poc::PocConfig::default(),
+                |done| ctx.progress.checkpoint(0.5 * done).is_ok(),
             )
-            .map_err(|e| JobError::Failed(e.to_string()))?
+            .map_err(|e| match e {
+                ImageFlowsError::Motion(e) => JobError::Failed(e.to_string()),
+                ImageFlowsError::Stopped => JobError::Cancelled,
+                ImageFlowsError::WindowTooLarge(w, h) => JobError::Invalid(SpecError::new(
+                    "method",
+                    format!(
+                        "the transmitter's image needs a {w} x {h} px render window, more than \
+                         the image method's {MAX_RENDER_WINDOW_PX} px; use method analytic, or a \
+                         longer distance or a shorter focal length"
+                    ),
+                )),
+            })?
             .0
         }
     };

@@ -21,7 +21,10 @@ fn columns(header: &str, want: &[&str], optional: &[&str]) -> Result<Vec<Option<
         .split(',')
         .map(|s| s.trim().trim_start_matches('\u{feff}').to_string())
         .collect();
-    for n in &names {
+    for (i, n) in names.iter().enumerate() {
+        if names[..i].contains(n) {
+            return Err(format!("column '{n}' appears twice in the header"));
+        }
         if !want.contains(&n.as_str()) && !optional.contains(&n.as_str()) {
             return Err(format!(
                 "unexpected column '{n}'; the header must be {}",
@@ -188,6 +191,8 @@ mod tests {
         assert!(e.to_string().contains("du"), "{e}");
         let e = read_flows("frame,du,dv\n0,0.1,0.2\n2,0.1,0.1\n".as_bytes(), "f.csv").unwrap_err();
         assert!(e.message.contains("consecutive"), "{e}");
+        let e = read_flows("frame,du,dv,du\n0,1,2,3\n".as_bytes(), "f.csv").unwrap_err();
+        assert!(e.to_string().contains("'du' appears twice"), "{e}");
         let e = read_flows("frame,dx,dv\n".as_bytes(), "f.csv").unwrap_err();
         assert_eq!(e.row, 1);
         assert!(read_flows("frame,du,dv\n0,1,\n".as_bytes(), "f.csv")

@@ -344,26 +344,44 @@ pub fn render_frame(
     }));
 }
 
+/// Largest render window (pixels) of the `image` method: its POC holds two complex f64 planes
+/// of this size per thread. A transmitter whose image needs more is for `analytic`.
+pub const MAX_RENDER_WINDOW_PX: usize = 2048 * 2048;
+
+/// Frame pairs rendered between two calls of `checkpoint`: about a second of a 1000 fps record.
+const PAIRS_PER_CHECKPOINT: usize = 256;
+
+/// Why the `image` method stopped.
+#[derive(Debug)]
+pub enum ImageFlowsError {
+    Motion(crate::physics::motion::MotionError),
+    /// The render window the transmitter needs, (width, height) px, exceeds
+    /// [`MAX_RENDER_WINDOW_PX`].
+    WindowTooLarge(usize, usize),
+    /// `checkpoint` said stop (the job was cancelled).
+    Stopped,
+}
+
 /// The `image` method: renders each frame pair of the scenario in one window around the
 /// transmitter and measures its flow with POC (`poc`). The window is placed from the motion
 /// model (the analytic image position of the pair's first frame, rounded) and sized to hold
 /// the transmitter plus the largest modelled step; rendering stays in that window. Pairs with
 /// an unlit frame (blinking) give NaN. Returns the analytic track as well, for comparison.
+/// `checkpoint(fraction of pairs done)` is called every [`PAIRS_PER_CHECKPOINT`] pairs; false
+/// stops the rendering. The pairs are the same whatever the chunking or the thread count.
 pub fn image_flows(
     s: &Scenario,
     opts: &RenderOptions,
     poc: crate::measure::poc::PocConfig,
-) -> Result<
-    (crate::physics::motion::Flows, crate::physics::motion::Flows),
-    crate::physics::motion::MotionError,
-> {
+    checkpoint: impl Fn(f64) -> bool,
+) -> Result<(crate::physics::motion::Flows, crate::physics::motion::Flows), ImageFlowsError> {
     use crate::physics::motion::{image_track, poses, Flows};
     use rayon::prelude::*;
     let vib = s
         .vibration
         .sample(s.seed, s.frames as usize, s.fps, s.speed_mps());
     let poses = poses(s, &vib);
-    let track = image_track(s, &poses)?;
+    let track = image_track(s, &poses).map_err(ImageFlowsError::Motion)?;
     let analytic = track.flows();
     let max_step = analytic
         .du
@@ -381,13 +399,21 @@ pub fn image_flows(
         (want.max(16).next_multiple_of(8)).min(limit)
     };
     let (rw, rh) = (size(fw), size(fh));
+    if rw * rh > MAX_RENDER_WINDOW_PX {
+        return Err(ImageFlowsError::WindowTooLarge(rw, rh));
+    }
     let config = crate::measure::poc::PocConfig {
         max_shift_px: Some(max_step + 1.0),
         ..poc
     };
-    let pairs: Vec<(f64, f64)> = (0..poses.len().saturating_sub(1))
-        .into_par_iter()
-        .map_init(
+    let n_pairs = poses.len().saturating_sub(1);
+    let mut pairs: Vec<(f64, f64)> = Vec::with_capacity(n_pairs);
+    for start in (0..n_pairs).step_by(PAIRS_PER_CHECKPOINT) {
+        if !checkpoint(start as f64 / n_pairs as f64) {
+            return Err(ImageFlowsError::Stopped);
+        }
+        let end = (start + PAIRS_PER_CHECKPOINT).min(n_pairs);
+        pairs.par_extend((start..end).into_par_iter().map_init(
             || (crate::measure::poc::Poc::new(rw, rh, config), Vec::new()),
             |(poc, buf), k| {
                 if !opts.lit(k) || !opts.lit(k + 1) {
@@ -410,8 +436,8 @@ pub fn image_flows(
                 }
                 shift.map_or((f64::NAN, f64::NAN), |s| (s.du_px, s.dv_px))
             },
-        )
-        .collect();
+        ));
+    }
     let measured = Flows {
         du: pairs.iter().map(|p| p.0).collect(),
         dv: pairs.iter().map(|p| p.1).collect(),
@@ -422,6 +448,52 @@ pub fn image_flows(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn paper_i2v(frames: u32) -> Scenario {
+        let mut s = crate::physics::defaults::scenario(crate::physics::scenario::Link::I2v);
+        s.frames = frames;
+        s
+    }
+
+    #[test]
+    fn the_image_method_stops_when_told_and_the_same_pairs_come_whatever_the_chunking() {
+        let s = paper_i2v(600);
+        let opts = RenderOptions::default();
+        let poc = crate::measure::poc::PocConfig::default();
+        let calls = std::cell::Cell::new(0);
+        let (flows, _) = image_flows(&s, &opts, poc, |done| {
+            assert!((0.0..1.0).contains(&done));
+            calls.set(calls.get() + 1);
+            true
+        })
+        .unwrap();
+        // 599 pairs in chunks of 256: three checkpoints.
+        assert_eq!(calls.get(), 3);
+        assert_eq!(flows.du.len(), 599);
+        let stopped = image_flows(&s, &opts, poc, |done| done < 0.4);
+        assert!(matches!(stopped, Err(ImageFlowsError::Stopped)));
+        // The first 256 pairs of a shorter record are the same pairs.
+        let (short, _) = image_flows(&paper_i2v(257), &opts, poc, |_| true).unwrap();
+        assert_eq!(short.du[..], flows.du[..256]);
+    }
+
+    #[test]
+    fn a_transmitter_image_too_big_to_render_is_refused_before_rendering() {
+        let mut s = paper_i2v(2);
+        s.distance_m = 2.0;
+        s.camera.focal_length_mm = 1000.0;
+        s.camera.width_px = 16_384;
+        s.camera.height_px = 16_384;
+        let r = image_flows(
+            &s,
+            &RenderOptions::default(),
+            crate::measure::poc::PocConfig::default(),
+            |_| panic!("nothing is rendered"),
+        );
+        assert!(
+            matches!(r, Err(ImageFlowsError::WindowTooLarge(w, h)) if w * h > MAX_RENDER_WINDOW_PX)
+        );
+    }
 
     #[test]
     fn pixel_integrals_conserve_the_emitters_area() {

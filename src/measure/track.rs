@@ -22,6 +22,11 @@ use super::poc::{Poc, PocConfig};
 use super::render::Roi;
 use crate::physics::motion::Flows;
 
+/// Least correlation of a region's luminance with the blink chips for it to be the transmitter:
+/// a region that does not blink correlates with an 11-chip code by chance with an sd of about
+/// 1 / sqrt(10) = 0.32, so 0.8 is about 3 sds (Fisher z); a lit-and-dark LED gives nearly 1.
+pub const MIN_BLINK_CORRELATION: f64 = 0.8;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackOptions {
     /// A fixed window; `None`: detect the transmitter.
@@ -305,22 +310,37 @@ fn detect(
         c.pixels.iter().map(|&i| f[i] as f64).sum::<f64>()
     };
     let best = match &opts.blink {
-        Some(chips) => candidates
-            .iter()
-            .map(|c| {
-                let series: Vec<f64> = frames.iter().map(|f| luminance(c, f)).collect();
-                (blink_correlation(&series, chips), c)
-            })
-            .filter(|(r, _)| r.is_finite())
-            .max_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(_, c)| c)
-            .ok_or_else(|| {
-                input(
-                    "frames",
-                    "no region blinks: every bright region is steady over the blink sequence"
-                        .into(),
-                )
-            })?,
+        Some(chips) => {
+            let (r, c) = candidates
+                .iter()
+                .map(|c| {
+                    let series: Vec<f64> = frames.iter().map(|f| luminance(c, f)).collect();
+                    (blink_correlation(&series, chips), c)
+                })
+                .filter(|(r, _)| r.is_finite())
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+                .ok_or_else(|| {
+                    input(
+                        "blink",
+                        "no region blinks: every bright region is steady over the blink sequence"
+                            .into(),
+                    )
+                })?;
+            if r < MIN_BLINK_CORRELATION {
+                return Err(input(
+                    "blink",
+                    format!(
+                        "no region blinks with the sequence: the best of {} bright regions \
+                         correlates r = {r:.2} with it over the first {} frames (a transmitter \
+                         sending it gives at least {MIN_BLINK_CORRELATION}); check the chips \
+                         and that the record starts at the sequence's first chip",
+                        candidates.len(),
+                        frames.len()
+                    ),
+                ));
+            }
+            c
+        }
         None => candidates
             .iter()
             .max_by(|a, b| luminance(a, &frames[0]).total_cmp(&luminance(b, &frames[0])))
@@ -428,6 +448,23 @@ mod tests {
         // Pair 0 (on, on) is measured; pair 2 (on, off) is not.
         assert!((r.flows.du[0] - 0.2).abs() < 0.02);
         assert!(r.flows.du[2].is_nan() && r.flows.du[3].is_nan());
+    }
+
+    #[test]
+    fn a_blink_sequence_no_region_sends_is_an_error_naming_blink() {
+        // The same two lamps, neither switched off: nothing sends the code.
+        let mut src = moving_spot(22, 96, 64, (0.2, 0.1), Some((70.0, 20.0)));
+        let opts = TrackOptions {
+            blink: Some(BARKER_11.to_vec()),
+            ..Default::default()
+        };
+        match track(&mut src, &opts, |_| true) {
+            Err(TrackError::Input { field, message }) => {
+                assert_eq!(field, "blink", "{message}");
+                assert!(message.contains("correlates r ="), "{message}");
+            }
+            other => panic!("expected an error naming blink, got {other:?}"),
+        }
     }
 
     #[test]

@@ -199,13 +199,17 @@ pub fn parse_design(value: &Value) -> Result<DesignSpec, SpecError> {
                     )
                 })?,
             )?;
-            if target_distance_m <= camera.focal_length_mm * 1e-3 {
+            // When the focal length is the question, the camera's own does not count: the
+            // search's shortest must still give a real image.
+            let (focal_mm, which) = if q == Question::FocalLength {
+                (available.0, "the shortest of focal_length_range_mm")
+            } else {
+                (camera.focal_length_mm, "the focal length")
+            };
+            if target_distance_m <= focal_mm * 1e-3 {
                 return Err(SpecError::new(
                     "target_distance_m",
-                    format!(
-                        "must exceed the focal length ({} mm) for a real image",
-                        camera.focal_length_mm
-                    ),
+                    format!("must exceed {which} ({focal_mm} mm) for a real image"),
                 ));
             }
             let min_projected_area_px = Range::open_closed(0.0, 1e12).check(

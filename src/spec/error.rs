@@ -115,7 +115,10 @@ impl Range {
         if self.contains(x) {
             Ok(x)
         } else {
-            Err(SpecError::new(field, format!("must be in {self}, got {x}")))
+            Err(SpecError::new(
+                field,
+                format!("must be in {self}, got {}", number(x)),
+            ))
         }
     }
 }
@@ -147,5 +150,28 @@ mod tests {
             "scenario.speed_kmh: must be in (0, 300], got -5"
         );
         assert!(Range::closed(0.0, 1.0).check("x", f64::NAN).is_err());
+    }
+}
+
+/// A number as an error message shows it: plain where plain reads well (10, 0.5, 1e-4 as
+/// 0.0001), in exponent form for the very large and the very small (1e-300, not 300 zeros).
+pub fn number(x: f64) -> String {
+    let a = x.abs();
+    if a == 0.0 || !a.is_finite() || (1e-4..1e15).contains(&a) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+#[cfg(test)]
+mod number_tests {
+    #[test]
+    fn numbers_in_messages_read_as_written() {
+        assert_eq!(super::number(10.0), "10");
+        assert_eq!(super::number(0.5), "0.5");
+        assert_eq!(super::number(-5.0), "-5");
+        assert_eq!(super::number(1e-300), "1e-300");
+        assert_eq!(super::number(1e308), "1e308");
     }
 }

@@ -632,7 +632,7 @@ struct AuditDto {
 struct GyroDto {
     /// Hz, e.g. 104.4 (the comma2k19 IMU's); at most the scenario's fps.
     sample_rate_hz: f64,
-    /// One LSB of the logged rates, rad/s (0.0012 for the comma2k19 IMU); absent or 0:
+    /// One LSB of the logged rates, rad/s (0.00121 for the comma2k19 IMU); absent or 0:
     /// continuous.
     resolution_rad_s: Option<f64>,
 }
@@ -668,8 +668,9 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
             return Err(SpecError::new(
                 "gyro.sample_rate_hz",
                 format!(
-                    "must be in [{GYRO_SAMPLE_RATE_MIN_HZ}, scenario.fps = {}] Hz, got {rate:e}",
-                    scenario.fps
+                    "must be in [{GYRO_SAMPLE_RATE_MIN_HZ}, scenario.fps = {}] Hz, got {}",
+                    scenario.fps,
+                    error::number(rate)
                 ),
             ));
         }
@@ -679,7 +680,8 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
                 "gyro.resolution_rad_s",
                 format!(
                     "must be 0 (continuous) or in [{GYRO_RESOLUTION_MIN_RAD_S:e}, \
-                     {GYRO_RESOLUTION_MAX_RAD_S}] rad/s, got {lsb:e}"
+                     {GYRO_RESOLUTION_MAX_RAD_S}] rad/s, got {}",
+                    error::number(lsb)
                 ),
             ));
         }

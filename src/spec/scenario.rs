@@ -281,8 +281,47 @@ fn resolve_vibration(
             from_value::<Vibration>(&v, path)?
         }
     };
-    validate_vibration(path, &vib, fps)?;
+    validate_vibration(path, &vib, fps).map_err(|e| {
+        // A default mode the user never wrote is above Nyquist: the frame rate is the cause.
+        let given = patch.is_some_and(|p| {
+            e.field
+                .strip_prefix(path)
+                .is_some_and(|rest| mentions(p, rest))
+        });
+        if given {
+            e
+        } else {
+            let fps_field = path
+                .strip_suffix("vibration")
+                .map_or_else(|| "fps".to_string(), |base| format!("{base}fps"));
+            SpecError::new(
+                fps_field,
+                format!(
+                    "is {} Hz, too slow for the link's default vibration ({} {}); give a \
+                     higher fps, or a vibration without that mode",
+                    super::error::number(fps),
+                    e.field,
+                    e.message
+                ),
+            )
+        }
+    })?;
     Ok(vib)
+}
+
+/// Does the merge patch `p` write the path `rest` (".camera.x.modes[0].freq_hz")? An array is
+/// written whole by a merge patch, so a path through an array the patch sets counts.
+fn mentions(p: &Value, rest: &str) -> bool {
+    let mut v = p;
+    for part in rest.split('.').filter(|s| !s.is_empty()) {
+        let key = part.split('[').next().unwrap_or(part);
+        match v.get(key) {
+            Some(next) if next.is_array() => return true,
+            Some(next) => v = next,
+            None => return false,
+        }
+    }
+    true
 }
 
 fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecError> {
@@ -316,7 +355,7 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
                         join(&mp, "freq_hz"),
                         format!(
                             "must be below the Nyquist frequency fps/2 = {} Hz, got {freq}",
-                            fps / 2.0
+                            super::error::number(fps / 2.0)
                         ),
                     ));
                 }
@@ -343,7 +382,7 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
                         join(&rp, "freq_hz"),
                         format!(
                             "must be below the Nyquist frequency fps/2 = {} Hz, got {freq}",
-                            fps / 2.0
+                            super::error::number(fps / 2.0)
                         ),
                     ));
                 }

@@ -498,6 +498,15 @@ impl Store {
     /// already had `max_attempts` runs fail with the reason. Returns (re-queued, failed).
     pub async fn requeue_expired(&self, max_attempts: i64) -> sqlx::Result<(u64, u64)> {
         let now = now_ms();
+        // A run whose cancel was asked for ends cancelled, not run again.
+        sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', lease_until = NULL, finished_at = ?1, \
+               error_code = 'cancelled', error_message = 'cancelled on request' \
+             WHERE status = 'running' AND lease_until < ?1 AND cancel_requested = 1",
+        )
+        .bind(now)
+        .execute(&self.writer)
+        .await?;
         let failed = sqlx::query(
             "UPDATE jobs SET status = 'failed', lease_until = NULL, finished_at = ?1, \
                error_code = 'attempts_exhausted', \
