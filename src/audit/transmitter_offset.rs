@@ -11,7 +11,7 @@
 //! projects onto the smooth 1/z^2 regressor; so the slope is also judged against the record's
 //! own noise ([`spectral_slope_sd_m`]), and claimed as an offset only if it stands out from both.
 
-use rustfft::{num_complex::Complex, FftPlanner};
+use rustfft::num_complex::Complex;
 
 use super::flows::{Candidate, Evidence};
 use super::model::Effect;
@@ -34,7 +34,7 @@ pub fn spectral_slope_sd_m(residual: &[f64], g: &[f64]) -> f64 {
     let n = residual.len();
     let dft = |x: &[f64]| {
         let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
-        FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+        crate::stats::spectrum::fft_forward(n).process(&mut buf);
         buf
     };
     let (r, gk) = (dft(residual), dft(g));
@@ -154,8 +154,8 @@ mod tests {
         let g: Vec<f64> = (0..n).map(|k| 1.0 / (70.0 - k as f64).powi(2)).collect();
         let gg: f64 = g.iter().map(|v| v * v).sum();
         let mut spec: Vec<Complex<f64>> = r.iter().map(|&v| Complex::new(v, 0.0)).collect();
-        FftPlanner::new().plan_fft_forward(n).process(&mut spec);
-        let inverse = FftPlanner::new().plan_fft_inverse(n);
+        crate::stats::spectrum::fft_forward(n).process(&mut spec);
+        let inverse = crate::stats::spectrum::fft_inverse(n);
         let slopes: Vec<f64> = (0..4000)
             .map(|_| {
                 let mut s = spec.clone();

@@ -502,7 +502,7 @@ fn road_of_slope(
     fps: f64,
     rng: &mut ChaCha8Rng,
 ) -> Vec<f64> {
-    use rustfft::{num_complex::Complex, FftPlanner};
+    use rustfft::num_complex::Complex;
     if frames == 0 {
         return Vec::new();
     }
@@ -533,7 +533,7 @@ fn road_of_slope(
         (density(fps / 2.0) * df).sqrt() * rng.sample::<f64, _>(StandardNormal),
         0.0,
     );
-    FftPlanner::new().plan_fft_inverse(m).process(&mut buf);
+    crate::stats::spectrum::fft_inverse(m).process(&mut buf);
     buf[..frames].iter().map(|c| c.re).collect()
 }
 
@@ -599,6 +599,8 @@ impl AxisModel {
                 (f, a, phase.unwrap_or(drawn))
             })
             .collect();
+        // A mode scaled to nothing (a calibration's scale 0) adds nothing: skip its cosines.
+        let modes: Vec<(f64, f64, f64)> = modes.into_iter().filter(|m| m.1 != 0.0).collect();
         let mut out: Vec<f64> = (0..frames)
             .map(|k| {
                 let t = k as f64 * dt_s;

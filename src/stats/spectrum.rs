@@ -4,8 +4,28 @@
 //! The density is P_k = c |X_k|^2 / (fs sum_n w_n^2) with c = 2 for 0 < k < N/2 (one-sided) and 1
 //! at DC and Nyquist, so sum_k P_k * fs / N equals the variance of the windowed series.
 
-use rustfft::{num_complex::Complex, FftPlanner};
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use rustfft::{num_complex::Complex, Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
+
+thread_local! {
+    /// One planner per thread: a plan's twiddle factors are computed once per size, not once per
+    /// transform (an audit runs hundreds of same-size FFTs). The planner picks the same algorithm
+    /// for a size every time, so results do not depend on which thread ran them.
+    static PLANNER: RefCell<FftPlanner<f64>> = RefCell::new(FftPlanner::new());
+}
+
+/// The forward DFT of size `n` (unnormalised, as rustfft defines it), from this thread's cache.
+pub fn fft_forward(n: usize) -> Arc<dyn Fft<f64>> {
+    PLANNER.with(|p| p.borrow_mut().plan_fft_forward(n))
+}
+
+/// The inverse DFT of size `n` (unnormalised: forward then inverse multiplies by n).
+pub fn fft_inverse(n: usize) -> Arc<dyn Fft<f64>> {
+    PLANNER.with(|p| p.borrow_mut().plan_fft_inverse(n))
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Spectrum {
@@ -40,7 +60,7 @@ pub fn welch(x: &[f64], fs_hz: f64, segment_len: usize) -> Spectrum {
         .map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos())
         .collect();
     let window_power: f64 = window.iter().map(|w| w * w).sum();
-    let fft = FftPlanner::new().plan_fft_forward(n);
+    let fft = fft_forward(n);
     let step = n / 2;
     let mut acc = vec![0.0; n / 2 + 1];
     let mut buf = vec![Complex::new(0.0, 0.0); n];
@@ -88,7 +108,7 @@ pub fn periodogram(x: &[f64], fs_hz: f64) -> Spectrum {
         };
     }
     let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
-    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    fft_forward(n).process(&mut buf);
     Spectrum {
         freq_hz: (0..=n / 2).map(|k| k as f64 * fs_hz / n as f64).collect(),
         psd: buf[..=n / 2]
@@ -105,16 +125,15 @@ pub fn low_pass(x: &[f64], fs_hz: f64, cutoff_hz: f64) -> Vec<f64> {
     if n == 0 {
         return Vec::new();
     }
-    let mut planner = FftPlanner::new();
     let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
-    planner.plan_fft_forward(n).process(&mut buf);
+    fft_forward(n).process(&mut buf);
     for (k, c) in buf.iter_mut().enumerate() {
         // Bin k and its mirror n - k hold the same frequency.
         if k.min(n - k) as f64 * fs_hz / n as f64 > cutoff_hz {
             *c = Complex::new(0.0, 0.0);
         }
     }
-    planner.plan_fft_inverse(n).process(&mut buf);
+    fft_inverse(n).process(&mut buf);
     buf.iter().map(|c| c.re / n as f64).collect()
 }
 
