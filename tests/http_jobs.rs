@@ -88,6 +88,24 @@ async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
     assert_eq!(job["figures"]["kl_nats"], Value::Null);
 }
 
+/// An audit simulates its record many times: its cost counts against the frame limit.
+#[tokio::test]
+async fn an_audit_of_a_dataset_counts_its_simulations_against_the_frame_limit() {
+    let app = TestApp::spawn_with(|a| a.max_job_frames = 100_000, None).await;
+    let up = app.upload(&[("file", "flows.csv", flows_csv(499))]).await;
+    let id = up.body["id"].as_str().unwrap().to_string();
+    let spec = |nulls: u64| {
+        json!({"kind": "audit", "scenario": {"link": "i2v", "seed": 1},
+               "measured": {"dataset": id}, "null_simulations": nulls})
+    };
+    // 500 frames x (4 + 160) runs fit in 100 000; x (200 + 160) do not.
+    assert_eq!(app.submit(&spec(4)).await.status, StatusCode::ACCEPTED);
+    let big = app.submit(&spec(200)).await;
+    assert_eq!(big.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", big.text);
+    assert_eq!(big.field(), "measured");
+    assert!(big.text.contains("180000 frames"), "{}", big.text);
+}
+
 #[tokio::test]
 async fn measured_flows_come_from_an_uploaded_dataset() {
     let app = TestApp::spawn().await;

@@ -120,6 +120,19 @@ impl Queue {
                     return Err(SubmitError::Invalid(unknown_dataset(field, id)));
                 };
                 check_dataset_kind(&parsed, field, &row).map_err(SubmitError::Invalid)?;
+                if let Some(frames) = audit_cost_frames(&parsed, &row) {
+                    if frames > self.config.max_job_frames {
+                        return Err(SubmitError::Invalid(SpecError::new(
+                            field.clone(),
+                            format!(
+                                "this audit would simulate about {frames} frames (its record \
+                                 about null_simulations + {AUDIT_EXTRA_RUNS} times); this \
+                                 server allows at most {} per job (audit a part of the record)",
+                                self.config.max_job_frames
+                            ),
+                        )));
+                    }
+                }
                 datasets.push(id.clone());
             }
         }
@@ -520,6 +533,22 @@ fn failed(e: &JobError) -> Outcome {
             field: None,
         },
     }
+}
+
+/// Runs of the whole record an audit simulates besides its nulls: 4 x 32 KL runs, the
+/// calibrations (2 per seed, several models) and the probes; an estimate, for the frame limit.
+const AUDIT_EXTRA_RUNS: u64 = 160;
+
+/// The frames an audit of a flow dataset simulates (None for other jobs, or frames data).
+fn audit_cost_frames(spec: &JobSpec, row: &crate::store::datasets::DatasetRow) -> Option<u64> {
+    let JobSpec::Audit(audit) = spec else {
+        return None;
+    };
+    let rows = serde_json::from_str::<Value>(&row.details)
+        .ok()?
+        .get("rows")?
+        .as_u64()?;
+    Some((rows + 1) * (audit.options.null_simulations as u64 + AUDIT_EXTRA_RUNS))
 }
 
 /// A dataset named where the job reads frames must hold frames, and a CSV must hold what the
