@@ -126,6 +126,11 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"pitch":{"modes":[{"freq_hz":100,"amplitude_mrad":10000}]}}}}}"#,
             "scenario.vibration: the transmitter leaves the image",
         ),
+        // A sweep point whose geometry fails names the axis that set it, and the point.
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v","distance_m":20,"speed_kmh":60,"frames":1000},"axes":{"led_offset_m":[[0,0],[0.001,0],[1,0]]}}"#,
+            "axes.led_offset_m: at point 2 ({\"led_offset_m\":[1,0]}): the transmitter leaves the image",
+        ),
         (
             r#"{"kind":"design","question":"focal_length","target_distance_m":0.5,"focal_length_range_mm":[1000,5000]}"#,
             "target_distance_m: must exceed the shortest of focal_length_range_mm",

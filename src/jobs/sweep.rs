@@ -69,10 +69,25 @@ pub fn with_points<'a>(head: &str, points: impl Iterator<Item = &'a str>) -> Str
 
 pub fn run_point(index: usize, point: &SweepPoint) -> Result<PointResult, JobError> {
     let flows = scenario_flows(&point.scenario, "base").map_err(|e| match e {
-        JobError::Invalid(s) => JobError::Invalid(SpecError::new(
-            format!("points[{index}].{}", s.field),
-            s.message,
-        )),
+        // Name what the user wrote: the axis that set the field, else the base field; and
+        // the point by its axis values.
+        JobError::Invalid(s) => {
+            let rest = s.field.strip_prefix("base.").unwrap_or(&s.field);
+            let axis = point.values.keys().find(|k| {
+                rest == k.as_str()
+                    || rest.starts_with(&format!("{k}."))
+                    || rest.starts_with(&format!("{k}["))
+            });
+            let field = axis.map_or_else(|| s.field.clone(), |k| format!("axes.{k}"));
+            JobError::Invalid(SpecError::new(
+                field,
+                format!(
+                    "at point {index} ({}): {}",
+                    serde_json::Value::Object(point.values.clone()),
+                    s.message
+                ),
+            ))
+        }
         other => other,
     })?;
     let (stats, p_exceed_1px) = flow_stats(&flows.du, &flows.dv);
