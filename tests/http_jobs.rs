@@ -154,6 +154,12 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
     let up = app.upload(&[("file", "frames.npy", npy)]).await;
     assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
     assert_eq!(up.body["details"]["shape"], json!([2, 4, 4]));
+    // The upload is checked by the jobs' own reader: a short file is refused, naming it.
+    let mut short = npy_u8(2, 4, 4);
+    short.pop();
+    let up = app.upload(&[("file", "frames.npy", short)]).await;
+    assert_eq!(up.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", up.text);
+    assert!(up.text.contains("the .npy"), "{}", up.text);
     // A real Photron pair: the .cihx starts with a binary preamble before its XML.
     let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/photron");
     let read = |f: &str| std::fs::read(data.join(f)).unwrap();

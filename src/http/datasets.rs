@@ -305,76 +305,18 @@ fn check_csv(path: &Path) -> std::result::Result<Value, String> {
     }
 }
 
-/// A NumPy array of uint8 or uint16 frames, shape (T, H, W), C order, complete.
+/// A NumPy array of uint8 or uint16 frames, shape (T, H, W), C order, complete: checked by
+/// the reader the jobs use, so the upload accepts exactly what a job can read.
 fn check_npy(path: &Path) -> std::result::Result<Value, String> {
-    use std::io::Read;
-    let mut file = std::fs::File::open(path).map_err(|e| format!("cannot read the upload: {e}"))?;
-    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
-    let mut head = [0u8; 12];
-    file.read_exact(&mut head[..10])
-        .map_err(|_| "too short for a .npy file".to_string())?;
-    if &head[..6] != b"\x93NUMPY" {
-        return Err("not a .npy file (no \\x93NUMPY magic)".into());
-    }
-    let (header_len, prefix) = match head[6] {
-        1 => (u16::from_le_bytes([head[8], head[9]]) as usize, 10),
-        2 | 3 => {
-            file.read_exact(&mut head[10..12])
-                .map_err(|_| "truncated .npy header".to_string())?;
-            (
-                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize,
-                12,
-            )
-        }
-        v => return Err(format!("unsupported .npy version {v}")),
-    };
-    if header_len > 65_536 {
-        return Err("the .npy header is implausibly long".into());
-    }
-    let mut header = vec![0u8; header_len];
-    file.read_exact(&mut header)
-        .map_err(|_| "truncated .npy header".to_string())?;
-    let header = String::from_utf8_lossy(&header);
-    let item = if header.contains("'|u1'") || header.contains("'u1'") {
-        1
-    } else if header.contains("'<u2'") {
-        2
-    } else {
-        return Err("the .npy dtype must be uint8 ('|u1') or little-endian uint16 ('<u2')".into());
-    };
-    if !header.contains("'fortran_order': False") {
-        return Err("the .npy array must be in C order (fortran_order False)".into());
-    }
-    let shape: Vec<u64> = header
-        .split("'shape':")
-        .nth(1)
-        .and_then(|r| r.split('(').nth(1))
-        .and_then(|r| r.split(')').next())
-        .map(|dims| {
-            dims.split(',')
-                .map(str::trim)
-                .filter(|d| !d.is_empty())
-                .map(|d| d.parse::<u64>().unwrap_or(0))
-                .collect()
-        })
-        .unwrap_or_default();
-    if shape.len() != 3 || shape.contains(&0) {
-        return Err(format!(
-            "the .npy shape must be (frames, height, width); got {shape:?}"
-        ));
-    }
-    let want = shape
-        .iter()
-        .try_fold(item as u64, |acc, d| acc.checked_mul(*d))
-        .and_then(|n| n.checked_add((prefix + header_len) as u64));
-    if want != Some(size) {
-        return Err(format!(
-            "the .npy file has {size} bytes; shape {shape:?} of {item}-byte pixels needs {}",
-            want.map(|w| w.to_string())
-                .unwrap_or_else(|| "too many".into())
-        ));
-    }
-    Ok(json!({"dtype": if item == 1 { "uint8" } else { "uint16" }, "shape": shape}))
+    use crate::measure::frames::FrameSource;
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read the upload: {e}"))?;
+    let reader = crate::measure::npy::NpyReader::new(std::io::BufReader::new(file), "the .npy")
+        .map_err(|e| e.to_string())?;
+    let info = reader.info();
+    Ok(json!({
+        "dtype": if info.bit_depth <= 8 { "uint8" } else { "uint16" },
+        "shape": [info.frames, info.height_px, info.width_px],
+    }))
 }
 
 /// A dataset's metadata.
