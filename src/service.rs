@@ -36,6 +36,13 @@ pub async fn serve(
         )
     })?;
     let store = Store::open(&config.db).await?;
+    let orphans = crate::http::datasets::remove_orphan_uploads(&store, &config.data_dir).await?;
+    if orphans > 0 {
+        info!(
+            orphans,
+            "removed upload directories no dataset names (an interrupted upload)"
+        );
+    }
     let config = Arc::new(config);
     let queue = Queue::new(store, config.clone())?;
     let (phase_tx, phase_rx) = watch::channel(Phase::Running);

@@ -444,6 +444,40 @@ async fn shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
 }
 
 #[tokio::test]
+async fn a_restart_removes_upload_directories_no_dataset_names() {
+    let app = TestApp::spawn().await;
+    let up = app.upload(&[("file", "flows.csv", flows_csv(99))]).await;
+    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
+    let kept = up.body["id"].as_str().unwrap().to_string();
+    let dir = app.shutdown().await;
+    // What a kill -9 mid-upload leaves: a directory named as an id, with no dataset row. One
+    // from a day ago, one from now (an upload another server may still be writing).
+    let datasets = dir.path().join("datasets");
+    let now_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as u64;
+    let id_at = |ms: u64| format!("{ms:012x}{:020x}", 7);
+    let old = datasets.join(id_at(now_ms - 86_400_000));
+    let young = datasets.join(id_at(now_ms));
+    let other = datasets.join("notes");
+    for d in [&old, &young, &other] {
+        std::fs::create_dir_all(d).unwrap();
+        std::fs::write(d.join("data.csv"), "frame,du,dv\n").unwrap();
+    }
+
+    let app = TestApp::spawn_in(dir, |_| {}, None).await;
+    assert!(!old.exists(), "the old orphan is removed");
+    assert!(young.exists(), "an upload that may be in flight is kept");
+    assert!(
+        other.exists(),
+        "a directory not named as an id is not ours to remove"
+    );
+    assert!(datasets.join(&kept).join("data.csv").exists());
+    assert_eq!(app.dataset(&kept).await.status, StatusCode::OK);
+}
+
+#[tokio::test]
 async fn metrics_count_jobs_by_status() {
     let app = TestApp::spawn().await;
     let id = app.submit_ok(&simulate_spec(1)).await;

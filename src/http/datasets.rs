@@ -17,7 +17,7 @@ use super::error::{Error, ErrorBody, Result};
 use super::extract::ResourceId;
 use super::AppState;
 use crate::store::datasets::{new_row, DatasetRow, DeleteOutcome};
-use crate::store::{new_id, rfc3339};
+use crate::store::{id_time_ms, new_id, now_ms, rfc3339, Store};
 
 pub fn router(max_upload_bytes: usize) -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -364,4 +364,34 @@ pub async fn delete_dataset(
             "dataset {id} is read by {n} queued or running job(s); cancel them or wait"
         ))),
     }
+}
+
+/// How old an upload directory without a dataset row must be to count as left over: an upload
+/// in flight (on this server or another sharing the data directory) is younger.
+const ORPHAN_AGE_MS: i64 = 3_600_000;
+
+/// Removes the upload directories no dataset row names, which a server killed mid-upload (or
+/// a delete whose file removal failed) leaves behind. Only directories named as our ids, and
+/// only ids over [`ORPHAN_AGE_MS`] old. Returns how many were removed.
+pub async fn remove_orphan_uploads(store: &Store, data_dir: &Path) -> anyhow::Result<usize> {
+    let mut removed = 0;
+    let mut entries = tokio::fs::read_dir(data_dir).await?;
+    while let Some(entry) = entries.next_entry().await? {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(created_ms) = id_time_ms(&name) else {
+            continue;
+        };
+        if now_ms() - created_ms < ORPHAN_AGE_MS
+            || !entry.file_type().await?.is_dir()
+            || store.dataset(&name).await?.is_some()
+        {
+            continue;
+        }
+        match tokio::fs::remove_dir_all(entry.path()).await {
+            Ok(()) => removed += 1,
+            Err(e) => tracing::warn!(dir = %entry.path().display(), error = %e,
+                "cannot remove a left-over upload directory"),
+        }
+    }
+    Ok(removed)
 }

@@ -122,6 +122,14 @@ pub fn new_id() -> String {
     format!("{:032x}", (ms << 80) | random)
 }
 
+/// The creation time (Unix ms) a [`new_id`] carries; None for a name that is not one.
+pub fn id_time_ms(id: &str) -> Option<i64> {
+    if id.len() != 32 || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
+    i64::from_str_radix(&id[..12], 16).ok()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
