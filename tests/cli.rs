@@ -152,6 +152,14 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             "led.half_angle_deg",
         ),
         (
+            r#"{"kind":"illumination","led":{"half_angle_deg":1e-300}}"#,
+            "led.half_angle_deg: must be in [0.001, 90), got 1e-300",
+        ),
+        (
+            r#"{"kind":"calibrate","scenario":{"link":"v2v","frames":2},"target":{"du_variance_px2":0.1,"dv_variance_px2":0.1}}"#,
+            "scenario.frames: calibrating to variances needs at least 11 frames",
+        ),
+        (
             r#"{"kind":"illumination","distances_m":[10,-2]}"#,
             "distances_m[1]",
         ),

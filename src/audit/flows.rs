@@ -221,13 +221,15 @@ impl Context<'_> {
     /// KL of `measured[range]` against the model's flows over the same range, pooled over
     /// [`KL_SIMULATIONS`] seeds: so many that the model's histogram is close to its expectation
     /// and only the data's side carries a sampling floor. Also the divergence of the spectral
-    /// shapes over the search band, du's and dv's summed, against the runs' mean spectra.
+    /// shapes over the search band, du's and dv's summed, against the runs' mean spectra. With
+    /// `stationarity`, each run's variance spreads too (the null the in-sample check needs).
     fn kl(
         &self,
         measured: &Flows,
         model: &Model,
         seed: impl Fn(usize) -> u64 + Sync,
         range: std::ops::Range<usize>,
+        stationarity: bool,
     ) -> Result<Scores, AuditError> {
         let s = model.scenario(self.nominal);
         let runs: Vec<Flows> = (0..KL_SIMULATIONS)
@@ -245,10 +247,12 @@ impl Context<'_> {
         let windows = variance_windows(range.len(), fps);
         let mut variance_spreads = [Vec::new(), Vec::new()];
         for axis in [ImageAxis::U, ImageAxis::V] {
-            variance_spreads[axis as usize] = runs
-                .iter()
-                .map(|f| variance_spread(&axis.flows(f)[range.clone()], windows))
-                .collect();
+            if stationarity {
+                variance_spreads[axis as usize] = runs
+                    .iter()
+                    .map(|f| variance_spread(&axis.flows(f)[range.clone()], windows))
+                    .collect();
+            }
             let of = |f: &Flows| counts_1d(&axis.flows(f)[range.clone()]);
             let runs_1d: Vec<_> = runs.iter().map(of).collect();
             marginal_nats[axis as usize] = kl_counts_nats(&of(measured), &pool_counts(&runs_1d));
@@ -290,7 +294,7 @@ struct Scores {
     marginal_nats: [f64; 2],
     spectral_nats: f64,
     /// Each run's [`variance_spread`] of du and dv: the model's null for the stationarity
-    /// signature.
+    /// signature (empty unless asked for).
     variance_spreads: [Vec<f64>; 2],
 }
 
@@ -512,11 +516,11 @@ pub fn audit_flows(
     progress.checkpoint(0.7).map_err(cancelled)?;
 
     // 5. The gain, in-sample and held out (fit on the first half, score on the second).
-    let base = ctx.kl(measured, &baseline, null_seed, 0..n)?;
+    let base = ctx.kl(measured, &baseline, null_seed, 0..n, true)?;
     let ext = if effects.is_empty() {
         None
     } else {
-        Some(ctx.kl(measured, &extended, ext_seed, 0..n)?)
+        Some(ctx.kl(measured, &extended, ext_seed, 0..n, true)?)
     };
     let ext = ext.as_ref().unwrap_or(&base);
     // Stationarity: tested against both models' KL runs, so an effect that makes the variance
@@ -642,11 +646,11 @@ pub fn audit_flows(
     let held_ext = ctx
         .calibrate(measured, &held_effects, 0..half)
         .unwrap_or_else(|_| extended.clone());
-    let held_b = ctx.kl(measured, &held_base, null_seed, half..n)?;
+    let held_b = ctx.kl(measured, &held_base, null_seed, half..n, false)?;
     let held_e = if effects.is_empty() {
         None
     } else {
-        Some(ctx.kl(measured, &held_ext, ext_seed, half..n)?)
+        Some(ctx.kl(measured, &held_ext, ext_seed, half..n, false)?)
     };
     let held_e = held_e.as_ref().unwrap_or(&held_b);
     progress.checkpoint(0.95).map_err(cancelled)?;
@@ -781,19 +785,16 @@ fn variance_change_signatures(
         let i = axis as usize;
         let x = axis.flows(measured);
         let spread = variance_spread(x, windows);
-        let z_of = |runs: &[f64]| {
-            let (m, sd) = null_moments(runs, 1e-9);
-            ((spread - m) / sd).max(0.0)
-        };
+        let z_of = |(m, sd): (f64, f64)| ((spread - m) / sd).max(0.0);
         let (m, sd) = null_moments(&base.variance_spreads[i], 1e-9);
-        let z_base = z_of(&base.variance_spreads[i]);
-        let z_ext = z_of(&ext.variance_spreads[i]);
+        let z_base = z_of((m, sd));
+        let z_ext = z_of(null_moments(&ext.variance_spreads[i], 1e-9));
         let z = if extended { z_base.min(z_ext) } else { z_base };
         let v = window_variances(x, windows);
         let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &w| {
             (lo.min(w), hi.max(w))
         });
-        let half = super::model::variance(&x[..n / 2]);
+        let first = super::model::variance(&x[..n / 2]);
         let second = super::model::variance(&x[n / 2..]);
         let extended_note = if extended {
             format!(", z = {z_ext:.1} against the extended model's")
@@ -814,7 +815,7 @@ fn variance_change_signatures(
                 a = axis.name(),
                 w = significant_digits((n / windows) as f64 / fps, 2),
                 ratio = hi / lo.max(1e-300),
-                second_ratio = second / half.max(1e-300),
+                second_ratio = second / first.max(1e-300),
             ),
         });
     }

@@ -13,7 +13,9 @@ use super::simulate::scenario_flows;
 use super::{load_flows, JobContext, JobError};
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::{Dof, Vehicle, Vibration};
-use crate::spec::{CalibrateSpec, CalibrationTarget, SpecError, VarianceTarget};
+use crate::spec::{
+    CalibrateSpec, CalibrationTarget, SpecError, VarianceTarget, CALIBRATE_MIN_FLOWS,
+};
 use crate::stats::{flow_stats, kl_flows, FlowStats, Kl, Moments};
 
 #[derive(Debug, Clone, Serialize)]
@@ -94,11 +96,11 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
                 )
                 .into());
             }
-            if m.du.len() < 10 {
+            if m.du.len() < CALIBRATE_MIN_FLOWS {
                 return Err(SpecError::new(
                     "measured",
                     format!(
-                        "needs at least 10 flows to fit variances, has {}",
+                        "needs at least {CALIBRATE_MIN_FLOWS} flows to fit variances, has {}",
                         m.du.len()
                     ),
                 )

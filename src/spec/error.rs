@@ -88,6 +88,14 @@ impl Range {
             hi_open: false,
         }
     }
+    pub const fn closed_open(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_open: false,
+            hi,
+            hi_open: true,
+        }
+    }
     pub const fn open(lo: f64, hi: f64) -> Self {
         Self {
             lo,

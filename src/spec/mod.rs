@@ -827,6 +827,9 @@ pub fn parse_axis_name(name: &str) -> Option<(Vehicle, Dof)> {
     Some((vehicle, dof))
 }
 
+/// Fewer flows than this estimate no variance worth calibrating to.
+pub const CALIBRATE_MIN_FLOWS: usize = 10;
+
 fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError> {
     let dto: CalibrateDto = from_value(value, "")?;
     let scenario = parse_scenario(&dto.scenario, "scenario")?;
@@ -837,6 +840,17 @@ fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError> {
             let positive = Range::open_closed(0.0, 1e6);
             positive.check("target.du_variance_px2", t.du_variance_px2)?;
             positive.check("target.dv_variance_px2", t.dv_variance_px2)?;
+            if scenario.frames as usize <= CALIBRATE_MIN_FLOWS {
+                return Err(SpecError::new(
+                    "scenario.frames",
+                    format!(
+                        "calibrating to variances needs at least {} frames ({CALIBRATE_MIN_FLOWS} \
+                         flows) to estimate them, has {}",
+                        CALIBRATE_MIN_FLOWS + 1,
+                        scenario.frames
+                    ),
+                ));
+            }
             CalibrationTarget::Variances(t)
         }
         (None, Some(m)) => CalibrationTarget::Measured(parse_source(m, "measured")?),
