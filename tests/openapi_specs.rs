@@ -1,8 +1,9 @@
-//! The job spec schemas of `/openapi.json` against real specs: every spec in `examples/`
-//! (each also runs in other tests) fits its kind's schema, and specs the parser refuses for
-//! a misspelt or misplaced field do not. The check is a small JSON Schema subset, the one
-//! the document uses: `$ref`, `oneOf` (with a `kind` discriminator), `type`, `enum`,
-//! `properties`, `required`, `additionalProperties: false`, `items`.
+//! The job spec and result schemas of `/openapi.json` against real specs and results: every
+//! spec in `examples/` (each also runs in other tests) fits its kind's schema, specs the parser
+//! refuses for a misspelt or misplaced field do not, and a result of every kind fits its
+//! result schema with no undocumented field. The check is a small JSON Schema subset, the one
+//! the document uses: `$ref`, `oneOf` (with a `kind` discriminator), `allOf` (a result with
+//! flattened parts), `type`, `enum`, `properties`, `required`, `additionalProperties`, `items`.
 
 use serde_json::{json, Value};
 
@@ -30,10 +31,58 @@ fn type_matches(name: &str, v: &Value) -> bool {
     }
 }
 
+/// Which fields an object may hold besides its schema's `properties`: specs follow
+/// `additionalProperties` (absent: any); results must document every field they write.
+#[derive(Clone, Copy, PartialEq)]
+enum Extra {
+    AsDeclared,
+    OnlyDeclaredOrMap,
+}
+
+/// An `allOf`'s parts (each resolved) merged into one object schema: their properties,
+/// required fields and any `additionalProperties` schema.
+fn merge_all_of(doc: &Value, parts: &[Value]) -> Value {
+    let mut merged = json!({"type": "object", "properties": {}, "required": []});
+    for part in parts {
+        let part = match part["$ref"].as_str() {
+            Some(r) => resolve(doc, r),
+            None => part,
+        };
+        let part = match part["allOf"].as_array() {
+            Some(inner) => merge_all_of(doc, inner),
+            None => part.clone(),
+        };
+        for (k, v) in part["properties"].as_object().into_iter().flatten() {
+            merged["properties"][k] = v.clone();
+        }
+        for r in part["required"].as_array().into_iter().flatten() {
+            merged["required"].as_array_mut().unwrap().push(r.clone());
+        }
+        if part["additionalProperties"].is_object() {
+            merged["additionalProperties"] = part["additionalProperties"].clone();
+        }
+    }
+    merged
+}
+
 /// `Ok` when `v` fits `schema`; else the path of the first misfit and why.
 fn check(doc: &Value, schema: &Value, v: &Value, path: &str) -> Result<(), String> {
+    check_with(doc, schema, v, path, Extra::AsDeclared)
+}
+
+fn check_with(
+    doc: &Value,
+    schema: &Value,
+    v: &Value,
+    path: &str,
+    extra: Extra,
+) -> Result<(), String> {
+    let check = |doc, schema, v, path: &str| check_with(doc, schema, v, path, extra);
     if let Some(r) = schema["$ref"].as_str() {
         return check(doc, resolve(doc, r), v, path);
+    }
+    if let Some(parts) = schema["allOf"].as_array() {
+        return check(doc, &merge_all_of(doc, parts), v, path);
     }
     if let Some(branches) = schema["oneOf"].as_array() {
         if let Some(mapping) = schema["discriminator"]["mapping"].as_object() {
@@ -72,6 +121,12 @@ fn check(doc: &Value, schema: &Value, v: &Value, path: &str) -> Result<(), Strin
             match properties.and_then(|p| p.get(key)) {
                 Some(s) => check(doc, s, value, &format!("{path}{key}."))?,
                 None if schema["additionalProperties"] == false => {
+                    return Err(format!("{path}{key}: not a documented field"))
+                }
+                None if extra == Extra::OnlyDeclaredOrMap
+                    && !schema["additionalProperties"].is_object()
+                    && properties.is_some() =>
+                {
                     return Err(format!("{path}{key}: not a documented field"))
                 }
                 None => {}
@@ -178,4 +233,98 @@ fn specs_of_every_kind_fit_and_misspelt_ones_do_not() {
             "{spec}: expected a misfit at {field}, got {e}"
         );
     }
+}
+
+fn run(spec: Value) -> Value {
+    let parsed = occsim::spec::parse_job(&spec).unwrap_or_else(|e| panic!("{spec}: {}", e.field));
+    occsim::jobs::execute(
+        &parsed,
+        &occsim::jobs::JobContext {
+            sources: &occsim::jobs::LocalFiles,
+            progress: &occsim::progress::Progress::new(),
+        },
+    )
+    .unwrap_or_else(|e| panic!("{spec}: {e}"))
+}
+
+#[test]
+fn a_result_of_every_kind_fits_its_documented_schema() {
+    let doc = document();
+    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data");
+    let dir = tempfile::tempdir().unwrap();
+    let flows = format!("{data}/comma2k19_flows_5s.csv");
+    let ball = format!("{data}/photron/ball_12bit.cihx");
+    let peaks = dir.path().join("peaks.csv");
+    let case = occsim::audit::blind::pixel_case(occsim::audit::blind::HiddenPixel::Saturation, 2);
+    let mut text = String::from("distance_m,peak\n");
+    for s in &case.samples {
+        text += &format!("{},{}\n", s.distance_m, s.peak);
+    }
+    std::fs::write(&peaks, text).unwrap();
+    // A spot drifting over 300 frames: enough pairs for an audit of frames.
+    let spot: Vec<Vec<u16>> = (0..300)
+        .map(|k| {
+            let t = k as f64 / 1000.0;
+            let (cx, cy) = (16.0 + 0.8 * (20.0 * t).sin(), 16.0 + 0.5 * (70.0 * t).cos());
+            (0..32 * 32)
+                .map(|i| {
+                    let (x, y) = ((i % 32) as f64 - cx, (i / 32) as f64 - cy);
+                    (20.0 + 200.0 * (-(x * x + y * y) / 8.0).exp()) as u16
+                })
+                .collect()
+        })
+        .collect();
+    let frames = dir.path().join("frames.npy");
+    std::fs::write(&frames, occsim::measure::npy::write_npy(32, 32, 8, &spot)).unwrap();
+    let example = |name: &str| {
+        let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
+        serde_json::from_str::<Value>(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let specs = [
+        json!({"kind": "simulate", "scenario": {"link": "i2v", "seed": 3},
+               "measured": {"file": flows}, "include_flows": true}),
+        json!({"kind": "simulate", "scenario": {"link": "v2v", "frames": 40, "seed": 1,
+               "camera": {"width_px": 128, "height_px": 128}}, "method": "image"}),
+        json!({"kind": "sweep", "base": {"link": "v2v", "frames": 200},
+               "axes": {"speed_kmh": [20, 40], "link": ["i2v", "v2v"]}}),
+        json!({"kind": "illumination", "distances_m": [5, 50], "pixel_model": {"fill_factor": 0.5}}),
+        json!({"kind": "illumination", "distances_m": [5, 50]}),
+        json!({"kind": "track", "frames": {"file": ball}, "scenario": {"link": "v2v"}}),
+        json!({"kind": "calibrate", "scenario": {"link": "i2v"}, "measured": {"file": flows}}),
+        example("calibrate_v2v"),
+        example("audit_comma2k19_5s"),
+        json!({"kind": "audit", "scenario": {"link": "v2v"}, "measured": {"frames": {"file": frames}}}),
+        json!({"kind": "illumination_audit", "measured": {"file": peaks}}),
+        example("design_frame_rate"),
+        example("design_led_diameter"),
+        example("design_tracking_window"),
+    ];
+    let mut kinds = std::collections::BTreeSet::new();
+    for spec in specs {
+        let result = run(spec.clone());
+        assert_eq!(result["kind"], spec["kind"]);
+        kinds.insert(spec["kind"].as_str().unwrap().to_string());
+        let schema = &doc["components"]["schemas"]["JobResultBody"];
+        if let Err(e) = check_with(&doc, schema, &result, "", Extra::OnlyDeclaredOrMap) {
+            panic!(
+                "a {} result does not fit its documented schema: {e}",
+                spec["kind"]
+            );
+        }
+    }
+    assert_eq!(kinds.len(), occsim::spec::JOB_KINDS.len(), "{kinds:?}");
+    // The check can fail: a renamed field and a wrong type are caught.
+    let mut renamed = run(example("design_frame_rate"));
+    let answer = renamed.as_object_mut().unwrap().remove("answer").unwrap();
+    renamed["answr"] = answer;
+    let schema = &doc["components"]["schemas"]["JobResultBody"];
+    assert!(check_with(&doc, schema, &renamed, "", Extra::OnlyDeclaredOrMap).is_err());
+    let mut wrong = run(json!({"kind": "illumination", "distances_m": [5]}));
+    wrong["rows"][0]["distance_m"] = json!("5 m");
+    let e = check_with(&doc, schema, &wrong, "", Extra::OnlyDeclaredOrMap).unwrap_err();
+    assert!(e.contains("rows.[0].distance_m"), "{e}");
+    let mut undocumented = run(json!({"kind": "illumination", "distances_m": [5]}));
+    undocumented["led"]["colour"] = json!("red");
+    let e = check_with(&doc, schema, &undocumented, "", Extra::OnlyDeclaredOrMap).unwrap_err();
+    assert!(e.contains("led.colour: not a documented field"), "{e}");
 }

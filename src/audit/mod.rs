@@ -53,7 +53,7 @@ pub const Z_CLAIM: f64 = 5.0;
 /// (K - 1) / 2N nats (K occupied bins, N data pairs), and the pseudo-count is negligible.
 pub const KL_SIMULATIONS: usize = 32;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Verdict {
     /// The calibrated baseline explains every signature.
@@ -63,7 +63,7 @@ pub enum Verdict {
 }
 
 /// One claimed effect.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Finding {
     pub effect: &'static str,
     pub confidence: f64,
@@ -78,7 +78,7 @@ pub struct Finding {
 }
 
 /// A residual signature no catalogued effect explains.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Unexplained {
     pub signature: &'static str,
     pub z: f64,
@@ -86,7 +86,7 @@ pub struct Unexplained {
 }
 
 /// KL of the baseline and the extended model against the data, nats and the paper's convention.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct KlSummary {
     pub baseline_nats: f64,
     pub extended_nats: f64,
@@ -115,14 +115,14 @@ pub struct KlSummary {
 }
 
 /// The KL of each image axis alone.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct Marginals {
     pub du: ModelScores,
     pub dv: ModelScores,
 }
 
 /// The KL's sampling floor of each model, in-sample and held out.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct SamplingFloors {
     pub baseline: SamplingFloor,
     pub extended: SamplingFloor,
@@ -131,7 +131,7 @@ pub struct SamplingFloors {
 }
 
 /// One measure for each model against the data, in-sample and held out (nats).
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct ModelScores {
     pub baseline_nats: f64,
     pub extended_nats: f64,
@@ -140,7 +140,7 @@ pub struct ModelScores {
 }
 
 /// The result of an audit.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct AuditReport {
     pub verdict: Verdict,
     pub findings: Vec<Finding>,
@@ -149,7 +149,7 @@ pub struct AuditReport {
     /// Everything else worth showing: calibration, signatures, the extended model.
     pub details: Value,
     /// Data for figures, serialised as top-level fields: `histograms` (flow audits), `rows`,
-    /// `extended_rows`, `measured` (illumination audits). See [`crate::report`].
+    /// `extended_rows`, `measured` (illumination audits); the report pages draw them.
     #[serde(flatten)]
     pub figure_data: serde_json::Map<String, Value>,
 }

@@ -54,6 +54,39 @@ impl utoipa::PartialSchema for JobSpecBody {
     }
 }
 
+/// The body of `GET /v1/jobs/{id}/result`: one schema per job kind, picked by `kind`, derived
+/// from the result types the jobs serialise (`jobs::schema`).
+pub struct JobResultBody;
+
+impl utoipa::PartialSchema for JobResultBody {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{Discriminator, OneOfBuilder};
+        use utoipa::openapi::Ref;
+        let mut discriminator = Discriminator::new("kind");
+        let mut one_of = OneOfBuilder::new().description(Some(
+            "A succeeded job's result; `kind` is the job's kind. Units are in field names; a \
+             number that is not finite (a variance of one sample, no clipping) is null.",
+        ));
+        for (kind, name) in crate::jobs::schema::KIND_RESULTS {
+            let reference = format!("#/components/schemas/{name}");
+            discriminator.mapping.insert(kind.into(), reference.clone());
+            one_of = one_of.item(Ref::new(reference));
+        }
+        one_of.discriminator(Some(discriminator)).into()
+    }
+}
+
+impl utoipa::ToSchema for JobResultBody {
+    fn schemas(
+        out: &mut Vec<(
+            String,
+            utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+        )>,
+    ) {
+        crate::jobs::schema::add_schemas(out);
+    }
+}
+
 impl utoipa::ToSchema for JobSpecBody {
     fn schemas(
         out: &mut Vec<(
@@ -191,7 +224,7 @@ pub async fn get_job(
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
-        (status = 200, description = "The result", body = serde_json::Value),
+        (status = 200, description = "The result", body = JobResultBody),
         (status = 404, body = ErrorBody),
         (status = 409, description = "Not succeeded (yet)", body = ErrorBody)))]
 pub async fn get_result(

@@ -10,7 +10,7 @@ use crate::measure::render::Roi;
 use crate::physics::motion::Flows;
 use crate::spec::{AuditMeasured, AuditSpec, SpecError};
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct AuditResult {
     pub kind: &'static str,
     #[serde(flatten)]
@@ -21,7 +21,7 @@ pub struct AuditResult {
 }
 
 /// The tracking that turned an audit's frames into its flow series.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Tracked {
     pub frames: usize,
     pub width_px: usize,

@@ -18,13 +18,15 @@ use crate::spec::{
 };
 use crate::stats::{flow_stats, kl_flows, FlowStats, Kl, Moments};
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = CalibrationScale)]
 pub struct Scale {
     pub du: f64,
     pub dv: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = CalibrationFit)]
 pub struct Fit {
     pub target: VarianceTarget,
     pub achieved: FlowStats,
@@ -33,7 +35,7 @@ pub struct Fit {
     pub simulations: usize,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct CalibrateResult {
     pub kind: &'static str,
     /// The fitted vibration: pass it as `scenario.vibration` to reuse it.

@@ -16,7 +16,7 @@ use crate::spec::design::{AreaQuestion, DesignSpec, Question};
 use crate::spec::scenario::limits;
 use crate::stats::flow_stats;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct DesignResult {
     pub kind: &'static str,
     pub question: &'static str,

@@ -9,7 +9,8 @@ use crate::physics::illumination::{
 use crate::physics::pixel_aperture::PixelModel;
 use crate::spec::IlluminationSpec;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = IlluminationRow)]
 pub struct Row {
     pub distance_m: f64,
     pub projected_area_px: f64,
@@ -40,13 +41,14 @@ impl From<PixelIllumination> for Row {
     }
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = ResolvedLed)]
 pub struct LedOut {
     pub diameter_mm: f64,
     pub half_angle_deg: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct IlluminationResult {
     pub kind: &'static str,
     pub camera: Camera,

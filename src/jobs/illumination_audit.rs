@@ -8,7 +8,7 @@ use super::{load_peaks, JobContext, JobError};
 use crate::audit::{audit_illumination, AuditReport};
 use crate::spec::IlluminationAuditSpec;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct IlluminationAuditResult {
     pub kind: &'static str,
     #[serde(flatten)]

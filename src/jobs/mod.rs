@@ -8,6 +8,7 @@ pub mod design;
 pub mod illumination;
 pub mod illumination_audit;
 pub mod queue;
+pub mod schema;
 pub mod shard;
 pub mod simulate;
 pub mod sweep;

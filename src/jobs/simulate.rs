@@ -9,7 +9,7 @@ use crate::physics::scenario::Scenario;
 use crate::spec::{join, Method, SimulateSpec, SpecError};
 use crate::stats::{flow_stats, kl_flows, FlowStats, Histogram1d, Histogram2d, Kl, BIN_PX};
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Histograms {
     pub bin_px: f64,
     pub du: Histogram1d,
@@ -29,7 +29,7 @@ impl Histograms {
 }
 
 /// Statistics every flow-producing job reports.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct FlowSummary {
     pub pairs: usize,
     pub stats: FlowStats,
@@ -49,20 +49,23 @@ impl FlowSummary {
     }
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct FlowSeries {
+    /// px per frame pair; null where the tracker had no estimate.
+    #[schema(value_type = Vec<Option<f64>>)]
     pub du: Vec<f64>,
+    #[schema(value_type = Vec<Option<f64>>)]
     pub dv: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct MeasuredSummary {
     pub pairs: usize,
     pub stats: FlowStats,
     pub p_exceed_1px: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SimulateResult {
     pub kind: &'static str,
     pub method: Method,

@@ -18,7 +18,7 @@ use super::{JobContext, JobError};
 use crate::spec::{SpecError, SweepPoint, SweepSpec};
 use crate::stats::{flow_stats, FlowStats};
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PointResult {
     pub index: usize,
     /// The axis values of this point, by axis name.
@@ -29,7 +29,7 @@ pub struct PointResult {
     pub p_exceed_1px: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SweepResult {
     pub kind: &'static str,
     pub axes: serde_json::Map<String, Value>,

@@ -12,7 +12,7 @@ use crate::measure::track::{track, TrackError, TrackOptions};
 use crate::spec::{join, SpecError, TrackSpec};
 use crate::stats::{flow_stats, kl_flows, Kl};
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct TrackResult {
     pub kind: &'static str,
     pub fps: f64,

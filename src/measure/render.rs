@@ -29,7 +29,7 @@ pub const BARKER_11: [bool; 11] = [
     true, true, true, false, false, false, true, false, false, true, false,
 ];
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SunDisk {
     pub u_px: f64,
@@ -38,7 +38,7 @@ pub struct SunDisk {
 }
 
 /// How frames are rendered. Every field has a default (`RenderOptions::default`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct RenderOptions {
     /// 8, 12 or 16.
@@ -161,7 +161,8 @@ pub fn pixel_profiles(n: usize, centres_px: &[f64], side_px: f64, sigma_px: f64)
 }
 
 /// A window of the image: top-left pixel and size.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = ResolvedRoi)]
 pub struct Roi {
     pub x_px: usize,
     pub y_px: usize,

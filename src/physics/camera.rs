@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 
 /// Camera optics and sensor, in the units the names carry. Defaults: the paper's Photron
 /// IDP-Express R2000 with a 35 mm f/16 lens (1024 x 512 px, 10 um pitch).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = ResolvedCamera)]
 #[serde(deny_unknown_fields)]
 pub struct Camera {
     pub focal_length_mm: f64,

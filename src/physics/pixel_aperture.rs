@@ -19,14 +19,16 @@ use std::f64::consts::{FRAC_1_SQRT_2, PI};
 /// grid: K^2 positions).
 pub const POSITIONS_PER_AXIS: usize = 8;
 
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, utoipa::ToSchema)]
+#[schema(as = ResolvedPixelModel)]
 pub struct PixelModel {
     /// Random sub-pixel spot position (true) or a spot centred on a pixel (the paper).
     pub random_position: bool,
     pub fill_factor: f64,
     /// Gaussian PSF sd in px times the distance in m.
     pub blur_px_at_1m: f64,
-    /// Clip level relative to the signal plateau; infinite for no clipping.
+    /// Clip level relative to the signal plateau; infinite for no clipping (null in JSON).
+    #[schema(nullable)]
     pub saturation_level: f64,
     /// Pedestal relative to the signal plateau.
     pub ambient_offset: f64,

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::camera::Camera;
 use super::vibration::Vibration;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Link {
     /// Infrastructure to vehicle: LED fixed (traffic light), camera on the moving car.
@@ -35,7 +35,8 @@ impl Link {
 
 /// The light source. Its reference point (the array centre, the middle between two
 /// headlights, the LED) sits at `led_offset_m` off the axis at `distance_m`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = ResolvedTransmitter)]
 #[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Transmitter {
     /// An LED array such as the paper's traffic light (32 x 32 LEDs, 15 mm pitch).
@@ -69,7 +70,8 @@ impl Transmitter {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = ResolvedScenario)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
     pub link: Link,

@@ -37,7 +37,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 /// A sinusoidal body mode of a translational axis.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TranslationMode {
     pub freq_hz: f64,
@@ -48,7 +48,7 @@ pub struct TranslationMode {
 }
 
 /// A sinusoidal mode of a posture axis.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RotationMode {
     pub freq_hz: f64,
@@ -64,7 +64,7 @@ fn default_tau() -> f64 {
 }
 
 /// Road impulses on a translational axis: kicks of `amplitude_mm` at `rate_hz` on average.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TranslationImpulses {
     pub rate_hz: f64,
@@ -72,7 +72,7 @@ pub struct TranslationImpulses {
 }
 
 /// Road impulses on a posture axis: kicks of `amplitude_mrad` at `rate_hz` on average.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RotationImpulses {
     pub rate_hz: f64,
@@ -80,7 +80,7 @@ pub struct RotationImpulses {
 }
 
 /// A road-excited body resonance of a translational axis (see the module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TranslationResonance {
     pub freq_hz: f64,
@@ -90,7 +90,7 @@ pub struct TranslationResonance {
 }
 
 /// A road-excited body resonance of a posture axis (see the module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RotationResonance {
     pub freq_hz: f64,
@@ -99,7 +99,7 @@ pub struct RotationResonance {
 }
 
 /// Vibration of a translational degree of freedom (x or y), millimetres.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TranslationAxis {
     pub modes: Vec<TranslationMode>,
@@ -118,7 +118,7 @@ pub struct TranslationAxis {
 }
 
 /// Vibration of a posture degree of freedom (pitch, yaw or roll), milliradians.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RotationAxis {
     pub modes: Vec<RotationMode>,
@@ -162,7 +162,7 @@ impl Default for RotationAxis {
 }
 
 /// The five degrees of freedom of one vehicle (or of a fixed mount, which has none by default).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleVibration {
     pub x: TranslationAxis,
@@ -176,21 +176,21 @@ pub struct VehicleVibration {
 }
 
 /// Vibration of the camera's vehicle and of the transmitter's.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Vibration {
     pub camera: VehicleVibration,
     pub transmitter: VehicleVibration,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Vehicle {
     Camera,
     Transmitter,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Dof {
     X,

@@ -18,14 +18,14 @@ pub fn bin_center_px(index: i64) -> f64 {
 }
 
 /// A 1-D histogram: `counts[j]` is the bin centred on `first_center_px + j * bin_px`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Histogram1d {
     pub first_center_px: f64,
     pub counts: Vec<u64>,
 }
 
 /// A joint histogram of (du, dv): `counts[row][col]`, rows are dv bins, columns du bins.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Histogram2d {
     pub du_first_center_px: f64,
     pub dv_first_center_px: f64,

@@ -100,14 +100,14 @@ pub fn pool_counts<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> BTreeMap<K, u64>
 }
 
 /// What a record drawn from the model itself scores: mean and sd over the model's runs.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SamplingFloor {
     pub mean_nats: f64,
     pub sd_nats: f64,
 }
 
 /// One divergence in both conventions.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct KlPair {
     pub kl_nats: f64,
     pub kl_paper: f64,
@@ -124,7 +124,7 @@ impl KlPair {
 
 /// KL of a measured flow series against a simulated one: the joint (du, dv) histogram at the
 /// top level, and each marginal.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Kl {
     pub kl_nats: f64,
     pub kl_paper: f64,

@@ -2,10 +2,14 @@
 
 use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Moments {
+    /// Null when no sample is finite (variance and sd: fewer than two).
+    #[schema(nullable)]
     pub mean_px: f64,
+    #[schema(nullable)]
     pub variance_px2: f64,
+    #[schema(nullable)]
     pub std_px: f64,
     pub max_abs_px: f64,
     pub count: usize,
@@ -37,7 +41,7 @@ impl Moments {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FlowStats {
     pub du: Moments,
     pub dv: Moments,
