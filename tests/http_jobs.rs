@@ -77,6 +77,20 @@ async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
             spec["kind"]
         );
     }
+    // A sweep's stored points are its result's points, each with the run that computed it.
+    let points = app.get(&format!("/v1/jobs/{}/points", ids[1])).await.body;
+    let result_points = app.result(&ids[1]).await.body["points"].clone();
+    assert_eq!(points["points_done"], 4);
+    for (stored, point) in points["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(result_points.as_array().unwrap())
+    {
+        let mut stored = stored.clone();
+        assert_eq!(stored.as_object_mut().unwrap().remove("attempt"), Some(json!(1)));
+        assert_eq!(&stored, point);
+    }
     // Key figures of a simulate are copied out of its result.
     let job = app.job(&ids[0]).await.body;
     let result = app.result(&ids[0]).await.body;

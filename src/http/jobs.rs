@@ -250,10 +250,18 @@ pub struct SweepPoints {
     /// Null before the sweep's first run started.
     pub points_total: Option<i64>,
     pub points_done: usize,
-    /// In index order: each as in the sweep result's `points`, plus `attempt`, the run that
-    /// computed it (a run after a restart takes over the points of the runs before).
-    #[schema(value_type = Vec<Object>)]
-    pub points: Vec<serde_json::Value>,
+    /// In index order.
+    pub points: Vec<StoredPoint>,
+}
+
+/// A finished sweep point: as in the sweep result's `points`, plus the run that computed it.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct StoredPoint {
+    #[serde(flatten)]
+    pub point: crate::jobs::sweep::PointResult,
+    /// The run that computed it (a run after a restart takes over the points of the runs
+    /// before).
+    pub attempt: i64,
 }
 
 /// A sweep's points finished so far, readable while it runs (they are stored as they
@@ -287,12 +295,12 @@ pub async fn get_points(
         .await?
         .into_iter()
         .map(|p| {
-            let mut point: serde_json::Value = serde_json::from_str(&p.result)
+            let point = serde_json::from_str(&p.result)
                 .map_err(|e| Error::Internal(anyhow::anyhow!("stored point of job {id}: {e}")))?;
-            if let Some(map) = point.as_object_mut() {
-                map.insert("attempt".into(), p.attempt.into());
-            }
-            Ok(point)
+            Ok(StoredPoint {
+                point,
+                attempt: p.attempt,
+            })
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(Json(SweepPoints {
