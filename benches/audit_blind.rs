@@ -4,13 +4,13 @@
 //! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20] [flows|illumination]
 //! [effects=RoadWaviness,Nothing] [gyro=104.4]` (`effects=` keeps only the named flow effects;
 //! `gyro=` measures every case's flows with a gyro of that rate, as an IMU would, and audits
-//! them through its chain).
+//! them through its chain; `frames=` records that many frames instead of 5000).
 
 use std::time::Instant;
 
 use occsim::audit::blind::{
-    damping_within, measured_case, params_within_tolerance, pixel_case, Hidden, HiddenPixel,
-    PIXEL_NOISE_DN,
+    damping_within, measured_case_of_length, params_within_tolerance, pixel_case, Hidden,
+    HiddenPixel, PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{
@@ -60,6 +60,15 @@ fn main() {
             resolution_px: 0.0,
         })
     });
+    let frames: u32 = std::env::args()
+        .skip(1)
+        .find_map(|a| {
+            a.strip_prefix("frames=")
+                .map(|n| n.parse().expect("frames=<count>"))
+        })
+        .unwrap_or(
+            occsim::physics::defaults::scenario(occsim::physics::scenario::Link::I2v).frames,
+        );
     let measurement = |quantised: bool| Measurement {
         resolution_px: if quantised { 0.1 } else { 0.0 },
         gyro,
@@ -91,7 +100,7 @@ fn main() {
                 let mut band_sd = Vec::new();
                 let mut waviness_errors: Vec<f64> = Vec::new();
                 for c in 0..cases {
-                    let case = measured_case(hidden, 1000 * hidden as u64 + c, measurement(quantised)).expect("case");
+                    let case = measured_case_of_length(hidden, 1000 * hidden as u64 + c, measurement(quantised), frames).expect("case");
                     let (t, cpu) = (Instant::now(), thread_cpu_s());
                     let r = audit_flows(&case.nominal, &case.measured, options, &progress)
                         .expect("audit");

@@ -88,7 +88,10 @@ async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
         .zip(result_points.as_array().unwrap())
     {
         let mut stored = stored.clone();
-        assert_eq!(stored.as_object_mut().unwrap().remove("attempt"), Some(json!(1)));
+        assert_eq!(
+            stored.as_object_mut().unwrap().remove("attempt"),
+            Some(json!(1))
+        );
         assert_eq!(&stored, point);
     }
     // Key figures of a simulate are copied out of its result.

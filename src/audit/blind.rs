@@ -73,8 +73,24 @@ pub fn measured_case(
     case_seed: u64,
     measurement: Measurement,
 ) -> Result<FlowCase, AuditError> {
+    let frames = defaults::scenario(Link::I2v).frames;
+    measured_case_of_length(hidden, case_seed, measurement, frames)
+}
+
+/// [`measured_case`] with a record of `frames` frames instead of the paper's 5000 (the same
+/// draws of effect and seeds): how a figure scales with the record's length. The camera drives
+/// towards the light, so a longer record starts farther away and ends where the paper's does.
+pub fn measured_case_of_length(
+    hidden: Hidden,
+    case_seed: u64,
+    measurement: Measurement,
+    frames: u32,
+) -> Result<FlowCase, AuditError> {
     let mut rng = ChaCha8Rng::seed_from_u64(case_seed);
     let mut nominal = defaults::scenario(Link::I2v);
+    let longer_s = (frames as f64 - nominal.frames as f64) / nominal.fps;
+    nominal.distance_m += nominal.speed_mps() * longer_s.max(0.0);
+    nominal.frames = frames;
     nominal.seed = rng.gen();
     let data_seed: u64 = rng.gen();
     let axis = if rng.gen() {

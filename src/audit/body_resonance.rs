@@ -14,7 +14,9 @@
 //!
 //! A peak whose fitted half-power width spans at least [`MIN_WIDTH_BINS`] Fourier bins (1/T Hz
 //! each, T the record's length) is a band; a narrower one is a line (a sinusoid's periodogram
-//! fills one or two bins).
+//! fills one or two bins). So is a fit at the damping search's floor, however many bins that
+//! spans: a long record (50 s) spreads even the floor's width over several bins, and a line
+//! then fits as the narrowest band the search allows.
 
 use std::f64::consts::TAU;
 
@@ -56,7 +58,7 @@ pub struct BandFit {
 
 impl BandFit {
     pub fn is_band(&self) -> bool {
-        self.width_bins >= MIN_WIDTH_BINS
+        self.width_bins >= MIN_WIDTH_BINS && self.damping_ratio > 1.05 * ZETA_RANGE.0
     }
 
     /// A fit at the damping search's upper end: what the likelihood found is broader than any
@@ -414,6 +416,23 @@ mod tests {
             let fit_line = fit(&line, &background, fps, f, Measurement::default());
             assert!(!fit_line.is_band(), "{f} Hz: {fit_line:?}");
         }
+        // A 50 s record: the damping floor's width spans several bins, a line is still a line.
+        let long: Vec<f64> = Normal::new(0.0, 0.1)
+            .unwrap()
+            .sample_iter(&mut rng)
+            .take(50_000)
+            .enumerate()
+            .map(|(k, n)| n + 0.3 * (TAU * 12.7 * k as f64 / fps + 0.4).cos())
+            .collect();
+        let fit_long = fit(
+            &long,
+            &vec![0.01; 25_001],
+            fps,
+            12.7,
+            Measurement::default(),
+        );
+        assert!(fit_long.width_bins >= MIN_WIDTH_BINS, "{fit_long:?}");
+        assert!(!fit_long.is_band(), "{fit_long:?}");
     }
 
     #[test]
