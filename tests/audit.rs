@@ -420,6 +420,40 @@ fn bad_curves_are_refused_by_row() {
     assert!(e.message.contains("bit depth"), "{e}");
 }
 
+#[test]
+fn a_record_without_motion_and_an_unreachable_target_are_refused_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let still = dir.path().join("still.csv");
+    let mut text = String::from("frame,du,dv\n");
+    for k in 1..600 {
+        text += &format!("{k},{},0\n", 0.1 * (k % 3) as f64);
+    }
+    std::fs::write(&still, text).unwrap();
+    let invalid = |spec: serde_json::Value| match run_job(spec.clone()) {
+        Err(JobError::Invalid(e)) => e,
+        other => panic!("{spec}: {other:?}"),
+    };
+    let e =
+        invalid(json!({"kind": "audit", "scenario": {"link": "i2v"}, "measured": {"file": still}}));
+    assert_eq!(e.field, "measured.dv", "{e}");
+    assert!(e.message.contains("every flow is 0 px"), "{e}");
+    let e = invalid(
+        json!({"kind": "calibrate", "scenario": {"link": "i2v"}, "measured": {"file": still}}),
+    );
+    assert_eq!(e.field, "measured", "{e}");
+    assert!(e.message.contains("dv does not vary"), "{e}");
+    // Variances the model reaches only by vibrating into the transmitter: the target's fault.
+    let e = invalid(
+        json!({"kind": "calibrate", "scenario": {"link": "i2v", "frames": 600},
+        "target": {"du_variance_px2": 1e6, "dv_variance_px2": 1e6}}),
+    );
+    assert_eq!(e.field, "target", "{e}");
+    assert!(
+        e.message.contains("no vibration in the model's domain"),
+        "{e}"
+    );
+}
+
 fn run_job(spec: serde_json::Value) -> Result<serde_json::Value, JobError> {
     let spec = parse_job(&spec).map_err(JobError::Invalid)?;
     execute(

@@ -151,6 +151,19 @@ fn check_measured(measured: &Flows, nominal: &Scenario) -> Result<(), AuditError
             format!("has {n} flow pairs; an audit needs at least {MIN_FLOWS} for its spectra and null distributions"),
         ));
     }
+    for (name, x) in [("du", &measured.du), ("dv", &measured.dv)] {
+        if x.iter().all(|&v| v == x[0]) {
+            return Err(AuditError::new(
+                format!("measured.{name}"),
+                format!(
+                    "every flow is {} px: a record with no motion on an axis has nothing to \
+                     calibrate the model to (a still camera, a flow rounded away, or a tracker \
+                     that lost the light)",
+                    x[0]
+                ),
+            ));
+        }
+    }
     if n + 1 != nominal.frames as usize {
         return Err(AuditError::new(
             "scenario.frames",

@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use super::simulate::scenario_flows;
 use super::{load_flows, JobContext, JobError};
+use crate::physics::motion::analytic_flows;
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::{Dof, Vehicle, Vibration};
 use crate::spec::{
@@ -110,6 +111,19 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
             }
             scenario.frames = frames;
             let (stats, _) = flow_stats(&m.du, &m.dv);
+            for (name, moments) in [("du", &stats.du), ("dv", &stats.dv)] {
+                if moments.variance_px2.is_nan() || moments.variance_px2 <= 0.0 {
+                    return Err(SpecError::new(
+                        "measured",
+                        format!(
+                            "{name} does not vary (its {} finite flows are all {} px): no \
+                             vibration amplitude fits a record without motion",
+                            moments.count, moments.mean_px
+                        ),
+                    )
+                    .into());
+                }
+            }
             (
                 VarianceTarget {
                     du_variance_px2: stats.du.variance_px2,
@@ -139,6 +153,30 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
         s.vibration = scaled(&base, &spec.fit_axes, k_u, k_v);
         s
     };
+    // Past the given amplitudes, leaving the model's domain is the target's fault, not the
+    // scenario's: say which scaling did it.
+    let target_field = if measured.is_some() {
+        "measured"
+    } else {
+        "target"
+    };
+    let scaled_variances = |k_u: f64, k_v: f64| -> Result<(f64, f64), JobError> {
+        let (_, flows) = analytic_flows(&with(k_u, k_v)).map_err(|e| {
+            SpecError::new(
+                target_field,
+                format!(
+                    "no vibration in the model's domain reaches these variances: with the du \
+                     amplitudes x{} and the dv amplitudes x{}, {e}",
+                    crate::audit::significant_digits(k_u, 3),
+                    crate::audit::significant_digits(k_v, 3),
+                ),
+            )
+        })?;
+        Ok((
+            Moments::of(&flows.du).variance_px2,
+            Moments::of(&flows.dv).variance_px2,
+        ))
+    };
     let (a_u, a_v) = variances(&with(0.0, 0.0))?;
     let (mut k2_u, mut k2_v) = (1.0, 1.0);
     let mut sims = 1;
@@ -154,7 +192,7 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
         }
         k2_u = next_k2(a_u, k2_u, achieved.0, target.du_variance_px2);
         k2_v = next_k2(a_v, k2_v, achieved.1, target.dv_variance_px2);
-        achieved = variances(&with(k2_u.sqrt(), k2_v.sqrt()))?;
+        achieved = scaled_variances(k2_u.sqrt(), k2_v.sqrt())?;
         ctx.progress
             .checkpoint(sims as f64 / MAX_SIMULATIONS as f64)?;
     }
