@@ -50,6 +50,8 @@ async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
         simulate_spec(1),
         json!({"kind": "sweep", "base": {"link": "v2v", "frames": 500, "seed": 1},
                "axes": {"speed_kmh": [20, 40], "link": ["i2v", "v2v"]}}),
+        // One flow per point: its variances are null, and its stored points still read.
+        json!({"kind": "sweep", "base": {"link": "v2v", "frames": 2}, "axes": {"seed": [1, 2]}}),
         json!({"kind": "illumination", "camera": cam, "led": {"diameter_mm": 5, "half_angle_deg": 26},
                "distances_m": [10, 20]}),
         json!({"kind": "calibrate", "scenario": {"link": "v2v", "frames": 500},
@@ -78,22 +80,28 @@ async fn every_built_kind_runs_to_the_result_occsim_run_gives() {
         );
     }
     // A sweep's stored points are its result's points, each with the run that computed it.
-    let points = app.get(&format!("/v1/jobs/{}/points", ids[1])).await.body;
-    let result_points = app.result(&ids[1]).await.body["points"].clone();
-    assert_eq!(points["points_done"], 4);
-    for (stored, point) in points["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(result_points.as_array().unwrap())
-    {
-        let mut stored = stored.clone();
-        assert_eq!(
-            stored.as_object_mut().unwrap().remove("attempt"),
-            Some(json!(1))
-        );
-        assert_eq!(&stored, point);
+    for (sweep, count) in [(1, 4), (2, 2)] {
+        let points = app.get(&format!("/v1/jobs/{}/points", ids[sweep])).await;
+        assert_eq!(points.status, StatusCode::OK, "{}", points.text);
+        let result_points = app.result(&ids[sweep]).await.body["points"].clone();
+        assert_eq!(points.body["points_done"], count);
+        for (stored, point) in points.body["points"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(result_points.as_array().unwrap())
+        {
+            let mut stored = stored.clone();
+            let attempt = stored.as_object_mut().unwrap().remove("attempt");
+            assert_eq!(attempt, Some(json!(1)));
+            assert_eq!(&stored, point);
+        }
     }
+    let one_flow = app.result(&ids[2]).await.body;
+    assert_eq!(
+        one_flow["points"][0]["stats"]["du"]["variance_px2"],
+        Value::Null
+    );
     // Key figures of a simulate are copied out of its result.
     let job = app.job(&ids[0]).await.body;
     let result = app.result(&ids[0]).await.body;
@@ -462,36 +470,86 @@ async fn shutdown_requeues_running_jobs_and_a_restart_finishes_them() {
 
 #[tokio::test]
 async fn a_restart_removes_upload_directories_no_dataset_names() {
-    let app = TestApp::spawn().await;
-    let up = app.upload(&[("file", "flows.csv", flows_csv(99))]).await;
-    assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
-    let kept = up.body["id"].as_str().unwrap().to_string();
-    let dir = app.shutdown().await;
-    // What a kill -9 mid-upload leaves: a directory named as an id, with no dataset row. One
-    // from a day ago, one from now (an upload another server may still be writing).
+    let dir = TestApp::spawn().await.shutdown().await;
     let datasets = dir.path().join("datasets");
     let now_ms = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_millis() as u64;
-    let id_at = |ms: u64| format!("{ms:012x}{:020x}", 7);
-    let old = datasets.join(id_at(now_ms - 86_400_000));
-    let young = datasets.join(id_at(now_ms));
+    let id_at = |ms: u64, tail: u64| format!("{ms:012x}{tail:020x}");
+    let day_ago = now_ms - 86_400_000;
+    let a_day_ago = std::time::SystemTime::now() - Duration::from_secs(86_400);
+    // Each entry: its directory (or file), whether it is left as it was a day ago, kept.
+    let make = |path: &std::path::Path, is_dir: bool, age_it: bool| {
+        let file = if is_dir {
+            std::fs::create_dir_all(path).unwrap();
+            path.join("data.csv")
+        } else {
+            path.to_path_buf()
+        };
+        std::fs::write(&file, "frame,du,dv\n").unwrap();
+        if age_it {
+            std::fs::File::options()
+                .write(true)
+                .open(&file)
+                .unwrap()
+                .set_modified(a_day_ago)
+                .unwrap();
+            if is_dir {
+                std::fs::File::open(path)
+                    .unwrap()
+                    .set_modified(a_day_ago)
+                    .unwrap();
+            }
+        }
+    };
+    // What a kill -9 mid-upload leaves: a directory named as an id, with no dataset row.
+    let orphan = datasets.join(id_at(day_ago, 1));
+    make(&orphan, true, true);
+    // An old id whose files changed just now: an upload another server is still writing.
+    let writing = datasets.join(id_at(day_ago, 2));
+    make(&writing, true, false);
+    // A fresh id, not ours to judge yet.
+    let young = datasets.join(id_at(now_ms, 3));
+    make(&young, true, true);
+    // Not named as one of our ids, or not a directory: not ours to remove.
+    let upper = datasets.join(id_at(day_ago, 4).to_uppercase());
+    make(&upper, true, true);
     let other = datasets.join("notes");
-    for d in [&old, &young, &other] {
-        std::fs::create_dir_all(d).unwrap();
-        std::fs::write(d.join("data.csv"), "frame,du,dv\n").unwrap();
-    }
+    make(&other, true, true);
+    let file = datasets.join(id_at(day_ago, 5));
+    make(&file, false, true);
+    // A dataset a day old: its row names it.
+    let kept_id = id_at(day_ago, 6);
+    let kept = datasets.join(&kept_id);
+    make(&kept, true, true);
+    let store = occsim::store::Store::open(&dir.path().join("test.db"))
+        .await
+        .unwrap();
+    let row = occsim::store::datasets::new_row(
+        kept_id.clone(),
+        "csv",
+        "flows.csv".into(),
+        12,
+        kept.join("data.csv").display().to_string(),
+        json!({"rows": 0}),
+    );
+    store.insert_dataset(&row).await.unwrap();
+    drop(store);
 
     let app = TestApp::spawn_in(dir, |_| {}, None).await;
-    assert!(!old.exists(), "the old orphan is removed");
-    assert!(young.exists(), "an upload that may be in flight is kept");
-    assert!(
-        other.exists(),
-        "a directory not named as an id is not ours to remove"
-    );
-    assert!(datasets.join(&kept).join("data.csv").exists());
-    assert_eq!(app.dataset(&kept).await.status, StatusCode::OK);
+    assert!(!orphan.exists(), "the old orphan is removed");
+    for (path, why) in [
+        (&writing, "an upload still being written is kept"),
+        (&young, "a fresh upload is kept"),
+        (&upper, "a name new_id never writes is kept"),
+        (&other, "a directory not named as an id is kept"),
+        (&file, "a file is kept"),
+        (&kept, "a dataset's directory is kept"),
+    ] {
+        assert!(path.exists(), "{why}: {}", path.display());
+    }
+    assert_eq!(app.dataset(&kept_id).await.status, StatusCode::OK);
 }
 
 #[tokio::test]

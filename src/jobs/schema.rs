@@ -75,3 +75,26 @@ fn pin_kind(schema: &mut RefOr<Schema>, kind: &str) {
         _ => {}
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_has_a_result_schema_with_its_kind_fixed() {
+        let kinds: Vec<&str> = KIND_RESULTS.iter().map(|(k, _)| *k).collect();
+        assert_eq!(kinds, crate::spec::JOB_KINDS);
+        let mut schemas = Vec::new();
+        add_schemas(&mut schemas);
+        for (kind, name) in KIND_RESULTS {
+            let (_, schema) = schemas.iter().find(|(n, _)| n == name).expect(name);
+            let json = serde_json::to_string(schema).unwrap();
+            assert!(
+                json.contains(&format!(
+                    "\"kind\":{{\"type\":\"string\",\"enum\":[\"{kind}\"]}}"
+                )),
+                "{kind}: {json}"
+            );
+        }
+    }
+}

@@ -33,6 +33,8 @@ impl Histograms {
 pub struct FlowSummary {
     pub pairs: usize,
     pub stats: FlowStats,
+    /// Null when no pair is finite.
+    #[schema(nullable)]
     pub p_exceed_1px: f64,
     pub histogram: Histograms,
 }
@@ -62,6 +64,8 @@ pub struct FlowSeries {
 pub struct MeasuredSummary {
     pub pairs: usize,
     pub stats: FlowStats,
+    /// Null when no pair is finite.
+    #[schema(nullable)]
     pub p_exceed_1px: f64,
 }
 

@@ -26,6 +26,9 @@ pub struct PointResult {
     pub values: serde_json::Map<String, Value>,
     pub pairs: usize,
     pub stats: FlowStats,
+    /// Null when no pair is finite.
+    #[schema(nullable)]
+    #[serde(deserialize_with = "crate::stats::moments::nan_if_null")]
     pub p_exceed_1px: f64,
 }
 

@@ -44,7 +44,7 @@ pub enum Subpixel {
 }
 
 /// Spatial window applied (after removing the mean) before the FFT.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Window {
     /// None: right when the content sits inside the ROI on a flat background (the tracker's
@@ -56,7 +56,7 @@ pub enum Window {
 }
 
 /// Spectral weighting of the cross spectrum.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case", tag = "type")]
 pub enum Weighting {
     /// W = 1: plain cross-correlation; the signal's own spectrum is the low-pass weight.
@@ -67,7 +67,7 @@ pub enum Weighting {
     PhaseOnly { sigma_cycles_per_px: Option<f64> },
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PocConfig {
     pub subpixel: Subpixel,
     pub window: Window,

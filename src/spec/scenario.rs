@@ -28,7 +28,7 @@ pub mod limits {
     pub const LEDS_MAX: u32 = 256;
     pub const LENGTH_MM: Range = Range::open_closed(0.0, 10_000.0);
     pub const SPACING_M: Range = Range::closed(0.0, 20.0);
-    /// Below about 1e-7 deg cos rounds to 1 and the Lambertian order is infinite; no LED or
+    /// Below about 6e-7 deg cos rounds to 1 and the Lambertian order is infinite; no LED or
     /// laser diode is near 0.001 deg.
     pub const HALF_ANGLE_DEG: Range = Range::closed_open(0.001, 90.0);
     pub const FREQ_HZ: Range = Range::open_closed(0.0, 50_000.0);

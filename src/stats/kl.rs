@@ -102,14 +102,20 @@ pub fn pool_counts<K: Ord + Copy>(runs: &[BTreeMap<K, u64>]) -> BTreeMap<K, u64>
 /// What a record drawn from the model itself scores: mean and sd over the model's runs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SamplingFloor {
+    /// Null with fewer than two runs.
+    #[schema(nullable)]
     pub mean_nats: f64,
+    #[schema(nullable)]
     pub sd_nats: f64,
 }
 
 /// One divergence in both conventions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct KlPair {
+    /// Null when either series has no finite value.
+    #[schema(nullable)]
     pub kl_nats: f64,
+    #[schema(nullable)]
     pub kl_paper: f64,
 }
 
@@ -126,7 +132,10 @@ impl KlPair {
 /// top level, and each marginal.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Kl {
+    /// Null when either series has no finite value.
+    #[schema(nullable)]
     pub kl_nats: f64,
+    #[schema(nullable)]
     pub kl_paper: f64,
     pub du: KlPair,
     pub dv: KlPair,

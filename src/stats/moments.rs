@@ -2,14 +2,23 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Reads what serde_json writes for a number that is not finite (null) back as NaN, so a stored
+/// result with a variance of one sample reads back as it was computed.
+pub fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Moments {
     /// Null when no sample is finite (variance and sd: fewer than two).
     #[schema(nullable)]
+    #[serde(deserialize_with = "nan_if_null")]
     pub mean_px: f64,
     #[schema(nullable)]
+    #[serde(deserialize_with = "nan_if_null")]
     pub variance_px2: f64,
     #[schema(nullable)]
+    #[serde(deserialize_with = "nan_if_null")]
     pub std_px: f64,
     pub max_abs_px: f64,
     pub count: usize,
@@ -84,6 +93,16 @@ mod tests {
         assert!((m.mean_px - 2.5).abs() < 1e-12);
         assert!((m.variance_px2 - 5.0 / 3.0).abs() < 1e-12);
         assert_eq!(m.max_abs_px, 4.0);
+    }
+
+    #[test]
+    fn a_variance_of_one_sample_is_stored_as_null_and_reads_back_as_nan() {
+        let m = Moments::of(&[1.5]);
+        let text = serde_json::to_string(&m).unwrap();
+        assert!(text.contains("\"variance_px2\":null"), "{text}");
+        let back: Moments = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.mean_px, 1.5);
+        assert!(back.variance_px2.is_nan() && back.std_px.is_nan());
     }
 
     #[test]
