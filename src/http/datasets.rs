@@ -366,14 +366,17 @@ pub async fn delete_dataset(
     }
 }
 
-/// How old an upload directory without a dataset row must be to count as left over: an upload
-/// in flight (on this server or another sharing the data directory) is younger.
-const ORPHAN_AGE_MS: i64 = 3_600_000;
+/// How long an upload directory without a dataset row must have been left alone to count as
+/// left over: an upload in flight (on this server or another sharing the data directory)
+/// writes to it.
+const ORPHAN_AGE: std::time::Duration = std::time::Duration::from_secs(3600);
 
 /// Removes the upload directories no dataset row names, which a server killed mid-upload (or
-/// a delete whose file removal failed) leaves behind. Only directories named as our ids, and
-/// only ids over [`ORPHAN_AGE_MS`] old. Returns how many were removed.
+/// a delete whose file removal failed) leaves behind: only directories named as our ids, from
+/// ids over [`ORPHAN_AGE`] old, whose files have not changed for as long. An entry it cannot
+/// read is left as it is, with a warning. Returns how many were removed.
 pub async fn remove_orphan_uploads(store: &Store, data_dir: &Path) -> anyhow::Result<usize> {
+    let known = store.dataset_ids().await?;
     let mut removed = 0;
     let mut entries = tokio::fs::read_dir(data_dir).await?;
     while let Some(entry) = entries.next_entry().await? {
@@ -381,17 +384,37 @@ pub async fn remove_orphan_uploads(store: &Store, data_dir: &Path) -> anyhow::Re
         let Some(created_ms) = id_time_ms(&name) else {
             continue;
         };
-        if now_ms() - created_ms < ORPHAN_AGE_MS
-            || !entry.file_type().await?.is_dir()
-            || store.dataset(&name).await?.is_some()
-        {
+        if known.contains(&name) || now_ms() - created_ms < ORPHAN_AGE.as_millis() as i64 {
             continue;
         }
-        match tokio::fs::remove_dir_all(entry.path()).await {
+        let path = entry.path();
+        match left_alone_for(&path).await {
+            Ok(Some(idle)) if idle >= ORPHAN_AGE => {}
+            Ok(_) => continue,
+            Err(e) => {
+                tracing::warn!(dir = %path.display(), error = %e, "cannot read a directory in the data directory");
+                continue;
+            }
+        }
+        match tokio::fs::remove_dir_all(&path).await {
             Ok(()) => removed += 1,
-            Err(e) => tracing::warn!(dir = %entry.path().display(), error = %e,
+            Err(e) => tracing::warn!(dir = %path.display(), error = %e,
                 "cannot remove a left-over upload directory"),
         }
     }
     Ok(removed)
+}
+
+/// How long since `dir` or a file in it last changed; None when `dir` is not a directory.
+async fn left_alone_for(dir: &Path) -> std::io::Result<Option<std::time::Duration>> {
+    let meta = tokio::fs::symlink_metadata(dir).await?;
+    if !meta.is_dir() {
+        return Ok(None);
+    }
+    let mut latest = meta.modified()?;
+    let mut files = tokio::fs::read_dir(dir).await?;
+    while let Some(file) = files.next_entry().await? {
+        latest = latest.max(file.metadata().await?.modified()?);
+    }
+    Ok(Some(latest.elapsed().unwrap_or_default()))
 }

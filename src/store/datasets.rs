@@ -79,6 +79,14 @@ impl Store {
         })
     }
 
+    /// Every dataset's id.
+    pub async fn dataset_ids(&self) -> sqlx::Result<std::collections::HashSet<String>> {
+        let ids: Vec<String> = sqlx::query_scalar("SELECT id FROM datasets")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(ids.into_iter().collect())
+    }
+
     /// The server-owned files of the given datasets (those that exist).
     pub async fn dataset_paths(&self, ids: &[String]) -> sqlx::Result<Vec<(String, String)>> {
         let mut out = Vec::with_capacity(ids.len());

@@ -124,7 +124,7 @@ pub fn new_id() -> String {
 
 /// The creation time (Unix ms) a [`new_id`] carries; None for a name that is not one.
 pub fn id_time_ms(id: &str) -> Option<i64> {
-    if id.len() != 32 || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
+    if id.len() != 32 || !id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) {
         return None;
     }
     i64::from_str_radix(&id[..12], 16).ok()
