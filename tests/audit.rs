@@ -454,6 +454,47 @@ fn a_record_without_motion_and_an_unreachable_target_are_refused_naming_the_fiel
     );
 }
 
+/// A light whose image ends the record a few px inside the edge, where the experimenters
+/// believe it on the axis: the fitted offset's runs may leave the image. The audit still
+/// answers: a refit it cannot run is scored as the whole record's fit (and says so), an
+/// extension it cannot run at all is reported, not claimed.
+#[test]
+fn an_offset_that_carries_the_light_out_of_the_image_in_some_runs_still_gets_an_audit() {
+    let dir = tempfile::tempdir().unwrap();
+    let audit = |seed: u64| {
+        let data = run_job(json!({"kind": "simulate", "include_flows": true,
+            "scenario": {"link": "i2v", "seed": seed, "led_offset_m": [2.6, 0]}}))
+        .unwrap();
+        let mut text = String::from("frame,du,dv\n");
+        let (du, dv) = (&data["flows"]["du"], &data["flows"]["dv"]);
+        for k in 0..du.as_array().unwrap().len() {
+            text += &format!("{},{},{}\n", k + 1, du[k], dv[k]);
+        }
+        let flows = dir.path().join(format!("edge{seed}.csv"));
+        std::fs::write(&flows, text).unwrap();
+        run_job(
+            json!({"kind": "audit", "scenario": {"link": "i2v", "seed": 7},
+            "measured": {"file": flows}}),
+        )
+        .unwrap()
+    };
+    let refit_outside = audit(1);
+    assert_eq!(refit_outside["findings"][0]["effect"], "transmitter_offset");
+    assert_eq!(refit_outside["details"]["held_out_fit"], "whole_record");
+    // Calibrated, the extension ran; some of its 32 KL runs did not (the audit failed before).
+    let outside = audit(2);
+    assert!(
+        outside["findings"].as_array().unwrap().is_empty(),
+        "{}",
+        outside["findings"]
+    );
+    assert_eq!(outside["unexplained"][0]["signature"], "model_domain");
+    assert!(outside["unexplained"][0]["evidence"]
+        .as_str()
+        .unwrap()
+        .contains("takes the model out of its domain"));
+}
+
 fn run_job(spec: serde_json::Value) -> Result<serde_json::Value, JobError> {
     let spec = parse_job(&spec).map_err(JobError::Invalid)?;
     execute(

@@ -505,9 +505,22 @@ pub fn audit_flows(
             _ => {}
         }
     }
-    // An extension the model cannot run (an offset that leaves the image, say) is not a cause.
-    let mut extended = ctx.calibrate(measured, &effects, 0..n);
-    while extended.is_err() && !effects.is_empty() {
+    // An extension the model cannot run (an offset that leaves the image, say, in its
+    // calibration or in any of its KL runs) is not a cause.
+    let (extended, ext) = loop {
+        let fitted = ctx.calibrate(measured, &effects, 0..n).and_then(|model| {
+            let scores = if effects.is_empty() {
+                None
+            } else {
+                Some(ctx.kl(measured, &model, ext_seed, 0..n, true)?)
+            };
+            Ok((model, scores))
+        });
+        match fitted {
+            Ok(fitted) => break fitted,
+            Err(e) if effects.is_empty() || progress.is_cancelled() => return Err(e),
+            Err(_) => {}
+        }
         let e = effects.pop().expect("not empty");
         let pos = findings
             .iter()
@@ -522,19 +535,12 @@ pub fn audit_flows(
                 f.evidence, f.effect
             ),
         });
-        extended = ctx.calibrate(measured, &effects, 0..n);
-    }
-    let extended = extended?;
+    };
     sort_findings(&mut findings);
     progress.checkpoint(0.7).map_err(cancelled)?;
 
     // 5. The gain, in-sample and held out (fit on the first half, score on the second).
     let base = ctx.kl(measured, &baseline, null_seed, 0..n, true)?;
-    let ext = if effects.is_empty() {
-        None
-    } else {
-        Some(ctx.kl(measured, &extended, ext_seed, 0..n, true)?)
-    };
     let ext = ext.as_ref().unwrap_or(&base);
     // Stationarity: tested against both models' KL runs, so an effect that makes the variance
     // wander (a band's slow beats, a burst of kicks) explains what it makes.
@@ -656,14 +662,32 @@ pub fn audit_flows(
         // the whole record.
         held_effects.push(refitted.unwrap_or_else(|_| e.clone()));
     }
-    let held_ext = ctx
-        .calibrate(measured, &held_effects, 0..half)
-        .unwrap_or_else(|_| extended.clone());
+    // A refit the first part cannot run (its calibration or its KL runs leave the model's
+    // domain) is scored as the whole record's fit, whose runs (the same seeds) stayed inside
+    // it; `details.held_out_fit` says so.
+    let mut held_out_fit = "first_half";
+    let held_ext = match ctx.calibrate(measured, &held_effects, 0..half) {
+        Ok(model) => model,
+        Err(e) if progress.is_cancelled() => return Err(e),
+        Err(_) => {
+            held_out_fit = "whole_record";
+            extended.clone()
+        }
+    };
     let held_b = ctx.kl(measured, &held_base, null_seed, half..n, false)?;
     let held_e = if effects.is_empty() {
         None
     } else {
-        Some(ctx.kl(measured, &held_ext, ext_seed, half..n, false)?)
+        Some(
+            match ctx.kl(measured, &held_ext, ext_seed, half..n, false) {
+                Ok(scores) => scores,
+                Err(e) if progress.is_cancelled() => return Err(e),
+                Err(_) => {
+                    held_out_fit = "whole_record";
+                    ctx.kl(measured, &extended, ext_seed, half..n, false)?
+                }
+            },
+        )
     };
     let held_e = held_e.as_ref().unwrap_or(&held_b);
     progress.checkpoint(0.95).map_err(cancelled)?;
@@ -749,6 +773,8 @@ pub fn audit_flows(
             "signatures": signatures,
             "extended_effects": effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
             "held_out_effects": held_effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
+            // first_half; whole_record when the first half's refit could not run (above).
+            "held_out_fit": held_out_fit,
         }),
         figure_data,
     })
