@@ -31,10 +31,7 @@ pub struct JobSpecBody;
 
 impl utoipa::PartialSchema for JobSpecBody {
     fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
-        use utoipa::openapi::schema::{Discriminator, OneOfBuilder};
-        use utoipa::openapi::Ref;
-        let mut discriminator = Discriminator::new("kind");
-        let mut one_of = OneOfBuilder::new()
+        one_of_by_kind(&crate::spec::schema::KIND_SCHEMAS)
             .description(Some(
                 "A job spec (the same JSON as `occsim run` takes); `kind` picks the job. Data \
                  sources are `{\"dataset\": \"<id>\"}` of an upload; the server refuses \
@@ -44,13 +41,8 @@ impl utoipa::PartialSchema for JobSpecBody {
                 "kind": "simulate",
                 "scenario": {"link": "i2v", "speed_kmh": 30, "frames": 500, "seed": 1},
                 "method": "analytic"
-            })]);
-        for (kind, name) in crate::spec::schema::KIND_SCHEMAS {
-            let reference = format!("#/components/schemas/{name}");
-            discriminator.mapping.insert(kind.into(), reference.clone());
-            one_of = one_of.item(Ref::new(reference));
-        }
-        one_of.discriminator(Some(discriminator)).into()
+            })])
+            .into()
     }
 }
 
@@ -60,20 +52,28 @@ pub struct JobResultBody;
 
 impl utoipa::PartialSchema for JobResultBody {
     fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
-        use utoipa::openapi::schema::{Discriminator, OneOfBuilder};
-        use utoipa::openapi::Ref;
-        let mut discriminator = Discriminator::new("kind");
-        let mut one_of = OneOfBuilder::new().description(Some(
-            "A succeeded job's result; `kind` is the job's kind. Units are in field names; a \
-             number that is not finite (a variance of one sample, no clipping) is null.",
-        ));
-        for (kind, name) in crate::jobs::schema::KIND_RESULTS {
-            let reference = format!("#/components/schemas/{name}");
-            discriminator.mapping.insert(kind.into(), reference.clone());
-            one_of = one_of.item(Ref::new(reference));
-        }
-        one_of.discriminator(Some(discriminator)).into()
+        one_of_by_kind(&crate::jobs::schema::KIND_RESULTS)
+            .description(Some(
+                "A succeeded job's result; `kind` is the job's kind. Units are in field names; a \
+                 number that is not finite (a variance of one sample, no clipping) is null.",
+            ))
+            .into()
     }
+}
+
+/// A `oneOf` of the named component schemas, one per job kind, with `kind` as discriminator.
+fn one_of_by_kind(kinds: &[(&str, &str)]) -> utoipa::openapi::schema::OneOfBuilder {
+    use utoipa::openapi::schema::{Discriminator, OneOfBuilder};
+    let mut discriminator = Discriminator::new("kind");
+    let mut one_of = OneOfBuilder::new();
+    for (kind, name) in kinds {
+        let reference = format!("#/components/schemas/{name}");
+        discriminator
+            .mapping
+            .insert((*kind).into(), reference.clone());
+        one_of = one_of.item(utoipa::openapi::Ref::new(reference));
+    }
+    one_of.discriminator(Some(discriminator))
 }
 
 impl utoipa::ToSchema for JobResultBody {
