@@ -85,7 +85,7 @@ fn main() {
     pool.install(|| {
         for quantised in [false, true].into_iter().filter(|_| only.as_deref() != Some("illumination")) {
             println!("== flows ({})", if quantised { "quantised to 0.1 px" } else { "continuous" });
-            for hidden in Hidden::EFFECTS.into_iter().chain([Hidden::Nothing]).filter(|h| {
+            for hidden in Hidden::EFFECTS.into_iter().chain(Hidden::CLEAN).filter(|h| {
                 effects.as_ref().is_none_or(|l| l.contains(&format!("{h:?}")))
             }) {
                 let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
@@ -125,6 +125,9 @@ fn main() {
                             }
                             if let Effect::RoadWaviness { waviness, .. } = *truth {
                                 waviness_errors.push(f.params["waviness"].as_f64().unwrap_or(f64::NAN) - waviness);
+                            }
+                            if let Effect::SpeedAmplitude { exponent, .. } = *truth {
+                                waviness_errors.push(f.params["exponent"].as_f64().unwrap_or(f64::NAN) - exponent);
                             }
                         }
                         let g = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
@@ -192,15 +195,15 @@ fn main() {
                         format!("{hidden:?}"), pct(band[0]), pct(band[1]), pct(band[2]), 100.0 * median(&mut band_sd), pct(band[3])
                     );
                 }
-                if hidden == Hidden::RoadWaviness {
+                if matches!(hidden, Hidden::RoadWaviness | Hidden::SpeedAmplitude) {
                     let rms = (waviness_errors.iter().map(|e| e * e).sum::<f64>() / waviness_errors.len().max(1) as f64).sqrt();
                     let mean = waviness_errors.iter().sum::<f64>() / waviness_errors.len().max(1) as f64;
                     println!(
-                        "{:<18} waviness error (fitted - true) over {} found: mean {mean:+.3}, rms {rms:.3}",
+                        "{:<18} waviness or exponent error (fitted - true) over {} found: mean {mean:+.3}, rms {rms:.3}",
                         format!("{hidden:?}"), waviness_errors.len()
                     );
                 }
-                if hidden != Hidden::Nothing {
+                if !Hidden::CLEAN.contains(&hidden) {
                     println!(
                         "{:<18} held-out spectral-shape gain >= 30 % in {:>5.1} % (median {:>5.1} %); 1-D KL (du + dv) gain >= 30 % in {:>5.1} % (median {:>5.1} %)",
                         format!("{hidden:?}"), pct(spectral_pass), 100.0 * median_spectral, pct(marginal_pass), 100.0 * median_marginal

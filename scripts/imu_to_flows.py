@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Derives a camera flow series (CSV frame,du,dv,t_s) from the comma2k19 IMU log.
+"""Derives a camera flow series (CSV frame,du,dv,t_s,speed_kmh) from the comma2k19 IMU log.
 
     python3 scripts/imu_to_flows.py IMU_CSV CAN_SPEED_CSV OUT_CSV [--start-s 30] [--seconds 5]
         [--fps 1000] [--f-px 3500]
@@ -16,6 +16,9 @@ Method (docs/real_data.md):
   sees a fixed light move left, du = -f_px d(yaw); a nose-up pitch moves it down, dv = +f_px
   d(pitch). f_px = 3500 is the paper's camera (35 mm lens, 10 um pixels), as if it rode in
   the comma car. The mean CAN speed of the window is printed for the scenario's speed_kmh.
+- Speed: the CAN speed (about 50 Hz) interpolated linearly at each pair's mid time, km/h: the
+  `speed_kmh` column, with which the audit drives its simulations at the measured speed and
+  tests how the motion grows with it (`speed_amplitude`).
 - Audit such flows with "gyro": {"sample_rate_hz": 104.4, "resolution_rad_s": 0.00121} (the
   IMU's rate and LSB): occsim then measures its simulations through this same chain.
 """
@@ -55,13 +58,25 @@ def main():
             j += 1
         w = (tk - t[j]) / (t[j + 1] - t[j])
         angles.append((pitch[j] + w * (pitch[j + 1] - pitch[j]), yaw[j] + w * (yaw[j + 1] - yaw[j])))
+    can = read(a.speed, ["t_boot_s", "speed_m_s"])
+    i = 0
+
+    def speed_at(ts):
+        nonlocal i
+        while i + 2 < len(can) and can[i + 1][0] < ts:
+            i += 1
+        (ta, va), (tb, vb) = can[i], can[i + 1]
+        w = min(max((ts - ta) / (tb - ta), 0.0), 1.0)
+        return va + w * (vb - va)
+
     with open(a.out, "w") as fh:
-        fh.write("frame,du,dv,t_s\n")
+        fh.write("frame,du,dv,t_s,speed_kmh\n")
         for k in range(frames - 1):
             du = -a.f_px * (angles[k + 1][1] - angles[k][1])
             dv = a.f_px * (angles[k + 1][0] - angles[k][0])
-            fh.write("%d,%.6f,%.6f,%.6f\n" % (k, du, dv, k / a.fps))
-    speeds = [s for ts, s in read(a.speed, ["t_boot_s", "speed_m_s"]) if t0 <= ts <= t0 + a.seconds]
+            kmh = 3.6 * speed_at(t0 + (k + 0.5) / a.fps)
+            fh.write("%d,%.6f,%.6f,%.6f,%.3f\n" % (k, du, dv, k / a.fps, kmh))
+    speeds = [s for ts, s in can if t0 <= ts <= t0 + a.seconds]
     print("window %.1f-%.1f s after the log start: %d flows, mean speed %.2f m/s (%.1f km/h)"
           % (a.start_s, a.start_s + a.seconds, frames - 1, sum(speeds) / len(speeds), 3.6 * sum(speeds) / len(speeds)))
 

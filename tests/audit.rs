@@ -53,7 +53,8 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             // A mode changes only the histogram's shape, below the KL's sampling floor
             // (docs/audit_results.md), and a body resonance or a road waviness not even that (their
             // flows are Gaussian, as the calibrated baseline's are); every other effect must improve the held-out fit,
-            // and an offset or impulses by the 30 % (met in >= 90 % of the blind cases).
+            // and an offset or impulses by the 30 % (met in >= 90 % of the blind cases), as
+            // these two speed exponents do (-0.30 and 1.87; blind: 70 %, exponents near 0 gain less).
             let gain = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
             let spectral_only = matches!(
                 hidden,
@@ -61,7 +62,7 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             );
             let least = match hidden {
                 _ if spectral_only => f64::NEG_INFINITY,
-                Hidden::TransmitterOffset | Hidden::RoadImpulses => 0.3,
+                Hidden::TransmitterOffset | Hidden::RoadImpulses | Hidden::SpeedAmplitude => 0.3,
                 _ => 0.0,
             };
             assert!(
@@ -225,6 +226,57 @@ fn a_record_whose_variance_changes_is_said_to_be_non_stationary_and_not_blamed_o
     }
     assert_eq!(r.verdict, Verdict::Discrepant);
     assert!(r.findings.is_empty(), "{:?}", r.findings);
+}
+
+#[test]
+fn a_variance_that_steps_while_the_speed_ramps_is_not_blamed_on_the_speed() {
+    // Clean data at a measured speed ramp whose second half moves twice as much: the variance
+    // correlates with the speed, but it changes in one step, not as a power of the speed.
+    let c = flow_case(Hidden::NothingAtVaryingSpeed, 94, false).unwrap();
+    let mut measured = c.measured.clone();
+    let half = measured.du.len() / 2;
+    for x in [&mut measured.du, &mut measured.dv] {
+        x[half..].iter_mut().for_each(|v| *v *= 2.0);
+    }
+    let r = audit_flows(
+        &c.nominal,
+        &measured,
+        FlowAuditOptions::default(),
+        &Progress::new(),
+    )
+    .unwrap();
+    assert!(
+        r.findings.iter().all(|f| f.effect != "speed_amplitude"),
+        "{:?}",
+        r.findings
+    );
+    let speed = r
+        .unexplained
+        .iter()
+        .find(|u| u.signature.starts_with("speed_variance"))
+        .unwrap_or_else(|| panic!("{:?}", r.unexplained));
+    assert!(
+        speed.evidence.contains("not as a power"),
+        "{}",
+        speed.evidence
+    );
+}
+
+#[test]
+fn clean_data_at_a_measured_varying_speed_is_consistent() {
+    // The model's own road grows as sqrt(speed): a record whose speed ramps from 15-25 to
+    // 35-45 km/h claims nothing (blind, 20 per grid: consistent in 100 %).
+    for case in 0..2 {
+        let c = flow_case(Hidden::NothingAtVaryingSpeed, 95 + case, case == 1).unwrap();
+        let r = audit_blind(&c);
+        assert_eq!(
+            r.verdict,
+            Verdict::Consistent,
+            "case {case}: {:?} {:?}",
+            r.findings,
+            r.unexplained
+        );
+    }
 }
 
 /// A blind case whose flows a 104.4 Hz gyro measured (the comma2k19 IMU's chain), and the
@@ -678,12 +730,39 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
                 .any(|u| u["signature"] == format!("variance_change_{axis}"))
         };
         assert!(non_stationary("u"), "{window} s: {unexplained:?}");
+        // The measured speed (the CSV's speed_kmh) changes by 20-34 % in the first two windows,
+        // but the yaw's variance does not follow a power of it: speed is not named.
+        let speed_signature = out["details"]["signatures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["signature"] == "speed_variance_u")
+            .cloned();
+        assert!(findings.iter().all(|f| f["effect"] != "speed_amplitude"));
+        let first_kmh = out["details"]["speed_kmh"]["first"].as_f64().unwrap();
+        let expected = [(5, 52.85), (30, 60.78), (50, 64.26)];
+        let want = expected.iter().find(|(w, _)| *w == window).unwrap().1;
+        assert!((first_kmh - want).abs() < 0.1, "{window} s: {first_kmh}");
+        match window {
+            50 => assert!(speed_signature.is_none(), "a steady speed shows no slope"),
+            _ => {
+                let s = speed_signature.unwrap_or_else(|| panic!("{window} s"));
+                assert!(
+                    s["z"].as_f64().unwrap() < 5.0
+                        && s["evidence"]
+                            .as_str()
+                            .unwrap()
+                            .contains("own scatter allows"),
+                    "{window} s: {s}"
+                );
+            }
+        }
         if window == 50 {
             continue; // Its 1.1 Hz band has z = 4.6 through the chain, below the claim.
         }
         assert!(!non_stationary("v"), "{window} s: {unexplained:?}");
         // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15 (the top
-        // finding at 5 s), and it fixes the held-out spectrum (-58 % and -68 %).
+        // finding at 5 s), and it fixes the held-out spectrum (-58 % and -67 %).
         let pitch = findings
             .iter()
             .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v")

@@ -29,17 +29,24 @@ pub enum Hidden {
     RoadImpulses,
     BodyResonance,
     RoadWaviness,
+    /// The road's growth with speed, in a record whose measured speed ramps.
+    SpeedAmplitude,
+    /// No effect, in a record whose measured speed ramps (the model's own sqrt(speed) road).
+    NothingAtVaryingSpeed,
 }
 
 impl Hidden {
-    pub const EFFECTS: [Hidden; 6] = [
+    pub const EFFECTS: [Hidden; 7] = [
         Hidden::TransmitterOffset,
         Hidden::VibrationMode,
         Hidden::CameraRoll,
         Hidden::RoadImpulses,
         Hidden::BodyResonance,
         Hidden::RoadWaviness,
+        Hidden::SpeedAmplitude,
     ];
+    /// The cases with nothing hidden: at the nominal speed, and with a measured speed ramp.
+    pub const CLEAN: [Hidden; 2] = [Hidden::Nothing, Hidden::NothingAtVaryingSpeed];
 }
 
 /// One blind case.
@@ -159,6 +166,22 @@ pub fn measured_case_of_length(
                 axis,
             })
         }
+        Hidden::SpeedAmplitude => {
+            nominal.speed_profile_mps = Some(speed_ramp(&mut rng, frames));
+            let range = if rng.gen() {
+                SPEED_EXPONENT_STEEPER
+            } else {
+                SPEED_EXPONENT_FLATTER
+            };
+            Some(Effect::SpeedAmplitude {
+                exponent: rng.gen_range(range),
+                axis,
+            })
+        }
+        Hidden::NothingAtVaryingSpeed => {
+            nominal.speed_profile_mps = Some(speed_ramp(&mut rng, frames));
+            None
+        }
     };
     let mut actual = nominal.clone();
     if let Some(e) = &truth {
@@ -171,6 +194,30 @@ pub fn measured_case_of_length(
         measured,
     })
 }
+
+/// A measured speed that ramps linearly over the record, from 15-25 km/h to 35-45 km/h (or
+/// back: accelerating or braking at even odds), about the nominal 30 km/h: one value per flow
+/// pair, m/s.
+fn speed_ramp(rng: &mut ChaCha8Rng, frames: u32) -> std::sync::Arc<[f64]> {
+    let (slow, fast) = (rng.gen_range(15.0..25.0), rng.gen_range(35.0..45.0));
+    let (from, to) = if rng.gen() {
+        (slow, fast)
+    } else {
+        (fast, slow)
+    };
+    let pairs = frames.saturating_sub(1).max(2) as usize;
+    (0..pairs)
+        .map(|k| (from + (to - from) * k as f64 / (pairs - 1) as f64) / 3.6)
+        .collect()
+}
+
+/// Speed exponents the generator hides (the model's: 0.5): a road motion that grows faster
+/// with speed (an ISO 8608 road of waviness 3.4-5 at a fixed frequency, or vibration that
+/// follows the engine), or one that hardly grows (a motion the speed does not drive).
+pub const SPEED_EXPONENT_STEEPER: std::ops::Range<f64> = 1.2..2.0;
+pub const SPEED_EXPONENT_FLATTER: std::ops::Range<f64> = -0.5..0.0;
+/// Tolerance on a fitted speed exponent (ours: the issue names none for this effect).
+pub const SPEED_EXPONENT_TOLERANCE: f64 = 0.25;
 
 /// Illumination effects hidden by the generator (the last one is "none").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -315,6 +362,10 @@ pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bo
         Effect::CameraRoll { rms_mrad } => rel(get("rms_mrad"), rms_mrad) <= 0.3,
         Effect::RoadWaviness { waviness, axis } => {
             (get("waviness") - waviness).abs() <= WAVINESS_TOLERANCE
+                && params["axis"] == axis.name()
+        }
+        Effect::SpeedAmplitude { exponent, axis } => {
+            (get("exponent") - exponent).abs() <= SPEED_EXPONENT_TOLERANCE
                 && params["axis"] == axis.name()
         }
         Effect::RoadImpulses {

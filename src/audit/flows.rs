@@ -13,8 +13,8 @@ use super::signatures::{
 };
 use super::{
     body_resonance, camera_roll, confidence, road_impulses, road_waviness, significant_digits,
-    sort_findings, transmitter_offset, vibration_mode, z_threshold, AuditError, AuditReport,
-    Finding, KlSummary, Marginals, ModelScores, SamplingFloors, Unexplained, Verdict,
+    sort_findings, speed_amplitude, transmitter_offset, vibration_mode, z_threshold, AuditError,
+    AuditReport, Finding, KlSummary, Marginals, ModelScores, SamplingFloors, Unexplained, Verdict,
     KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::measure::sampling::Gyro;
@@ -473,12 +473,44 @@ pub fn audit_flows(
         }
         c
     };
+    // Where the speed varies, a road that grows faster with it puts the record's largest flows
+    // at its fastest end, and a tail count against a model that grows as sqrt(speed) reads them
+    // as kicks: impulses on an axis with a speed signature are re-tested against the model
+    // with its fitted exponent.
+    let mut speeds = Vec::new();
     for axis in [ImageAxis::U, ImageAxis::V] {
-        candidates.extend(road_impulses::assess(&ev, axis).map(unless_behind_gyro));
+        speeds.extend(speed_amplitude::assess(
+            &ev,
+            axis,
+            &model_at(Vec::new(), 0..n),
+        )?);
+    }
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        let mut impulses = road_impulses::assess(&ev, axis);
+        let speed_effect = speeds.iter().filter(|c| significant(c)).find_map(|c| {
+            c.effect
+                .clone()
+                .filter(|e| matches!(e, Effect::SpeedAmplitude { axis: a, .. } if *a == axis))
+        });
+        if let (Some(e), true) = (speed_effect, impulses.as_ref().is_some_and(significant)) {
+            let sped_null = null_with(&e)?;
+            let ev_s = Evidence::new(
+                measured,
+                nominal,
+                "the calibrated model's with the speed exponent",
+                ctx.measurement,
+                &geometry,
+                &data,
+                &sped_null,
+            );
+            impulses = road_impulses::assess(&ev_s, axis);
+        }
+        candidates.extend(impulses.map(unless_behind_gyro));
     }
     candidates.extend(camera_roll::assess(&ev).map(unless_behind_gyro));
     candidates.extend(mean_flow_signatures(&ev));
     candidates.extend(tilts);
+    candidates.extend(speeds);
 
     // 4. Selection.
     let mut findings = Vec::new();
@@ -572,13 +604,16 @@ pub fn audit_flows(
         let s = ctx.calibrate(measured, with, 0..half)?.scenario(nominal);
         ctx.null_stats(&s, m_null, null_seed, 0..half, &held_geometry)
     };
-    let spectral = |e: &Effect| {
+    // Refits by simulation, which need the first part's own baseline null.
+    let simulated_refit = |e: &Effect| {
         matches!(
             e,
-            Effect::BodyResonance { .. } | Effect::RoadWaviness { .. }
+            Effect::BodyResonance { .. }
+                | Effect::RoadWaviness { .. }
+                | Effect::SpeedAmplitude { .. }
         )
     };
-    let base_first = if effects.iter().any(spectral) {
+    let base_first = if effects.iter().any(simulated_refit) {
         first_null(&[])?
     } else {
         Vec::new()
@@ -656,6 +691,16 @@ pub fn audit_flows(
                     };
                     waviness_refit(with, null, axis)?
                 }
+                Effect::SpeedAmplitude { axis, .. } => speed_amplitude::refit(
+                    &model_at(Vec::new(), 0..half),
+                    &held_geometry,
+                    0..half,
+                    &first,
+                    &base_first,
+                    axis,
+                    nominal,
+                    ctx.measurement,
+                )?,
             })
         })();
         // A refit the first part cannot support (a model out of its domain) keeps the fit of
@@ -761,6 +806,18 @@ pub fn audit_flows(
             "gyro": ctx.measurement.gyro.map(|g| json!({"sample_rate_hz": g.sample_rate_hz, "resolution_px": g.resolution_px})),
             "band_hz": [super::signatures::BAND_LO_HZ, ev.band_hi_hz],
             "null_simulations": m_null,
+            // The measured speed every simulation drove at (the CSV's speed_kmh), if given.
+            "speed_kmh": nominal.speed_profile_mps.as_deref().map(|v| {
+                let kmh = |x: f64| x * 3.6;
+                let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+                json!({
+                    "first": kmh(v[0]),
+                    "last": kmh(v[v.len() - 1]),
+                    "min": kmh(lo),
+                    "max": kmh(hi),
+                    "mean": kmh(v.iter().sum::<f64>() / v.len() as f64),
+                })
+            }),
             // 1: the axis's flows all fall in one 0.1 px bin, and the histogram KLs cannot see it.
             "histogram_bins": {
                 "du": counts_1d(&measured.du).len(),
@@ -923,7 +980,9 @@ fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_json::Value>
             let title = format!("the road's falls as f^-{waviness:.2}");
             Some(spectrum_figure(ev, axis, &title, None))
         }
-        Effect::CameraRoll { .. } | Effect::RoadImpulses { .. } => None,
+        Effect::CameraRoll { .. } | Effect::RoadImpulses { .. } | Effect::SpeedAmplitude { .. } => {
+            None
+        }
     }
 }
 

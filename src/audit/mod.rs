@@ -26,6 +26,7 @@ pub mod model;
 pub mod road_impulses;
 pub mod road_waviness;
 pub mod signatures;
+pub mod speed_amplitude;
 pub mod transmitter_offset;
 pub mod vibration_mode;
 

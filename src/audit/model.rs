@@ -68,6 +68,9 @@ pub enum Effect {
     /// The road term's displacement spectrum falls as f^-waviness above its corner (2 in the
     /// paper's model) on every degree of freedom that moves this image axis.
     RoadWaviness { waviness: f64, axis: ImageAxis },
+    /// Where the speed varies, the road term of every degree of freedom that moves this image
+    /// axis grows as speed^exponent (0.5 in the paper's model, a Brownian road).
+    SpeedAmplitude { exponent: f64, axis: ImageAxis },
 }
 
 impl Effect {
@@ -79,6 +82,7 @@ impl Effect {
             Effect::RoadImpulses { .. } => "road_impulses",
             Effect::BodyResonance { .. } => "body_resonance",
             Effect::RoadWaviness { .. } => "road_waviness",
+            Effect::SpeedAmplitude { .. } => "speed_amplitude",
         }
     }
 
@@ -91,6 +95,7 @@ impl Effect {
             Effect::RoadImpulses { .. } => 2,
             Effect::BodyResonance { .. } => 3,
             Effect::RoadWaviness { .. } => 1,
+            Effect::SpeedAmplitude { .. } => 1,
         }
     }
 
@@ -105,6 +110,9 @@ impl Effect {
             Effect::CameraRoll { rms_mrad } => json!({"rms_mrad": rms_mrad}),
             Effect::RoadWaviness { waviness, axis } => {
                 json!({"waviness": waviness, "axis": axis.name()})
+            }
+            Effect::SpeedAmplitude { exponent, axis } => {
+                json!({"exponent": exponent, "axis": axis.name()})
             }
             Effect::RoadImpulses {
                 rate_hz,
@@ -139,6 +147,13 @@ impl Effect {
             Effect::RoadWaviness { waviness, axis } => {
                 for (vehicle, dof) in axis_dofs(axis) {
                     *s.vibration.vehicle_mut(vehicle).road_waviness_mut(dof) = Some(waviness);
+                }
+            }
+            Effect::SpeedAmplitude { exponent, axis } => {
+                for (vehicle, dof) in axis_dofs(axis) {
+                    *s.vibration
+                        .vehicle_mut(vehicle)
+                        .road_speed_exponent_mut(dof) = Some(exponent);
                 }
             }
             Effect::CameraRoll { rms_mrad } => {
@@ -206,7 +221,7 @@ impl Effect {
 }
 
 /// Every degree of freedom of either vehicle that moves `axis` (the road shakes them all).
-fn axis_dofs(axis: ImageAxis) -> impl Iterator<Item = (Vehicle, Dof)> {
+pub(super) fn axis_dofs(axis: ImageAxis) -> impl Iterator<Item = (Vehicle, Dof)> {
     let want = match axis {
         ImageAxis::U => 'u',
         ImageAxis::V => 'v',

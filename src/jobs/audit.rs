@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::{load_flows, JobContext, JobError};
+use super::{load_flow_series, JobContext, JobError};
 use crate::audit::{audit_flows, AuditError, AuditReport};
 use crate::measure::render::Roi;
 use crate::physics::motion::Flows;
@@ -40,13 +40,15 @@ pub fn invalid(e: AuditError) -> JobError {
     JobError::Invalid(SpecError::new(e.field, e.message))
 }
 
-/// Runs an audit on flows already at hand.
+/// Runs an audit on flows already at hand, with the speed measured over each pair if known.
 pub fn run_on(
     spec: &AuditSpec,
     measured: &Flows,
+    speed_kmh: Option<&[f64]>,
     ctx: &JobContext,
 ) -> Result<AuditResult, JobError> {
     let mut scenario = spec.scenario.clone();
+    scenario.speed_profile_mps = speed_kmh.map(|v| v.iter().map(|kmh| kmh / 3.6).collect());
     if !spec.frames_given {
         let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
         if measured.du.len() > max_pairs {
@@ -72,8 +74,8 @@ pub fn run_on(
 pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> {
     match &spec.measured {
         AuditMeasured::Flows(source) => {
-            let measured = load_flows(ctx, source, "measured")?;
-            run_on(spec, &measured, ctx)
+            let measured = load_flow_series(ctx, source, "measured")?;
+            run_on(spec, &measured.flows, measured.speed_kmh.as_deref(), ctx)
         }
         AuditMeasured::Frames(track_spec) => {
             let t = super::track::run_at(track_spec, ctx, "measured")?;
@@ -101,7 +103,7 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
                 du: t.flows.du,
                 dv: t.flows.dv,
             };
-            let mut result = run_on(spec, &measured, ctx)?;
+            let mut result = run_on(spec, &measured, None, ctx)?;
             result.tracked = Some(Tracked {
                 frames: t.frames,
                 width_px: t.width_px,

@@ -116,9 +116,21 @@ pub fn load_flows(
     source: &Source,
     field: &str,
 ) -> Result<crate::physics::motion::Flows, JobError> {
+    load_flow_series(ctx, source, field).map(|m| m.flows)
+}
+
+/// Opens a measured flow series with its speed column, if it has one.
+pub fn load_flow_series(
+    ctx: &JobContext,
+    source: &Source,
+    field: &str,
+) -> Result<crate::measure::csv::MeasuredFlows, JobError> {
     let path = ctx.sources.resolve(source, field)?;
     let file = std::fs::File::open(&path)
         .map_err(|e| SpecError::new(field, format!("cannot open {}: {e}", path.display())))?;
-    crate::measure::csv::read_flows(std::io::BufReader::new(file), &path.display().to_string())
-        .map_err(|e| SpecError::new(field, e.to_string()).into())
+    crate::measure::csv::read_flow_series(
+        std::io::BufReader::new(file),
+        &path.display().to_string(),
+    )
+    .map_err(|e| SpecError::new(field, e.to_string()).into())
 }

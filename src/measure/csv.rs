@@ -107,14 +107,37 @@ fn parse_rows<R: BufRead>(
 
 /// Reads a flow series. Frames must count up by one from the first row (no gaps).
 pub fn read_flows<R: BufRead>(reader: R, source_name: &str) -> Result<Flows, CsvError> {
+    read_flow_series(reader, source_name).map(|m| m.flows)
+}
+
+/// A measured flow series, with the vehicle's speed over each frame pair when the CSV has a
+/// `speed_kmh` column.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MeasuredFlows {
+    pub flows: Flows,
+    pub speed_kmh: Option<Vec<f64>>,
+}
+
+/// Reads a flow series with its optional `speed_kmh` column (each in (0, 300] km/h).
+pub fn read_flow_series<R: BufRead>(
+    reader: R,
+    source_name: &str,
+) -> Result<MeasuredFlows, CsvError> {
     let mut flows = Flows::default();
+    let mut speeds = Vec::new();
     let mut first_frame: Option<f64> = None;
     let n = parse_rows(
         reader,
         source_name,
         &["frame", "du", "dv"],
-        &["t_s"],
+        &["t_s", "speed_kmh"],
         |_, v| {
+            if let Some(kmh) = v[4] {
+                crate::spec::scenario::limits::SPEED_KMH
+                    .check("speed_kmh", kmh)
+                    .map_err(|e| format!("speed_kmh {}", e.message))?;
+                speeds.push(kmh);
+            }
             let frame = v[0].expect("required");
             let expected = first_frame.map(|f| f + flows.du.len() as f64);
             if let Some(e) = expected {
@@ -136,7 +159,10 @@ pub fn read_flows<R: BufRead>(reader: R, source_name: &str) -> Result<Flows, Csv
             message: "no data rows".into(),
         });
     }
-    Ok(flows)
+    Ok(MeasuredFlows {
+        speed_kmh: (!speeds.is_empty()).then_some(speeds),
+        flows,
+    })
 }
 
 /// One measured brightest-pixel value at a distance.
@@ -186,6 +212,28 @@ mod tests {
         .unwrap();
         assert_eq!(ok.du, vec![0.1, 0.0]);
         assert_eq!(ok.dv, vec![-0.2, 0.3]);
+        let m = read_flow_series(
+            "frame,du,dv,t_s,speed_kmh\n0,0.1,0.2,0,50.5\n1,0.0,0.3,0.001,50.7\n".as_bytes(),
+            "f.csv",
+        )
+        .unwrap();
+        assert_eq!(m.speed_kmh, Some(vec![50.5, 50.7]));
+        assert_eq!(m.flows.dv, vec![0.2, 0.3]);
+        let none = read_flow_series("frame,du,dv\n0,0.1,0.2\n".as_bytes(), "f.csv").unwrap();
+        assert_eq!(none.speed_kmh, None);
+        let e = read_flow_series(
+            "frame,du,dv,speed_kmh\n0,0.1,0.2,50\n1,0.1,0.2,-3\n".as_bytes(),
+            "f.csv",
+        )
+        .unwrap_err();
+        assert_eq!(e.row, 3);
+        assert!(
+            e.message.starts_with("speed_kmh must be in (0, 300]"),
+            "{e}"
+        );
+        let e = read_flow_series("frame,du,dv,speed_kmh\n0,0.1,0.2,\n".as_bytes(), "f.csv")
+            .unwrap_err();
+        assert!(e.message.contains("speed_kmh is missing"), "{e}");
         let e = read_flows("frame,du,dv\n0,0.1,0.2\n1,nan,0.1\n".as_bytes(), "f.csv").unwrap_err();
         assert_eq!(e.row, 3);
         assert!(e.to_string().contains("du"), "{e}");

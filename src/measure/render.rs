@@ -380,7 +380,7 @@ pub fn image_flows(
     use rayon::prelude::*;
     let vib = s
         .vibration
-        .sample(s.seed, s.frames as usize, s.fps, s.speed_mps());
+        .sample(s.seed, s.frames as usize, s.fps, s.speed());
     let poses = poses(s, &vib);
     let track = image_track(s, &poses).map_err(ImageFlowsError::Motion)?;
     let analytic = track.flows();

@@ -122,5 +122,6 @@ pub fn scenario(link: Link) -> Scenario {
         camera: Camera::default(),
         transmitter: transmitter(link),
         vibration: vibration(link),
+        speed_profile_mps: None,
     }
 }

@@ -44,15 +44,46 @@ pub enum MotionError {
 
 /// Nominal distance along the axis at time t, without vibration.
 pub fn nominal_depth_m(s: &Scenario, t_s: f64) -> f64 {
-    if s.link.closes_distance() {
-        s.distance_m - s.speed_mps() * t_s
-    } else {
-        s.distance_m
+    if !s.link.closes_distance() {
+        return s.distance_m;
     }
+    match s.speed_profile_mps.as_deref() {
+        None => s.distance_m - s.speed_mps() * t_s,
+        Some(_) => {
+            // Frame k lies k / fps in; between frames the distance moves at that pair's speed.
+            let at = (t_s * s.fps).max(0.0);
+            let k = at.floor() as usize;
+            let speed = s.speed();
+            let before: f64 = (0..k).map(|j| speed.at_frame(j)).sum::<f64>() / s.fps;
+            s.distance_m - before - speed.at_frame(k) * (at - k as f64) / s.fps
+        }
+    }
+}
+
+/// The nominal distance at every frame (the profile summed once, not per frame).
+fn nominal_depths_m(s: &Scenario) -> Vec<f64> {
+    let frames = s.frames as usize;
+    if s.speed_profile_mps.is_none() || !s.link.closes_distance() {
+        return (0..frames)
+            .map(|k| nominal_depth_m(s, k as f64 / s.fps))
+            .collect();
+    }
+    let speed = s.speed();
+    let mut travelled_m = 0.0;
+    (0..frames)
+        .map(|k| {
+            let z = s.distance_m - travelled_m;
+            travelled_m += speed.at_frame(k) / s.fps;
+            z
+        })
+        .collect()
 }
 
 /// First frame at which the nominal motion comes within [`MIN_DEPTH_M`], if any.
 pub fn frame_reaching_transmitter(s: &Scenario) -> Option<usize> {
+    if s.speed_profile_mps.is_some() {
+        return nominal_depths_m(s).iter().position(|&z| z <= MIN_DEPTH_M);
+    }
     let last = nominal_depth_m(s, s.duration_s());
     if last > MIN_DEPTH_M {
         return None;
@@ -66,10 +97,10 @@ pub fn poses(s: &Scenario, vib: &VibrationSeries) -> Vec<Pose> {
     let [x0, y0] = s.led_offset_m;
     let (cam, tx) = (&vib.camera, &vib.transmitter);
     let at = |series: &[Vec<f64>; 5], dof: Dof, k: usize| series[dof as usize][k];
-    (0..s.frames as usize)
-        .map(|k| {
-            let t = k as f64 / s.fps;
-            let z = nominal_depth_m(s, t);
+    nominal_depths_m(s)
+        .into_iter()
+        .enumerate()
+        .map(|(k, z)| {
             let relative_m = Vector3::new(
                 x0 + at(tx, Dof::X, k) - at(cam, Dof::X, k),
                 y0 + at(tx, Dof::Y, k) - at(cam, Dof::Y, k),
@@ -148,8 +179,46 @@ pub fn image_track(s: &Scenario, poses: &[Pose]) -> Result<ImageTrack, MotionErr
 pub fn analytic_flows(s: &Scenario) -> Result<(ImageTrack, Flows), MotionError> {
     let vib = s
         .vibration
-        .sample(s.seed, s.frames as usize, s.fps, s.speed_mps());
+        .sample(s.seed, s.frames as usize, s.fps, s.speed());
     let track = image_track(s, &poses(s, &vib))?;
     let flows = track.flows();
     Ok((track, flows))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::defaults;
+    use crate::physics::scenario::Link;
+
+    #[test]
+    fn a_measured_speed_moves_the_distance_as_driven() {
+        let mut s = defaults::scenario(Link::I2v);
+        s.frames = 1001;
+        let constant = nominal_depths_m(&s);
+        // The nominal speed measured at every pair: the same distances.
+        s.speed_profile_mps = Some(vec![s.speed_mps(); 1000].into());
+        let measured = nominal_depths_m(&s);
+        assert!(constant
+            .iter()
+            .zip(&measured)
+            .all(|(a, b)| (a - b).abs() < 1e-9));
+        // Twice the speed over the second half: 3/2 of the travel.
+        let v = s.speed_mps();
+        s.speed_profile_mps = Some(
+            (0..1000)
+                .map(|k| if k < 500 { v } else { 2.0 * v })
+                .collect(),
+        );
+        let depths = nominal_depths_m(&s);
+        let travelled = s.distance_m - depths[1000];
+        assert!((travelled - 1.5 * v).abs() < 1e-9, "{travelled}");
+        assert!((nominal_depth_m(&s, 0.75) - depths[750]).abs() < 1e-9);
+        assert!((nominal_depth_m(&s, 0.7505) - (depths[750] - 2.0 * v * 0.0005)).abs() < 1e-9);
+        // A profile that reaches the light is caught at the frame it does.
+        // (2 d per second: within 1 m at frame 500 (1 - 1 / d)).
+        s.speed_profile_mps = Some(vec![s.distance_m * 2.0; 1000].into());
+        let expected = (500.0 * (1.0 - MIN_DEPTH_M / s.distance_m)).ceil() as usize;
+        assert_eq!(frame_reaching_transmitter(&s), Some(expected));
+    }
 }

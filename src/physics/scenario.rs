@@ -2,8 +2,10 @@
 
 use serde::{Deserialize, Serialize};
 
+use std::sync::Arc;
+
 use super::camera::Camera;
-use super::vibration::Vibration;
+use super::vibration::{Speed, Vibration};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
@@ -86,11 +88,24 @@ pub struct Scenario {
     pub camera: Camera,
     pub transmitter: Transmitter,
     pub vibration: Vibration,
+    /// Measured speeds (m/s), one per frame pair, where the speed varies along the record (an
+    /// audit's `speed_kmh` column); None: `speed_kmh` throughout. Set by an audit, never by a
+    /// spec, and not serialised.
+    #[serde(skip)]
+    pub speed_profile_mps: Option<Arc<[f64]>>,
 }
 
 impl Scenario {
     pub fn speed_mps(&self) -> f64 {
         self.speed_kmh / 3.6
+    }
+
+    /// The speed over the record: `speed_kmh`, or the measured profile against it.
+    pub fn speed(&self) -> Speed<'_> {
+        Speed {
+            nominal_mps: self.speed_mps(),
+            per_pair_mps: self.speed_profile_mps.as_deref(),
+        }
     }
 
     pub fn duration_s(&self) -> f64 {

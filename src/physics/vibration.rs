@@ -115,6 +115,11 @@ pub struct TranslationAxis {
     /// the Brownian road through the first-order suspension; see the module doc).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub road_waviness: Option<f64>,
+    /// Where the speed varies along a record (an audit's measured `speed_kmh` column), the road
+    /// term's amplitude goes as (v / speed_kmh)^exponent (absent: 0.5, the Brownian road's
+    /// sqrt(speed)); at a constant speed it changes nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub road_speed_exponent: Option<f64>,
 }
 
 /// Vibration of a posture degree of freedom (pitch, yaw or roll), milliradians.
@@ -133,6 +138,9 @@ pub struct RotationAxis {
     /// As for a translational axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub road_waviness: Option<f64>,
+    /// As for a translational axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub road_speed_exponent: Option<f64>,
 }
 
 impl Default for TranslationAxis {
@@ -144,6 +152,7 @@ impl Default for TranslationAxis {
             impulses: None,
             resonance: None,
             road_waviness: None,
+            road_speed_exponent: None,
         }
     }
 }
@@ -157,6 +166,7 @@ impl Default for RotationAxis {
             impulses: None,
             resonance: None,
             road_waviness: None,
+            road_speed_exponent: None,
         }
     }
 }
@@ -237,6 +247,8 @@ pub struct AxisModel {
     pub resonance: Option<(f64, f64, f64)>,
     /// Road spectrum slope w (None: 2, the Ornstein-Uhlenbeck road).
     pub road_waviness: Option<f64>,
+    /// Road amplitude ~ speed^exponent where the speed varies (None: 0.5).
+    pub road_speed_exponent: Option<f64>,
 }
 
 /// A still axis (no modes, no road, nothing optional), with the default road time constant.
@@ -249,6 +261,7 @@ impl Default for AxisModel {
             impulses: None,
             resonance: None,
             road_waviness: None,
+            road_speed_exponent: None,
         }
     }
 }
@@ -274,6 +287,7 @@ impl TranslationAxis {
                 .resonance
                 .map(|r| (r.freq_hz, r.damping_ratio, r.rms_mm * 1e-3)),
             road_waviness: self.road_waviness,
+            road_speed_exponent: self.road_speed_exponent,
         }
     }
 
@@ -314,6 +328,7 @@ impl RotationAxis {
                 .resonance
                 .map(|r| (r.freq_hz, r.damping_ratio, r.rms_mrad * 1e-3)),
             road_waviness: self.road_waviness,
+            road_speed_exponent: self.road_speed_exponent,
         }
     }
 
@@ -349,6 +364,7 @@ pub struct AxisParams {
     pub resonance: Option<(f64, f64, f64)>,
     pub rms_field: &'static str,
     pub road_waviness: Option<f64>,
+    pub road_speed_exponent: Option<f64>,
 }
 
 impl VehicleVibration {
@@ -369,6 +385,7 @@ impl VehicleVibration {
                 .map(|r| (r.freq_hz, r.damping_ratio, r.rms_mrad)),
             rms_field: "rms_mrad",
             road_waviness: a.road_waviness,
+            road_speed_exponent: a.road_speed_exponent,
         };
         let tr = |a: &TranslationAxis| AxisParams {
             modes: a
@@ -384,6 +401,7 @@ impl VehicleVibration {
             resonance: a.resonance.map(|r| (r.freq_hz, r.damping_ratio, r.rms_mm)),
             rms_field: "rms_mm",
             road_waviness: a.road_waviness,
+            road_speed_exponent: a.road_speed_exponent,
         };
         match dof {
             Dof::X => tr(&self.x),
@@ -426,6 +444,17 @@ impl VehicleVibration {
         }
     }
 
+    /// The road amplitude's speed exponent of one degree of freedom (None: 0.5).
+    pub fn road_speed_exponent_mut(&mut self, dof: Dof) -> &mut Option<f64> {
+        match dof {
+            Dof::X => &mut self.x.road_speed_exponent,
+            Dof::Y => &mut self.y.road_speed_exponent,
+            Dof::Pitch => &mut self.pitch.road_speed_exponent,
+            Dof::Yaw => &mut self.yaw.road_speed_exponent,
+            Dof::Roll => &mut self.roll.road_speed_exponent,
+        }
+    }
+
     pub fn is_still(&self, dof: Dof) -> bool {
         match dof {
             Dof::X => self.x.is_still(),
@@ -453,12 +482,19 @@ impl Vibration {
     }
 
     /// Samples every degree of freedom at frames 0..frames.
-    pub fn sample(&self, seed: u64, frames: usize, fps: f64, speed_mps: f64) -> VibrationSeries {
+    pub fn sample<'s>(
+        &self,
+        seed: u64,
+        frames: usize,
+        fps: f64,
+        speed: impl Into<Speed<'s>>,
+    ) -> VibrationSeries {
+        let speed = speed.into();
         let sample_vehicle = |v: Vehicle| {
             let vib = self.vehicle(v);
             Dof::ALL.map(|dof| {
                 let stream = stream_id(v, dof);
-                vib.model(dof).sample(seed, stream, frames, fps, speed_mps)
+                vib.model(dof).sample(seed, stream, frames, fps, speed)
             })
         };
         VibrationSeries {
@@ -467,6 +503,52 @@ impl Vibration {
         }
     }
 }
+
+/// The vehicle's speed over a record: the scenario's constant speed, or measured speeds, one per
+/// frame pair (frame k drives at pair k's speed; the last frame at the last pair's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Speed<'a> {
+    pub nominal_mps: f64,
+    pub per_pair_mps: Option<&'a [f64]>,
+}
+
+impl<'a> Speed<'a> {
+    pub fn constant(nominal_mps: f64) -> Self {
+        Self {
+            nominal_mps,
+            per_pair_mps: None,
+        }
+    }
+
+    /// The speed at frame k (m/s).
+    pub fn at_frame(&self, k: usize) -> f64 {
+        match self.per_pair_mps {
+            Some(p) if !p.is_empty() => p[k.min(p.len() - 1)],
+            _ => self.nominal_mps,
+        }
+    }
+
+    /// The road amplitude's factor at each frame, (v_k / v_nominal)^exponent; None at a
+    /// constant speed (every factor 1).
+    fn road_envelope(&self, frames: usize, exponent: f64) -> Option<Vec<f64>> {
+        self.per_pair_mps?;
+        Some(
+            (0..frames)
+                .map(|k| (self.at_frame(k) / self.nominal_mps).powf(exponent))
+                .collect(),
+        )
+    }
+}
+
+/// A constant speed (m/s).
+impl From<f64> for Speed<'_> {
+    fn from(nominal_mps: f64) -> Self {
+        Self::constant(nominal_mps)
+    }
+}
+
+/// The Brownian road's speed exponent: increments of variance road^2 v dt, amplitude ~ sqrt(v).
+pub const ROAD_SPEED_EXPONENT: f64 = 0.5;
 
 /// Sampled vibration in SI units (m for x and y, rad for pitch, yaw, roll), indexed by
 /// `Dof as usize` in the order of [`Dof::ALL`].
@@ -580,14 +662,16 @@ impl Ar2 {
 
 impl AxisModel {
     /// n(t_k) for k in 0..frames: modes plus the road process (see the module doc).
-    pub fn sample(
+    pub fn sample<'s>(
         &self,
         seed: u64,
         stream: u64,
         frames: usize,
         fps: f64,
-        speed_mps: f64,
+        speed: impl Into<Speed<'s>>,
     ) -> Vec<f64> {
+        let speed = speed.into();
+        let speed_mps = speed.nominal_mps;
         let dt_s = 1.0 / fps;
         let mut phase_rng = ChaCha8Rng::seed_from_u64(seed);
         phase_rng.set_stream(stream);
@@ -611,8 +695,20 @@ impl AxisModel {
             })
             .collect();
 
+        // The road at the nominal speed; where the speed varies, scaled frame by frame to the
+        // speed driven (the speed changes over seconds, the road's flows over milliseconds).
         let step_var = self.road_per_sqrt_m.powi(2) * speed_mps * dt_s;
         let waviness = self.road_waviness.filter(|&w| w != 2.0);
+        let envelope = if step_var > 0.0 {
+            let exponent = self.road_speed_exponent.unwrap_or(ROAD_SPEED_EXPONENT);
+            speed.road_envelope(frames, exponent)
+        } else {
+            None
+        };
+        let add_road = |out: &mut [f64], k: usize, r: f64| match &envelope {
+            Some(e) => out[k] += e[k] * r,
+            None => out[k] += r,
+        };
         if let (true, Some(w)) = (step_var > 0.0, waviness) {
             let mut road_rng = ChaCha8Rng::seed_from_u64(seed);
             road_rng.set_stream(stream + 1);
@@ -624,7 +720,9 @@ impl AxisModel {
                 fps,
                 &mut road_rng,
             );
-            out.iter_mut().zip(road).for_each(|(n, r)| *n += r);
+            for (k, r) in road.into_iter().enumerate() {
+                add_road(&mut out, k, r);
+            }
         } else if step_var > 0.0 {
             let mut road_rng = ChaCha8Rng::seed_from_u64(seed);
             road_rng.set_stream(stream + 1);
@@ -632,8 +730,8 @@ impl AxisModel {
             let step_sd = step_var.sqrt();
             let stationary_sd = (step_var / (1.0 - rho * rho)).sqrt();
             let mut g = stationary_sd * road_rng.sample::<f64, _>(StandardNormal);
-            for n in out.iter_mut() {
-                *n += g;
+            for k in 0..frames {
+                add_road(&mut out, k, g);
                 g = rho * g + step_sd * road_rng.sample::<f64, _>(StandardNormal);
             }
         }
@@ -702,6 +800,7 @@ pub fn translation_template(road_mm_per_sqrt_m: f64) -> TranslationAxis {
         impulses: None,
         resonance: None,
         road_waviness: None,
+        road_speed_exponent: None,
     }
 }
 
@@ -720,6 +819,7 @@ pub fn rotation_template(road_mrad_per_sqrt_m: f64) -> RotationAxis {
         impulses: None,
         resonance: None,
         road_waviness: None,
+        road_speed_exponent: None,
     }
 }
 
@@ -759,6 +859,46 @@ mod tests {
         );
         assert!((fast / slow - 4.0).abs() < 0.05, "ratio {}", fast / slow);
         assert!(m.sample(7, 0, 100, 1000.0, 0.0).iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn a_measured_speed_scales_the_road_as_its_exponent_says() {
+        let road_only = |exponent: Option<f64>| AxisModel {
+            road_per_sqrt_m: 1e-3,
+            road_speed_exponent: exponent,
+            ..AxisModel::default()
+        };
+        let n = 40_000;
+        // A steady measured speed equal to the nominal one is the constant speed, draw for draw.
+        let steady = vec![8.0; n - 1];
+        let at_steady = Speed {
+            nominal_mps: 8.0,
+            per_pair_mps: Some(&steady),
+        };
+        assert_eq!(
+            road_only(None).sample(3, 0, n, 1000.0, at_steady),
+            road_only(None).sample(3, 0, n, 1000.0, 8.0)
+        );
+        // Half the record at 4 m/s, half at 16 m/s: the flows' variance goes as v^(2 q).
+        let profile: Vec<f64> = (0..n - 1)
+            .map(|k| if k < n / 2 { 4.0 } else { 16.0 })
+            .collect();
+        let speed = Speed {
+            nominal_mps: 8.0,
+            per_pair_mps: Some(&profile),
+        };
+        for (exponent, ratio) in [(None, 4.0), (Some(1.5), 64.0), (Some(0.0), 1.0)] {
+            let x = road_only(exponent).sample(3, 0, n, 1000.0, speed);
+            let flow_var = |r: std::ops::Range<usize>| {
+                let d: Vec<f64> = x[r].windows(2).map(|w| w[1] - w[0]).collect();
+                d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64
+            };
+            let got = flow_var(n / 2..n) / flow_var(0..n / 2);
+            assert!(
+                (got / ratio - 1.0).abs() < 0.06,
+                "exponent {exponent:?}: ratio {got}, expected {ratio}"
+            );
+        }
     }
 
     #[test]

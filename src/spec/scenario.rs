@@ -40,6 +40,9 @@ pub mod limits {
     pub const DAMPING_RATIO: Range = Range::open(0.0, 1.0);
     /// Road spectrum slopes: ISO 8608 roads have w near 2; a suspension steepens the body's.
     pub const WAVINESS: Range = Range::closed(0.5, 6.0);
+    /// Road amplitude ~ speed^exponent: 0.5 for a Brownian road, (w - 1) / 2 for an ISO 8608
+    /// road of waviness w seen at a fixed frequency; the range spans w from -3 to 9 and more.
+    pub const SPEED_EXPONENT: Range = Range::closed(-2.0, 4.0);
 }
 
 /// The camera (defaults: the paper's).
@@ -376,6 +379,9 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
             if let Some(w) = params.road_waviness {
                 limits::WAVINESS.check(&join(&ap, "road_waviness"), w)?;
             }
+            if let Some(q) = params.road_speed_exponent {
+                limits::SPEED_EXPONENT.check(&join(&ap, "road_speed_exponent"), q)?;
+            }
             if let Some((freq, zeta, rms)) = params.resonance {
                 let rp = join(&ap, "resonance");
                 limits::FREQ_HZ.check(&join(&rp, "freq_hz"), freq)?;
@@ -447,6 +453,7 @@ impl ScenarioDto {
             camera,
             transmitter,
             vibration,
+            speed_profile_mps: None,
         };
         if let Some(frame) = frame_reaching_transmitter(&s) {
             let travel_m = s.speed_mps() * s.duration_s();
