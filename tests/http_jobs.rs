@@ -139,6 +139,32 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
     let id = up.body["id"].as_str().unwrap().to_string();
     assert_eq!(up.body["format"], "csv");
     assert_eq!(up.body["details"]["rows"], 499);
+    assert_eq!(up.body["details"]["speed_kmh"], false);
+    // A measured speed column is read on upload, and a bad speed is refused with its row.
+    let with_speed = |bad_row: Option<usize>| -> Vec<u8> {
+        let mut s = String::from("frame,du,dv,speed_kmh\n");
+        for k in 0..300 {
+            let kmh = if Some(k) == bad_row {
+                -1.0
+            } else {
+                30.0 + 0.05 * k as f64
+            };
+            s.push_str(&format!("{k},{:.4},0.01,{kmh}\n", 0.1 * (k as f64).sin()));
+        }
+        s.into_bytes()
+    };
+    let sped = app.upload(&[("file", "sped.csv", with_speed(None))]).await;
+    assert_eq!(sped.status, StatusCode::CREATED, "{}", sped.text);
+    assert_eq!(sped.body["details"]["speed_kmh"], true);
+    let bad = app
+        .upload(&[("file", "bad.csv", with_speed(Some(7)))])
+        .await;
+    assert_eq!(bad.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", bad.text);
+    assert!(
+        bad.text.contains("row 9: speed_kmh must be in (0, 300]"),
+        "{}",
+        bad.text
+    );
     let meta = app.dataset(&id).await;
     assert_eq!(meta.status, StatusCode::OK);
     assert_eq!(meta.body["filename"], "flows.csv");

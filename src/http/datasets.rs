@@ -275,14 +275,18 @@ async fn check(parts: Vec<Part>) -> Result<Checked> {
 
 /// A flow series (`frame,du,dv`) or a peak curve (`distance_m,peak`), read in full.
 fn check_csv(path: &Path) -> std::result::Result<Value, String> {
-    use crate::measure::csv::{read_flows, read_peaks};
+    use crate::measure::csv::{read_flow_series, read_peaks};
     let open = || {
         std::fs::File::open(path)
             .map(std::io::BufReader::new)
             .map_err(|e| format!("cannot read the upload: {e}"))
     };
-    match read_flows(open()?, "the CSV") {
-        Ok(flows) => Ok(json!({"content": "flows", "rows": flows.du.len()})),
+    match read_flow_series(open()?, "the CSV") {
+        Ok(m) => Ok(json!({
+            "content": "flows",
+            "rows": m.flows.du.len(),
+            "speed_kmh": m.speed_kmh.is_some(),
+        })),
         Err(flow_error) => match read_peaks(open()?, "the CSV") {
             Ok(peaks) => Ok(json!({"content": "peaks", "rows": peaks.len()})),
             Err(peak_error) => {
