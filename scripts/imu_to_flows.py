@@ -18,7 +18,8 @@ Method (docs/real_data.md):
   the comma car. The mean CAN speed of the window is printed for the scenario's speed_kmh.
 - Speed: the CAN speed (about 50 Hz) interpolated linearly at each pair's mid time, km/h: the
   `speed_kmh` column, with which the audit drives its simulations at the measured speed and
-  tests how the motion grows with it (`speed_amplitude`).
+  tests how the motion grows with it (`speed_amplitude`). The audit refuses a speed of 0 (the
+  road model has no meaning at rest): cut a stop out of the window.
 - Audit such flows with "gyro": {"sample_rate_hz": 104.4, "resolution_rad_s": 0.00121} (the
   IMU's rate and LSB): occsim then measures its simulations through this same chain.
 """

@@ -447,6 +447,53 @@ fn bad_flows_are_refused_by_name() {
         audit_flows(&s, &c.measured, opts, &p).unwrap_err().field,
         "scenario.frames"
     );
+    // A measured speed of the wrong length, or one that stops, is refused by name.
+    let pairs = c.measured.du.len();
+    let mut s = c.nominal.clone();
+    s.speed_profile_mps = Some(vec![8.0; pairs - 1].into());
+    assert_eq!(
+        audit_flows(&s, &c.measured, opts, &p).unwrap_err().field,
+        "measured.speed_kmh"
+    );
+    let mut stop = vec![8.0; pairs];
+    stop[40] = 0.0;
+    s.speed_profile_mps = Some(stop.into());
+    assert_eq!(
+        audit_flows(&s, &c.measured, opts, &p).unwrap_err().field,
+        "measured.speed_kmh[40]"
+    );
+}
+
+#[test]
+fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = flow_case(Hidden::Nothing, 2, false).unwrap();
+    let flows = dir.path().join("sped.csv");
+    let mut text = String::from("frame,du,dv,speed_kmh\n");
+    for (k, (u, v)) in c.measured.du.iter().zip(&c.measured.dv).enumerate() {
+        text += &format!("{k},{u},{v},60\n");
+    }
+    std::fs::write(&flows, text).unwrap();
+    // 5 s at 60 km/h drive 83 m; the nominal 30 km/h would drive 42.
+    let e = run_job(
+        json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 60},
+                           "measured": {"file": flows}}),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "measured"
+            && s.message.contains("greater than 84.3")),
+        "{e}"
+    );
+    // Far enough, it runs, and the result says at what speed.
+    let out = run_job(
+        json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 120,
+                                                          "seed": c.nominal.seed},
+                             "measured": {"file": flows}}),
+    )
+    .unwrap();
+    let mean = out["details"]["speed_kmh"]["mean"].as_f64().unwrap();
+    assert!((mean - 60.0).abs() < 1e-9, "{mean}");
 }
 
 #[test]

@@ -168,6 +168,7 @@ pub fn measured_case_of_length(
         }
         Hidden::SpeedAmplitude => {
             nominal.speed_profile_mps = Some(speed_ramp(&mut rng, frames));
+            keep_ahead(&mut nominal);
             let range = if rng.gen() {
                 SPEED_EXPONENT_STEEPER
             } else {
@@ -180,6 +181,7 @@ pub fn measured_case_of_length(
         }
         Hidden::NothingAtVaryingSpeed => {
             nominal.speed_profile_mps = Some(speed_ramp(&mut rng, frames));
+            keep_ahead(&mut nominal);
             None
         }
     };
@@ -209,6 +211,16 @@ fn speed_ramp(rng: &mut ChaCha8Rng, frames: u32) -> std::sync::Arc<[f64]> {
     (0..pairs)
         .map(|k| (from + (to - from) * k as f64 / (pairs - 1) as f64) / 3.6)
         .collect()
+}
+
+/// Starts a ramp that drives farther than the nominal speed would as much farther away, so the
+/// record ends no nearer the light than the nominal one (a 50 s ramp at 35 km/h would pass it).
+fn keep_ahead(nominal: &mut Scenario) {
+    let driven_m = nominal
+        .speed_profile_mps
+        .as_deref()
+        .map_or(0.0, |v| v.iter().sum::<f64>() / nominal.fps);
+    nominal.distance_m += (driven_m - nominal.speed_mps() * nominal.duration_s()).max(0.0);
 }
 
 /// Speed exponents the generator hides (the model's: 0.5): a road motion that grows faster

@@ -336,6 +336,20 @@ pub fn audit_flows(
 ) -> Result<AuditReport, AuditError> {
     check_measured(measured, nominal)?;
     let n = measured.du.len();
+    if let Some(v) = nominal.speed_profile_mps.as_deref() {
+        if v.len() != n {
+            return Err(AuditError::new(
+                "measured.speed_kmh",
+                format!("has {} values for {n} flow pairs", v.len()),
+            ));
+        }
+        if let Some(k) = v.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
+            return Err(AuditError::new(
+                format!("measured.speed_kmh[{k}]"),
+                format!("must be a positive speed, got {} km/h", v[k] * 3.6),
+            ));
+        }
+    }
     let m_null = options.null_simulations.max(4);
     let ctx = Context {
         nominal,
@@ -478,6 +492,9 @@ pub fn audit_flows(
     // as kicks: impulses on an axis with a speed signature are re-tested against the model
     // with its fitted exponent.
     let mut speeds = Vec::new();
+    // Per axis, the tail count's null mean the impulse fit is measured against, when that null
+    // is the model with a speed exponent rather than the baseline (for the held-out refit).
+    let mut tail_null_with_speed: [Option<f64>; 2] = [None, None];
     for axis in [ImageAxis::U, ImageAxis::V] {
         speeds.extend(speed_amplitude::assess(
             &ev,
@@ -492,8 +509,11 @@ pub fn audit_flows(
                 .clone()
                 .filter(|e| matches!(e, Effect::SpeedAmplitude { axis: a, .. } if *a == axis))
         });
-        if let (Some(e), true) = (speed_effect, impulses.as_ref().is_some_and(significant)) {
-            let sped_null = null_with(&e)?;
+        let retest = match speed_effect {
+            Some(e) if impulses.as_ref().is_some_and(significant) => null_with(&e).ok(),
+            _ => None,
+        };
+        if let Some(sped_null) = retest {
             let ev_s = Evidence::new(
                 measured,
                 nominal,
@@ -504,6 +524,11 @@ pub fn audit_flows(
                 &sped_null,
             );
             impulses = road_impulses::assess(&ev_s, axis);
+            let counts: Vec<f64> = sped_null
+                .iter()
+                .map(|s| s.tail_count[axis as usize])
+                .collect();
+            tail_null_with_speed[axis as usize] = Some(null_moments(&counts, 0.0).0);
         }
         candidates.extend(impulses.map(unless_behind_gyro));
     }
@@ -591,11 +616,13 @@ pub fn audit_flows(
     let held_geometry = Geometry::of(nominal, &held_base)?;
     let first = stats(measured, 0..half, &held_geometry, nominal.fps);
     let null_tails = [0, 1].map(|i| {
-        null_moments(
-            &null.iter().map(|s| s.tail_count[i]).collect::<Vec<_>>(),
-            0.0,
-        )
-        .0
+        tail_null_with_speed[i].unwrap_or_else(|| {
+            null_moments(
+                &null.iter().map(|s| s.tail_count[i]).collect::<Vec<_>>(),
+                0.0,
+            )
+            .0
+        })
     });
     // The refit sees only the first part: its own baseline, and nulls simulated from models
     // calibrated there.
@@ -636,6 +663,7 @@ pub fn audit_flows(
         )
     };
     let mut held_effects: Vec<Effect> = Vec::new();
+    let mut kept_whole_record_fit: Vec<&'static str> = Vec::new();
     for e in &effects {
         let refitted = (|| -> Result<Effect, AuditError> {
             Ok(match *e {
@@ -703,9 +731,12 @@ pub fn audit_flows(
                 )?,
             })
         })();
-        // A refit the first part cannot support (a model out of its domain) keeps the fit of
-        // the whole record.
-        held_effects.push(refitted.unwrap_or_else(|_| e.clone()));
+        // A refit the first part cannot support (a model out of its domain, a speed too steady
+        // over it) keeps the fit of the whole record, and `details` names it.
+        held_effects.push(refitted.unwrap_or_else(|_| {
+            kept_whole_record_fit.push(e.name());
+            e.clone()
+        }));
     }
     // A refit the first part cannot run (its calibration or its KL runs leave the model's
     // domain) is scored as the whole record's fit, whose runs (the same seeds) stayed inside
@@ -832,6 +863,8 @@ pub fn audit_flows(
             "held_out_effects": held_effects.iter().map(|e| json!({"effect": e.name(), "params": e.params()})).collect::<Vec<_>>(),
             // first_half; whole_record when the first half's refit could not run (above).
             "held_out_fit": held_out_fit,
+            // Effects whose first-half refit could not run, held out with the whole record's fit.
+            "held_out_whole_record_effects": kept_whole_record_fit,
         }),
         figure_data,
     })

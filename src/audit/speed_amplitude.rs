@@ -9,7 +9,9 @@
 //! mean speed), windows of [`WINDOW_S`]. Its null is the calibrated model's (which drives the
 //! measured speeds with exponent 0.5), and it is also held against the record's own scatter about
 //! the regression line: a record whose variance wanders for other reasons (steering, a change of
-//! road) has a slope with a large standard error, and then speed is not named as the cause.
+//! road) has a slope with a large standard error, and then speed is not named as the cause. A
+//! variance that drifts one way while the speed ramps one way cannot be told from the speed by
+//! any test on that record: only a speed that goes up and down separates them.
 //!
 //! The fit is indirect inference, as for `road_waviness`: the exponent at which simulations of
 //! the model with it, calibrated to the data's variances, have on average the data's slope
@@ -33,9 +35,14 @@ pub const SIGNATURES: [&str; 2] = ["speed_variance_u", "speed_variance_v"];
 pub const WINDOW_S: f64 = 0.25;
 /// Fewest windows a slope is measured over.
 pub const MIN_WINDOWS: usize = 8;
+/// Fewest flow pairs in a window (a frame rate below 64 fps leaves too few for a variance).
+pub const MIN_WINDOW_PAIRS: f64 = 16.0;
 /// Least sd of ln(window speed) for a slope to be measured: a speed that varies by less than
 /// about 5 % cannot show how the motion grows with it.
 pub const MIN_LN_SPEED_SD: f64 = 0.05;
+/// Lags of the Newey-West standard error (Bartlett weights): about 4 (K / 100)^(2/9) for 20-200
+/// windows.
+const NEWEY_WEST_LAGS: usize = 2;
 /// Simulations behind each simulated mean slope.
 const PROBE_SEEDS: u64 = 8;
 /// d(slope)/d(exponent) for the first guess: 2 if the road carried all the variance (a
@@ -60,6 +67,9 @@ impl SpeedRegressor {
     pub fn of(nominal: &Scenario, range: Range<usize>) -> Option<Self> {
         let profile = nominal.speed_profile_mps.as_deref()?;
         let speeds = profile.get(range)?;
+        if WINDOW_S * nominal.fps < MIN_WINDOW_PAIRS {
+            return None;
+        }
         let windows = (speeds.len() as f64 / (WINDOW_S * nominal.fps)) as usize;
         if windows < MIN_WINDOWS {
             return None;
@@ -78,8 +88,9 @@ impl SpeedRegressor {
     }
 
     /// Slope of ln(window core variance) of `flows` (the range's) on ln(window speed), its
-    /// ordinary least-squares standard error from the scatter about the line, and that
-    /// scatter's mean square.
+    /// standard error from the scatter about the line (the larger of the ordinary one and
+    /// Newey-West's with 2 lags, so windows whose scatter wanders together do not make the slope
+    /// look sharper than it is), and that scatter's mean square.
     pub fn slope(&self, flows: &[f64]) -> Slope {
         let floor = (super::model::variance(flows) * 1e-6).max(1e-300);
         let y: Vec<f64> = window_variances(flows, self.windows)
@@ -108,9 +119,25 @@ impl SpeedRegressor {
             .map(|(x, y)| (y - my - b * x).powi(2))
             .sum();
         let scatter = rss / (self.windows as f64 - 2.0);
+        let ols_var = scatter / self.sxx;
+        let score: Vec<f64> = self
+            .x
+            .iter()
+            .zip(&y)
+            .map(|(x, y)| x * (y - my - b * x))
+            .collect();
+        let k = self.windows as f64;
+        let mut hac = score.iter().map(|s| s * s).sum::<f64>();
+        for lag in 1..=NEWEY_WEST_LAGS {
+            let weight = 1.0 - lag as f64 / (NEWEY_WEST_LAGS as f64 + 1.0);
+            let cross: f64 = score.windows(lag + 1).map(|w| w[0] * w[lag]).sum();
+            hac += 2.0 * weight * cross;
+        }
+        // Small-sample factor k / (k - 2), as the ordinary error's degrees of freedom.
+        let hac_var = hac * k / (k - 2.0) / (self.sxx * self.sxx);
         Slope {
             per_ln_speed: b,
-            se: (scatter / self.sxx).sqrt(),
+            se: ols_var.max(hac_var).sqrt(),
             scatter,
         }
     }
@@ -257,7 +284,8 @@ pub fn assess(
             format!(
                 "{what}: but the variance scatters about that line {}x as much as the model's \
                  does (z = {}): it changes with the speed, but not as a power of it (a change \
-                 of road, load or driving that coincides with the speed's)",
+                 of road, load or driving that coincides with the speed's, or motion the model \
+                 lacks)",
                 significant_digits((data.scatter / ms.exp()).sqrt(), 2),
                 significant_digits(z_lack, 3),
             ),
@@ -282,7 +310,22 @@ pub fn assess(
         seeds: probe_seeds(ev.nominal),
         measurement: ev.measurement,
     };
-    let Some(exponent) = probe.fit(d, m)? else {
+    // A probe the model cannot run (an exponent that makes the slowest stretch's road take the
+    // light out of the image, say) is not a cause either.
+    let fitted = match probe.fit(d, m) {
+        Ok(fitted) => fitted,
+        Err(e) => {
+            return Ok(Some(no_cause(
+                z,
+                format!(
+                    "{what}: but the model cannot run the exponents that would explain it ({}), \
+                     so it is not claimed",
+                    e.message
+                ),
+            )))
+        }
+    };
+    let Some(exponent) = fitted else {
         return Ok(Some(no_cause(
             z,
             format!(
@@ -353,6 +396,9 @@ pub fn refit(
         measurement,
     };
     let exponent = probe.fit(d, m)?.ok_or_else(unfit)?;
+    if exponent <= SPEED_EXPONENT.lo || exponent >= SPEED_EXPONENT.hi {
+        return Err(unfit());
+    }
     Ok(Effect::SpeedAmplitude { exponent, axis })
 }
 
@@ -400,5 +446,9 @@ mod tests {
         assert!(SpeedRegressor::of(&s, 0..5000).is_none(), "steady");
         s.speed_profile_mps = Some(ramp(1000, 20.0, 40.0));
         assert!(SpeedRegressor::of(&s, 0..1000).is_none(), "4 windows");
+        // At 30 fps a 0.25 s window holds 7 pairs: too few for a variance, and no panic.
+        s.fps = 30.0;
+        s.speed_profile_mps = Some(ramp(5000, 20.0, 40.0));
+        assert!(SpeedRegressor::of(&s, 0..5000).is_none(), "30 fps");
     }
 }

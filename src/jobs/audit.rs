@@ -48,7 +48,13 @@ pub fn run_on(
     ctx: &JobContext,
 ) -> Result<AuditResult, JobError> {
     let mut scenario = spec.scenario.clone();
-    scenario.speed_profile_mps = speed_kmh.map(|v| v.iter().map(|kmh| kmh / 3.6).collect());
+    if let Some(v) = speed_kmh {
+        // The nominal speed is the road's reference: the measured mean unless the spec set it.
+        if !spec.speed_given && !v.is_empty() {
+            scenario.speed_kmh = v.iter().sum::<f64>() / v.len() as f64;
+        }
+        scenario.speed_profile_mps = Some(v.iter().map(|kmh| kmh / 3.6).collect());
+    }
     if !spec.frames_given {
         let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
         if measured.du.len() > max_pairs {
@@ -62,6 +68,21 @@ pub fn run_on(
             )));
         }
         scenario.frames = measured.du.len() as u32 + 1;
+    }
+    if let (Some(v), Some(frame)) = (
+        speed_kmh,
+        crate::physics::motion::frame_reaching_transmitter(&scenario),
+    ) {
+        let travel_m: f64 = v.iter().sum::<f64>() / 3.6 / scenario.fps;
+        return Err(JobError::Invalid(SpecError::new(
+            "measured",
+            format!(
+                "at the measured speed (the speed_kmh column) the camera comes within 1 m of the \
+                 light at frame {frame}: the record drives {travel_m:.1} m; make \
+                 scenario.distance_m greater than {:.1}",
+                travel_m + 1.0
+            ),
+        )));
     }
     let report = audit_flows(&scenario, measured, spec.options, ctx.progress).map_err(invalid)?;
     Ok(AuditResult {

@@ -1,4 +1,5 @@
-//! CSV readers for measured flow series (`frame,du,dv`, optional `t_s`) and peak-luminance
+//! CSV readers for measured flow series (`frame,du,dv`, optional `t_s` and `speed_kmh`, the
+//! vehicle's speed over each pair, which audits drive their simulations at) and peak-luminance
 //! curves (`distance_m,peak`). Errors name the row (1-based, counting the header as row 1).
 
 use std::io::BufRead;
@@ -26,8 +27,13 @@ fn columns(header: &str, want: &[&str], optional: &[&str]) -> Result<Vec<Option<
             return Err(format!("column '{n}' appears twice in the header"));
         }
         if !want.contains(&n.as_str()) && !optional.contains(&n.as_str()) {
+            let optional = if optional.is_empty() {
+                String::new()
+            } else {
+                format!(" (optional: {})", optional.join(", "))
+            };
             return Err(format!(
-                "unexpected column '{n}'; the header must be {}",
+                "unexpected column '{n}'; the header must be {}{optional}",
                 want.join(",")
             ));
         }

@@ -4,7 +4,8 @@
 //! C_k (driving plus its vibration) with posture R_k, the transmitter at P_k; the transmitter is
 //! seen at X_k = R_k (P_k - C_k) and imaged at u = cx + f X.x / X.z, v = cy + f X.y / X.z.
 //! For i2v and v2i the distance shrinks as d - v t (the camera's motion in i2v equals the
-//! transmitter's in v2i, eqs. 14-15); for v2v both drive at the same speed and the spacing stays d.
+//! transmitter's in v2i, eqs. 14-15), or by the distance driven at a measured speed (an audit's
+//! `speed_kmh` column); for v2v both drive at the same speed and the spacing stays d.
 
 use nalgebra::{Rotation3, Vector3};
 

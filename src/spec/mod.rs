@@ -151,6 +151,8 @@ pub struct AuditSpec {
     pub scenario: Scenario,
     /// True when the spec fixed `scenario.frames` (the measured series must then match it).
     pub frames_given: bool,
+    /// True when the spec set `scenario.speed_kmh`; else a measured speed's mean stands in.
+    pub speed_given: bool,
     pub measured: AuditMeasured,
     pub options: FlowAuditOptions,
 }
@@ -709,6 +711,7 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     Ok(AuditSpec {
         scenario,
         frames_given: dto.scenario.get("frames").is_some(),
+        speed_given: dto.scenario.get("speed_kmh").is_some(),
         measured,
         options,
     })
