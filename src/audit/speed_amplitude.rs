@@ -40,9 +40,6 @@ pub const MIN_WINDOW_PAIRS: f64 = 16.0;
 /// Least sd of ln(window speed) for a slope to be measured: a speed that varies by less than
 /// about 5 % cannot show how the motion grows with it.
 pub const MIN_LN_SPEED_SD: f64 = 0.05;
-/// Lags of the Newey-West standard error (Bartlett weights): about 4 (K / 100)^(2/9) for 20-200
-/// windows.
-const NEWEY_WEST_LAGS: usize = 2;
 /// Simulations behind each simulated mean slope.
 const PROBE_SEEDS: u64 = 8;
 /// d(slope)/d(exponent) for the first guess: 2 if the road carried all the variance (a
@@ -89,7 +86,7 @@ impl SpeedRegressor {
 
     /// Slope of ln(window core variance) of `flows` (the range's) on ln(window speed), its
     /// standard error from the scatter about the line (the larger of the ordinary one and
-    /// Newey-West's with 2 lags, so windows whose scatter wanders together do not make the slope
+    /// Newey-West's, so windows whose scatter wanders together do not make the slope
     /// look sharper than it is), and that scatter's mean square.
     pub fn slope(&self, flows: &[f64]) -> Slope {
         let floor = (super::model::variance(flows) * 1e-6).max(1e-300);
@@ -128,8 +125,11 @@ impl SpeedRegressor {
             .collect();
         let k = self.windows as f64;
         let mut hac = score.iter().map(|s| s * s).sum::<f64>();
-        for lag in 1..=NEWEY_WEST_LAGS {
-            let weight = 1.0 - lag as f64 / (NEWEY_WEST_LAGS as f64 + 1.0);
+        // Newey and West's rule for the lags, floor(4 (K / 100)^(2/9)): 2 for the 20 windows of a
+        // 5 s record, 4 for 200; Bartlett weights.
+        let lags = (4.0 * (k / 100.0).powf(2.0 / 9.0)).floor() as usize;
+        for lag in 1..=lags.min(self.windows - 1) {
+            let weight = 1.0 - lag as f64 / (lags as f64 + 1.0);
             let cross: f64 = score.windows(lag + 1).map(|w| w[0] * w[lag]).sum();
             hac += 2.0 * weight * cross;
         }
