@@ -25,6 +25,11 @@
 //! invariance as an AR(2) process with poles exp((-zeta +- i sqrt(1 - zeta^2)) 2 pi f dt),
 //! started from its stationary distribution; it draws from a fourth stream per degree of freedom.
 //!
+//! At a measured speed (an audit's `speed_kmh` column) the road term and the resonance it excites
+//! are scaled frame by frame by (v / v_nominal)^`road_speed_exponent` (0.5 when absent), and
+//! impulses arrive at `rate_hz` x v / v_nominal (bumps are met per metre); the sinusoidal modes
+//! keep their amplitude.
+//!
 //! An optional `road_waviness` w (not in the paper) reshapes the road term: its displacement
 //! spectrum keeps the OU's corner at 1 / (2 pi tau) but falls as f^-w above it instead of f^-2
 //! (ISO 8608 roads have w near 2; a suspension's roll-off steepens what the body sees), with the
@@ -696,15 +701,12 @@ impl AxisModel {
             .collect();
 
         // The road at the nominal speed; where the speed varies, scaled frame by frame to the
-        // speed driven (the speed changes over seconds, the road's flows over milliseconds).
+        // speed driven (the speed changes over seconds, the road's flows over milliseconds), and
+        // so is the resonance the road excites.
         let step_var = self.road_per_sqrt_m.powi(2) * speed_mps * dt_s;
         let waviness = self.road_waviness.filter(|&w| w != 2.0);
-        let envelope = if step_var > 0.0 {
-            let exponent = self.road_speed_exponent.unwrap_or(ROAD_SPEED_EXPONENT);
-            speed.road_envelope(frames, exponent)
-        } else {
-            None
-        };
+        let exponent = self.road_speed_exponent.unwrap_or(ROAD_SPEED_EXPONENT);
+        let envelope = speed.road_envelope(frames, exponent);
         let add_road = |out: &mut [f64], k: usize, r: f64| match &envelope {
             Some(e) => out[k] += e[k] * r,
             None => out[k] += r,
@@ -740,12 +742,17 @@ impl AxisModel {
             rng.set_stream(stream + IMPULSE_STREAM_OFFSET);
             let rho = (-dt_s / self.road_time_constant_s).exp();
             let p_kick = (rate_hz * dt_s).min(1.0);
+            // Bumps are met per metre: at a measured speed the rate follows it.
+            let p_kick_at = |k: usize| match speed.per_pair_mps {
+                None => p_kick,
+                Some(_) => (rate_hz * speed.at_frame(k) / speed_mps * dt_s).min(1.0),
+            };
             let mut h = 0.0;
-            for n in out.iter_mut() {
+            for (k, n) in out.iter_mut().enumerate() {
                 h *= rho;
                 // Draw both every frame so the kick times do not depend on the signs.
                 let (u, up): (f64, bool) = (rng.gen(), rng.gen());
-                if u < p_kick {
+                if u < p_kick_at(k) {
                     h += if up { kick } else { -kick };
                 }
                 *n += h;
@@ -764,14 +771,15 @@ impl AxisModel {
             let x1 = rho1 * x0 + rms * (1.0 - rho1 * rho1).max(0.0).sqrt() * normal();
             // (x_(k-2), x_(k-1)) before step k.
             let mut last = [x0, x1];
-            for (k, n) in out.iter_mut().enumerate() {
-                *n += if k < 2 {
+            for k in 0..frames {
+                let x = if k < 2 {
                     last[k]
                 } else {
                     let next = a1 * last[1] + a2 * last[0] + innovation_sd * normal();
                     last = [last[1], next];
                     next
                 };
+                add_road(&mut out, k, x);
             }
         }
         out
@@ -899,6 +907,28 @@ mod tests {
                 "exponent {exponent:?}: ratio {got}, expected {ratio}"
             );
         }
+        // Bumps are met per metre: four times the speed, four times the kicks.
+        let bumps = AxisModel {
+            impulses: Some((20.0, 1.0)),
+            ..AxisModel::default()
+        };
+        let x = bumps.sample(3, 0, n, 1000.0, speed);
+        let rho = (-1e-3 / DEFAULT_ROAD_TIME_CONSTANT_S).exp();
+        let kicks = |r: std::ops::Range<usize>| {
+            r.filter(|&k| k > 0 && (x[k] - rho * x[k - 1]).abs() > 0.5)
+                .count() as f64
+        };
+        let ratio = kicks(n / 2..n) / kicks(0..n / 2);
+        assert!((ratio / 4.0 - 1.0).abs() < 0.25, "kick ratio {ratio}");
+        // A resonance, excited by the road, grows with it.
+        let band = AxisModel {
+            resonance: Some((2.0, 0.3, 1e-3)),
+            ..AxisModel::default()
+        };
+        let x = band.sample(3, 0, n, 1000.0, speed);
+        let var = |r: std::ops::Range<usize>| x[r].iter().map(|v| v * v).sum::<f64>();
+        let ratio = var(n / 2 + 2000..n) / var(2000..n / 2);
+        assert!((ratio / 4.0 - 1.0).abs() < 0.3, "resonance ratio {ratio}");
     }
 
     #[test]
