@@ -16,7 +16,7 @@ Method (docs/real_data.md):
   sees a fixed light move left, du = -f_px d(yaw); a nose-up pitch moves it down, dv = +f_px
   d(pitch). f_px = 3500 is the paper's camera (35 mm lens, 10 um pixels), as if it rode in
   the comma car. The mean CAN speed of the window is printed for the scenario's speed_kmh.
-- Speed: the CAN speed (about 50 Hz) interpolated linearly at each pair's mid time, km/h: the
+- Speed: the CAN speed (about 83 Hz) interpolated linearly at each pair's mid time, km/h: the
   `speed_kmh` column, with which the audit drives its simulations at the measured speed and
   tests how the motion grows with it (`speed_amplitude`). The audit refuses a speed of 0 (the
   road model has no meaning at rest): cut a stop out of the window.

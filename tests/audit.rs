@@ -805,7 +805,7 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
             }
         }
         if window == 50 {
-            continue; // Its 1.1 Hz band has z = 4.6 through the chain, below the claim.
+            continue; // Its 1.1 Hz band has z = 4.7 through the chain, below the claim.
         }
         assert!(!non_stationary("v"), "{window} s: {unexplained:?}");
         // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15 (the top

@@ -69,7 +69,7 @@ pub enum Effect {
     /// paper's model) on every degree of freedom that moves this image axis.
     RoadWaviness { waviness: f64, axis: ImageAxis },
     /// Where the speed varies, the road term of every degree of freedom that moves this image
-    /// axis grows as speed^exponent (0.5 in the paper's model, a Brownian road).
+    /// axis grows as speed^exponent (0.5 in occsim's road model, a Brownian road).
     SpeedAmplitude { exponent: f64, axis: ImageAxis },
 }
 
