@@ -4,12 +4,13 @@
 //! audit on one thread. `cargo bench --bench audit_blind -- [cases per effect, default 20] [flows|illumination]
 //! [effects=RoadWaviness,Nothing] [gyro=104.4]` (`effects=` keeps only the named flow effects;
 //! `gyro=` measures every case's flows with a gyro of that rate, as an IMU would, and audits
-//! them through its chain; `frames=` records that many frames instead of 5000).
+//! them through its chain; `frames=` records that many frames instead of 5000; `link=v2v` draws
+//! the cases on the v2v default, whose 30 m spacing does not change with the record's length).
 
 use std::time::Instant;
 
 use occsim::audit::blind::{
-    damping_within, measured_case_of_length, params_within_tolerance, pixel_case, Hidden,
+    damping_within, measured_case_on, params_within_tolerance, pixel_case, Hidden,
     HiddenPixel, PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
@@ -69,6 +70,13 @@ fn main() {
         .unwrap_or(
             occsim::physics::defaults::scenario(occsim::physics::scenario::Link::I2v).frames,
         );
+    // `link=v2v` draws the same cases on the v2v default (30 m spacing at any length).
+    let link = match std::env::args().skip(1).find_map(|a| a.strip_prefix("link=").map(String::from)) {
+        Some(l) if l == "v2v" => occsim::physics::scenario::Link::V2v,
+        Some(l) if l == "i2v" => occsim::physics::scenario::Link::I2v,
+        Some(l) => panic!("link=i2v|v2v, got {l}"),
+        None => occsim::physics::scenario::Link::I2v,
+    };
     let measurement = |quantised: bool| Measurement {
         resolution_px: if quantised { 0.1 } else { 0.0 },
         gyro,
@@ -100,7 +108,7 @@ fn main() {
                 let mut band_sd = Vec::new();
                 let mut waviness_errors: Vec<f64> = Vec::new();
                 for c in 0..cases {
-                    let case = measured_case_of_length(hidden, 1000 * hidden as u64 + c, measurement(quantised), frames).expect("case");
+                    let case = measured_case_on(hidden, 1000 * hidden as u64 + c, measurement(quantised), frames, link).expect("case");
                     let (t, cpu) = (Instant::now(), thread_cpu_s());
                     let r = audit_flows(&case.nominal, &case.measured, options, &progress)
                         .expect("audit");

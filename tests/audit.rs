@@ -375,6 +375,29 @@ fn flows_from_a_slow_gyro_are_audited_through_its_chain() {
 }
 
 #[test]
+fn on_the_v2v_link_a_mode_and_roll_reach_the_held_out_kl_gain() {
+    // The same blind ranges against v2v's smaller motion: a mode or roll carries more of the
+    // flows, and the joint histogram shows it (blind, 20 per grid: 100 % each at 5 s).
+    use occsim::audit::blind::measured_case_on;
+    use occsim::physics::scenario::Link;
+    for hidden in [Hidden::VibrationMode, Hidden::CameraRoll] {
+        let c = measured_case_on(
+            hidden,
+            1000 * hidden as u64,
+            Measurement::default(),
+            5000,
+            Link::V2v,
+        )
+        .unwrap();
+        let truth = c.truth.clone().unwrap();
+        let r = audit_blind(&c);
+        assert_eq!(r.findings[0].effect, truth.name(), "{hidden:?}");
+        let gain = 1.0 - r.kl.held_out_extended_nats / r.kl.held_out_baseline_nats;
+        assert!(gain >= 0.3, "{hidden:?}: gain {gain:.3}");
+    }
+}
+
+#[test]
 fn hidden_pixel_effects_are_named_and_fitted() {
     for hidden in HiddenPixel::EFFECTS {
         let c = pixel_case(hidden, 7000 + hidden as u64);

@@ -93,10 +93,26 @@ pub fn measured_case_of_length(
     measurement: Measurement,
     frames: u32,
 ) -> Result<FlowCase, AuditError> {
+    measured_case_on(hidden, case_seed, measurement, frames, Link::I2v)
+}
+
+/// [`measured_case_of_length`] on another link's default scenario: v2v keeps its 30 m spacing
+/// at any record length, so roll (seen in proportion to offset / distance) shows alike in a 5 s
+/// and a 50 s record, where an i2v record of 50 s starts 435 m away. (A v2v spacing does not
+/// change, so an offset gives no drift there.)
+pub fn measured_case_on(
+    hidden: Hidden,
+    case_seed: u64,
+    measurement: Measurement,
+    frames: u32,
+    link: Link,
+) -> Result<FlowCase, AuditError> {
     let mut rng = ChaCha8Rng::seed_from_u64(case_seed);
-    let mut nominal = defaults::scenario(Link::I2v);
+    let mut nominal = defaults::scenario(link);
     let longer_s = (frames as f64 - nominal.frames as f64) / nominal.fps;
-    nominal.distance_m += nominal.speed_mps() * longer_s.max(0.0);
+    if link.closes_distance() {
+        nominal.distance_m += nominal.speed_mps() * longer_s.max(0.0);
+    }
     nominal.frames = frames;
     nominal.seed = rng.gen();
     let data_seed: u64 = rng.gen();
