@@ -10,8 +10,8 @@
 use std::time::Instant;
 
 use occsim::audit::blind::{
-    damping_within, measured_case_on, params_within_tolerance, pixel_case, Hidden,
-    HiddenPixel, PIXEL_NOISE_DN,
+    damping_within, measured_case_on, params_within_tolerance, pixel_case, Hidden, HiddenPixel,
+    PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{
@@ -71,7 +71,10 @@ fn main() {
             occsim::physics::defaults::scenario(occsim::physics::scenario::Link::I2v).frames,
         );
     // `link=v2v` draws the same cases on the v2v default (30 m spacing at any length).
-    let link = match std::env::args().skip(1).find_map(|a| a.strip_prefix("link=").map(String::from)) {
+    let link = match std::env::args()
+        .skip(1)
+        .find_map(|a| a.strip_prefix("link=").map(String::from))
+    {
         Some(l) if l == "v2v" => occsim::physics::scenario::Link::V2v,
         Some(l) if l == "i2v" => occsim::physics::scenario::Link::I2v,
         Some(l) => panic!("link=i2v|v2v, got {l}"),
