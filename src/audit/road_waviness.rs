@@ -23,6 +23,7 @@ use super::signatures::{null_moments, peak, shape_slope, stats, Geometry, Stats,
 use super::AuditError;
 use crate::physics::scenario::Scenario;
 use crate::spec::scenario::limits::WAVINESS;
+use crate::stats::optimise::{secant_match, Monotone};
 use crate::stats::spectrum::Spectrum;
 
 pub const SIGNATURES: [&str; 2] = ["spectral_shape_u", "spectral_shape_v"];
@@ -131,23 +132,16 @@ impl<'a> TiltProbe<'a> {
         let guess = (nominal_w - (measured - null_tilt)).clamp(lo, hi);
         let toward_nominal = if guess > nominal_w { -1.0 } else { 1.0 };
         let anchor = (guess + toward_nominal * ANCHOR_STEP).clamp(lo, hi);
-        let mut known = (anchor, self.mean_tilt_at(anchor)?);
-        let mut w = guess;
-        let mut informative = false;
-        for _ in 0..SECANT_STEPS {
-            let d = self.mean_tilt_at(w)?;
-            // A steeper road tilts the flow spectrum down: a secant that does not fall carries
-            // no information.
-            let slope = (d - known.1) / (w - known.0);
-            if !(slope.is_finite() && slope < 0.0) {
-                break;
-            }
-            informative = true;
-            let next = (w + (measured - d) / slope).clamp(lo, hi);
-            known = (w, d);
-            w = next;
-        }
-        Ok(informative.then_some(w))
+        // A steeper road tilts the flow spectrum down.
+        secant_match(
+            measured,
+            guess,
+            anchor,
+            (lo, hi),
+            SECANT_STEPS,
+            Monotone::Falling,
+            |w| self.mean_tilt_at(w),
+        )
     }
 }
 

@@ -29,6 +29,7 @@ use super::{significant_digits, AuditError, Z_CLAIM};
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::ROAD_SPEED_EXPONENT;
 use crate::spec::scenario::limits::SPEED_EXPONENT;
+use crate::stats::optimise::{secant_match, Monotone};
 
 pub const SIGNATURES: [&str; 2] = ["speed_variance_u", "speed_variance_v"];
 /// Length of the windows (s): 20 in a 5 s record, each long enough for its variance.
@@ -209,23 +210,16 @@ impl Probe<'_> {
         let guess = (nominal_q + (measured - null_slope) / FIRST_GUESS_SENSITIVITY).clamp(lo, hi);
         let toward_nominal = if guess > nominal_q { -1.0 } else { 1.0 };
         let anchor = (guess + toward_nominal * ANCHOR_STEP).clamp(lo, hi);
-        let mut known = (anchor, self.mean_slope_at(anchor)?);
-        let mut q = guess;
-        let mut informative = false;
-        for _ in 0..SECANT_STEPS {
-            let d = self.mean_slope_at(q)?;
-            // More growth with speed steepens the slope: a secant that does not rise carries
-            // no information.
-            let slope = (d - known.1) / (q - known.0);
-            if !(slope.is_finite() && slope > 0.0) {
-                break;
-            }
-            informative = true;
-            let next = (q + (measured - d) / slope).clamp(lo, hi);
-            known = (q, d);
-            q = next;
-        }
-        Ok(informative.then_some(q))
+        // More growth with speed steepens the slope.
+        secant_match(
+            measured,
+            guess,
+            anchor,
+            (lo, hi),
+            SECANT_STEPS,
+            Monotone::Rising,
+            |q| self.mean_slope_at(q),
+        )
     }
 }
 
