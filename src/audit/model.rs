@@ -9,8 +9,8 @@ use crate::measure::sampling::{through_gyro, Gyro, HALF_POWER_FRACTION};
 use crate::physics::motion::{analytic_flows, nominal_depth_m, Flows};
 use crate::physics::scenario::{Link, Scenario};
 use crate::physics::vibration::{
-    Dof, RotationAxis, RotationImpulses, RotationMode, RotationResonance, TranslationAxis,
-    TranslationImpulses, TranslationMode, TranslationResonance, Vehicle,
+    AxisParams, Dof, RotationAxis, RotationImpulses, RotationMode, RotationResonance,
+    TranslationAxis, TranslationImpulses, TranslationMode, TranslationResonance, Vehicle,
 };
 
 /// An image axis: u (columns, right) or v (rows, down).
@@ -221,7 +221,7 @@ impl Effect {
 }
 
 /// Every degree of freedom of either vehicle that moves `axis` (the road shakes them all).
-pub(super) fn axis_dofs(axis: ImageAxis) -> impl Iterator<Item = (Vehicle, Dof)> {
+fn axis_dofs(axis: ImageAxis) -> impl Iterator<Item = (Vehicle, Dof)> {
     let want = match axis {
         ImageAxis::U => 'u',
         ImageAxis::V => 'v',
@@ -235,11 +235,17 @@ pub(super) fn axis_dofs(axis: ImageAxis) -> impl Iterator<Item = (Vehicle, Dof)>
 /// The road spectrum's slope a scenario gives `axis`: that of its first degree of freedom with
 /// a road term (2, the OU road, if it sets none).
 pub fn road_waviness_of(s: &Scenario, axis: ImageAxis) -> f64 {
+    road_params_of(s, axis)
+        .and_then(|p| p.road_waviness)
+        .unwrap_or(2.0)
+}
+
+/// The parameters of the first degree of freedom with a road term that moves `axis` (effects on
+/// the road write every such one alike); None if the axis has no road.
+pub fn road_params_of(s: &Scenario, axis: ImageAxis) -> Option<AxisParams> {
     axis_dofs(axis)
         .map(|(v, d)| s.vibration.vehicle(v).params(d))
         .find(|p| p.road > 0.0)
-        .and_then(|p| p.road_waviness)
-        .unwrap_or(2.0)
 }
 
 /// The degree of freedom an effect on one image axis is written to.

@@ -311,15 +311,21 @@ pub fn window_variances(x: &[f64], windows: usize) -> Vec<f64> {
 /// road surface, speed or driving raises it. Variances are floored at 1e-6 of the whole
 /// record's, so a window of flows all rounded to zero stays finite.
 pub fn variance_spread(x: &[f64], windows: usize) -> f64 {
-    let floor = (super::model::variance(x) * 1e-6).max(1e-300);
-    let logs: Vec<f64> = window_variances(x, windows)
-        .iter()
-        .map(|v| v.max(floor).ln())
-        .collect();
+    let logs = log_window_variances(x, windows);
     if logs.len() < 2 {
         return 0.0;
     }
     super::model::variance(&logs).sqrt()
+}
+
+/// ln of [`window_variances`], each floored at 1e-6 of the whole record's variance so a window of
+/// flows all rounded to zero stays finite.
+pub fn log_window_variances(x: &[f64], windows: usize) -> Vec<f64> {
+    let floor = (super::model::variance(x) * 1e-6).max(1e-300);
+    window_variances(x, windows)
+        .iter()
+        .map(|v| v.max(floor).ln())
+        .collect()
 }
 
 /// Correlation of ten chunk means of the flow with those of the drift regressor.

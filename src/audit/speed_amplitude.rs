@@ -24,7 +24,7 @@ use rayon::prelude::*;
 use super::flows::{Candidate, Evidence};
 use super::model::{simulate, split_seed, Effect, ImageAxis, Measurement};
 use super::road_waviness::ModelAt;
-use super::signatures::{null_moments, stats, window_variances, Geometry, Stats};
+use super::signatures::{log_window_variances, null_moments, stats, Geometry, Stats};
 use super::{significant_digits, AuditError, Z_CLAIM};
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::ROAD_SPEED_EXPONENT;
@@ -90,11 +90,7 @@ impl SpeedRegressor {
     /// Newey-West's, so windows whose scatter wanders together do not make the slope
     /// look sharper than it is), and that scatter's mean square.
     pub fn slope(&self, flows: &[f64]) -> Slope {
-        let floor = (super::model::variance(flows) * 1e-6).max(1e-300);
-        let y: Vec<f64> = window_variances(flows, self.windows)
-            .iter()
-            .map(|v| v.max(floor).ln())
-            .collect();
+        let y = log_window_variances(flows, self.windows);
         if y.len() != self.windows {
             return Slope {
                 per_ln_speed: f64::NAN,
@@ -155,9 +151,7 @@ pub struct Slope {
 
 /// The speed exponent a scenario gives `axis` (its first degree of freedom with a road term).
 pub fn speed_exponent_of(s: &Scenario, axis: ImageAxis) -> f64 {
-    super::model::axis_dofs(axis)
-        .map(|(v, d)| s.vibration.vehicle(v).params(d))
-        .find(|p| p.road > 0.0)
+    super::model::road_params_of(s, axis)
         .and_then(|p| p.road_speed_exponent)
         .unwrap_or(ROAD_SPEED_EXPONENT)
 }
