@@ -889,3 +889,59 @@ fn an_axis_with_road_impulses_is_calibrated_on_its_core() {
         assert!((k - 1.0).abs() < 0.1, "{m:?}");
     }
 }
+
+#[test]
+fn impulses_on_an_axis_whose_road_grows_with_the_speed_are_both_named_and_refitted_on_the_first_half(
+) {
+    // A steep speed law puts a ramp's largest flows at its fast end; the impulses are re-tested
+    // against the model with the fitted exponent, and the held-out refit counts the first half's
+    // kicks against that model's first half (kicks come per metre driven, so the first half's
+    // rate follows its speed).
+    for (case, (from_kmh, to_kmh)) in [(20.0, 40.0), (40.0, 20.0)].into_iter().enumerate() {
+        let mut nominal = occsim::physics::defaults::scenario(occsim::physics::scenario::Link::I2v);
+        nominal.seed = 300 + case as u64;
+        let pairs = nominal.frames as usize - 1;
+        let ramp = |k: usize| from_kmh + (to_kmh - from_kmh) * k as f64 / (pairs - 1) as f64;
+        nominal.speed_profile_mps = Some((0..pairs).map(|k| ramp(k) / 3.6).collect());
+        nominal.distance_m += 20.0;
+        let mut actual = nominal.clone();
+        let axis = ImageAxis::V;
+        Effect::SpeedAmplitude {
+            exponent: 1.8,
+            axis,
+        }
+        .apply(&mut actual);
+        Effect::RoadImpulses {
+            rate_hz: 6.0,
+            amplitude_px: 3.0,
+            axis,
+        }
+        .apply(&mut actual);
+        let measured = simulate(&actual, 5000 + case as u64, Measurement::default()).unwrap();
+        let r = audit_flows(
+            &nominal,
+            &measured,
+            FlowAuditOptions::default(),
+            &Progress::new(),
+        )
+        .unwrap();
+        let named: Vec<&str> = r.findings.iter().map(|f| f.effect).collect();
+        assert!(
+            named.contains(&"road_impulses") && named.contains(&"speed_amplitude"),
+            "case {case}: {named:?}"
+        );
+        let held = r.details["held_out_effects"].as_array().unwrap();
+        let rate = held
+            .iter()
+            .find(|e| e["effect"] == "road_impulses")
+            .map(|e| e["params"]["rate_hz"].as_f64().unwrap())
+            .unwrap();
+        // The first half's mean speed against the nominal (the record's mean, 30 km/h).
+        let first_half_kmh = (ramp(0) + ramp(pairs / 2)) / 2.0;
+        let expected = 6.0 * first_half_kmh / nominal.speed_kmh;
+        assert!(
+            (rate / expected - 1.0).abs() < 0.5,
+            "case {case}: held-out rate {rate:.2} Hz, expected about {expected:.2}"
+        );
+    }
+}

@@ -126,6 +126,12 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"pitch":{"modes":[{"freq_hz":100,"amplitude_mrad":10000}]}}}}}"#,
             "scenario.vibration: the transmitter leaves the image",
         ),
+        // Motion of hundreds of px per frame that stays in the image: its dense joint histogram
+        // would take gigabytes, so it is refused naming the vibration.
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v","vibration":{"camera":{"yaw":{"modes":[{"freq_hz":499,"amplitude_mrad":100}]},"pitch":{"modes":[{"freq_hz":499,"amplitude_mrad":50}]}}}}}"#,
+            "scenario.vibration: the flows span",
+        ),
         // A sweep point whose geometry fails names the axis that set it, and the point.
         (
             r#"{"kind":"sweep","base":{"link":"i2v","distance_m":20,"speed_kmh":60,"frames":1000},"axes":{"led_offset_m":[[0,0],[0.001,0],[1,0]]}}"#,

@@ -129,6 +129,41 @@ async fn an_audit_of_a_dataset_counts_its_simulations_against_the_frame_limit() 
     assert_eq!(big.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", big.text);
     assert_eq!(big.field(), "measured");
     assert!(big.text.contains("180000 frames"), "{}", big.text);
+    // Frames it would track count as their record: 1000 frames x (4 + 160) runs.
+    let frames = app.upload(&[("file", "f.npy", npy_u8(1000, 4, 4))]).await;
+    assert_eq!(frames.status, StatusCode::CREATED, "{}", frames.text);
+    let fid = frames.body["id"].as_str().unwrap();
+    let tracked = app
+        .submit(&json!({"kind": "audit", "scenario": {"link": "i2v"},
+                        "measured": {"frames": {"dataset": fid}}, "null_simulations": 4}))
+        .await;
+    assert_eq!(
+        tracked.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        tracked.text
+    );
+    assert_eq!(tracked.field(), "measured.frames");
+    assert!(tracked.text.contains("164000 frames"), "{}", tracked.text);
+    // So does a calibration to a measured series: 5000 frames x 24 fits.
+    let long = app.upload(&[("file", "long.csv", flows_csv(4999))]).await;
+    let lid = long.body["id"].as_str().unwrap();
+    let calibrate = app
+        .submit(&json!({"kind": "calibrate", "scenario": {"link": "i2v"},
+                        "measured": {"dataset": lid}}))
+        .await;
+    assert_eq!(
+        calibrate.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        calibrate.text
+    );
+    assert_eq!(calibrate.field(), "measured");
+    assert!(
+        calibrate.text.contains("120000 frames"),
+        "{}",
+        calibrate.text
+    );
 }
 
 #[tokio::test]
@@ -239,7 +274,26 @@ async fn measured_flows_come_from_an_uploaded_dataset() {
         ])
         .await;
     assert_eq!(up.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", up.text);
-    assert!(up.text.contains("less than one"), "{}", up.text);
+    assert!(
+        up.text.contains("ball_12bit.mraw: truncated"),
+        "{}",
+        up.text
+    );
+    // So is one that holds a frame but fewer than the header promises.
+    let mut fewer = read("ball_12bit.mraw");
+    fewer.truncate(fewer.len() / 2);
+    let up = app
+        .upload(&[
+            ("header", "ball_12bit.cihx", read("ball_12bit.cihx")),
+            ("raw", "ball_12bit.mraw", fewer),
+        ])
+        .await;
+    assert_eq!(up.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", up.text);
+    assert!(
+        up.text.contains("truncated: the header promises"),
+        "{}",
+        up.text
+    );
     let bad = app
         .upload(&[("file", "flows.csv", b"a,b\n1,2\n".to_vec())])
         .await;

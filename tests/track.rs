@@ -109,6 +109,24 @@ fn bad_track_inputs_name_the_field() {
         ),
         other => panic!("{other:?}"),
     }
+    // A dark frame too large for phase correlation as a whole: refused, not allocated.
+    let dark = dir.path().join("dark.npy");
+    let (h, w) = (1024, 4200);
+    std::fs::write(
+        &dark,
+        write_npy(w, h, 8, &[vec![0u16; h * w], vec![0u16; h * w]]),
+    )
+    .unwrap();
+    match run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
+        dark.display()
+    )) {
+        Err(JobError::Invalid(e)) => assert!(
+            e.field == "roi" && e.message.contains("4200 x 1024 px"),
+            "{e}"
+        ),
+        other => panic!("{other:?}"),
+    }
     match run(r#"{"kind":"track","fps":1000}"#) {
         Err(JobError::Invalid(e)) => assert_eq!(e.field, "frames"),
         other => panic!("{other:?}"),

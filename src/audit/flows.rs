@@ -222,13 +222,14 @@ impl Context<'_> {
         range: std::ops::Range<usize>,
         geometry: &Geometry,
     ) -> Result<Vec<Stats>, AuditError> {
-        (0..runs)
+        let runs = (0..runs)
             .into_par_iter()
             .map(|j| {
                 let flows = self.simulate(s, seed(j))?;
                 Ok(stats(&flows, range.clone(), geometry, s.fps))
             })
-            .collect()
+            .collect::<Vec<_>>();
+        super::in_order(runs)
     }
 
     /// KL of `measured[range]` against the model's flows over the same range, pooled over
@@ -245,10 +246,12 @@ impl Context<'_> {
         stationarity: bool,
     ) -> Result<Scores, AuditError> {
         let s = model.scenario(self.nominal);
-        let runs: Vec<Flows> = (0..KL_SIMULATIONS)
-            .into_par_iter()
-            .map(|i| self.simulate(&s, seed(i)))
-            .collect::<Result<_, _>>()?;
+        let runs: Vec<Flows> = super::in_order(
+            (0..KL_SIMULATIONS)
+                .into_par_iter()
+                .map(|i| self.simulate(&s, seed(i)))
+                .collect(),
+        )?;
         let joint = |f: &Flows| counts_2d(&f.du[range.clone()], &f.dv[range.clone()]);
         let run_counts: Vec<_> = runs.iter().map(joint).collect();
         let pooled = pool_counts(&run_counts);
@@ -372,10 +375,12 @@ pub fn audit_flows(
 
     // 2. Null distributions: the signatures of simulations of the calibrated baseline.
     let base_scenario = baseline.scenario(nominal);
-    let null_flows: Vec<Flows> = (0..m_null)
-        .into_par_iter()
-        .map(|i| ctx.simulate(&base_scenario, null_seed(i)))
-        .collect::<Result<_, _>>()?;
+    let null_flows: Vec<Flows> = super::in_order(
+        (0..m_null)
+            .into_par_iter()
+            .map(|i| ctx.simulate(&base_scenario, null_seed(i)))
+            .collect(),
+    )?;
     let null: Vec<Stats> = null_flows
         .par_iter()
         .map(|f| stats(f, 0..n, &geometry, nominal.fps))
@@ -492,9 +497,9 @@ pub fn audit_flows(
     // as kicks: impulses on an axis with a speed signature are re-tested against the model
     // with its fitted exponent.
     let mut speeds = Vec::new();
-    // Per axis, the tail count's null mean the impulse fit is measured against, when that null
-    // is the model with a speed exponent rather than the baseline (for the held-out refit).
-    let mut tail_null_with_speed: [Option<f64>; 2] = [None, None];
+    // Per axis, the speed effect whose model the impulses were re-tested against (the held-out
+    // refit counts its excess over that model's tails in the first half).
+    let mut tails_tested_with_speed: [Option<Effect>; 2] = [None, None];
     for axis in [ImageAxis::U, ImageAxis::V] {
         speeds.extend(speed_amplitude::assess(
             &ev,
@@ -510,10 +515,12 @@ pub fn audit_flows(
                 .filter(|e| matches!(e, Effect::SpeedAmplitude { axis: a, .. } if *a == axis))
         });
         let retest = match speed_effect {
-            Some(e) if impulses.as_ref().is_some_and(significant) => null_with(&e).ok(),
+            Some(e) if impulses.as_ref().is_some_and(significant) => {
+                null_with(&e).ok().map(|null| (e, null))
+            }
             _ => None,
         };
-        if let Some(sped_null) = retest {
+        if let Some((speed_effect, sped_null)) = retest {
             let ev_s = Evidence::new(
                 measured,
                 nominal,
@@ -524,11 +531,7 @@ pub fn audit_flows(
                 &sped_null,
             );
             impulses = road_impulses::assess(&ev_s, axis);
-            let counts: Vec<f64> = sped_null
-                .iter()
-                .map(|s| s.tail_count[axis as usize])
-                .collect();
-            tail_null_with_speed[axis as usize] = Some(null_moments(&counts, 0.0).0);
+            tails_tested_with_speed[axis as usize] = Some(speed_effect);
         }
         candidates.extend(impulses.map(unless_behind_gyro));
     }
@@ -615,15 +618,10 @@ pub fn audit_flows(
     let held_base = ctx.calibrate(measured, &[], 0..half)?;
     let held_geometry = Geometry::of(nominal, &held_base)?;
     let first = stats(measured, 0..half, &held_geometry, nominal.fps);
-    let null_tails = [0, 1].map(|i| {
-        tail_null_with_speed[i].unwrap_or_else(|| {
-            null_moments(
-                &null.iter().map(|s| s.tail_count[i]).collect::<Vec<_>>(),
-                0.0,
-            )
-            .0
-        })
-    });
+    let mean_tails = |null: &[Stats], axis: ImageAxis| {
+        let counts: Vec<f64> = null.iter().map(|s| s.tail_count[axis as usize]).collect();
+        null_moments(&counts, 0.0).0
+    };
     // The refit sees only the first part: its own baseline, and nulls simulated from models
     // calibrated there.
     let fps = nominal.fps;
@@ -678,12 +676,15 @@ pub fn audit_flows(
                     ctx.measurement,
                 ),
                 Effect::CameraRoll { .. } => camera_roll::fit(first.roll_step_var_rad2, fps),
-                Effect::RoadImpulses { axis, .. } => road_impulses::fit(
-                    &first,
-                    axis,
-                    null_tails[axis as usize] * half as f64 / n as f64,
-                    half as f64 / fps,
-                ),
+                Effect::RoadImpulses { axis, .. } => {
+                    // The baseline's tails are spread evenly over the record; a speed ramp's
+                    // gather at its fast end, so their first-half count is simulated.
+                    let expected = match &tails_tested_with_speed[axis as usize] {
+                        Some(speed) => mean_tails(&first_null(std::slice::from_ref(speed))?, axis),
+                        None => mean_tails(&null, axis) * half as f64 / n as f64,
+                    };
+                    road_impulses::fit(&first, axis, expected, half as f64 / fps)
+                }
                 Effect::BodyResonance { freq_hz, axis, .. } => {
                     // On an axis with a tilt too, against the model with the tilt refitted on
                     // the first part alone (as in-sample the band was fitted against the tilt).

@@ -47,6 +47,13 @@ pub fn significant_digits(x: f64, digits: i32) -> String {
     format!("{x:.decimals$}")
 }
 
+/// The results of parallel runs in index order, or the error of the lowest-indexed run that
+/// failed: a parallel `collect` into `Result` keeps whichever error came first in time, and the
+/// message (a frame, a seed's draw) must not depend on the thread count.
+pub fn in_order<T>(results: Vec<Result<T, AuditError>>) -> Result<Vec<T>, AuditError> {
+    results.into_iter().collect()
+}
+
 /// Smallest z-score at which a signature counts as evidence at all.
 pub const Z_CLAIM: f64 = 5.0;
 /// Seeds pooled into a model's histogram for KL: 32 runs put about 32 model samples behind every

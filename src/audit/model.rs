@@ -274,10 +274,11 @@ pub fn roll_road_coefficient(fps: f64, speed_mps: f64, rms_mrad: f64) -> f64 {
     (step_var / (speed_mps.max(1e-9) * dt)).sqrt()
 }
 
-/// Stationary roll rms (mrad) whose per-frame increment has variance `step_var_rad2`.
+/// Stationary roll rms (mrad) whose per-frame increment has variance `step_var_rad2`: for a
+/// stationary OU of variance s^2 and lag-one correlation rho, var(g_(k+1) - g_k) = 2 s^2 (1 - rho).
 pub fn roll_rms_mrad(fps: f64, step_var_rad2: f64) -> f64 {
     let rho = (-1.0 / fps / crate::physics::vibration::DEFAULT_ROAD_TIME_CONSTANT_S).exp();
-    (step_var_rad2.max(0.0) / (1.0 - rho * rho)).sqrt() * 1e3
+    (step_var_rad2.max(0.0) / (2.0 * (1.0 - rho))).sqrt() * 1e3
 }
 
 /// The degrees of freedom calibration scales: every vibrating one that moves an image axis.
@@ -570,12 +571,23 @@ mod tests {
     use super::*;
 
     #[test]
-    fn roll_rms_and_road_coefficient_are_inverse() {
-        let (fps, v) = (1000.0, 8.0);
-        let r = roll_road_coefficient(fps, v, 4.0);
-        // Step variance r^2 v dt, in rad^2.
-        let step_var = (r * 1e-3).powi(2) * v / fps;
-        assert!((roll_rms_mrad(fps, step_var) - 4.0).abs() < 1e-9);
+    fn the_roll_rms_read_from_its_increments_is_the_simulated_rms() {
+        use crate::physics::vibration::Dof;
+        // At 30 fps the OU's increments carry 2 s^2 (1 - rho) = 0.57 s^2, where s^2 (1 - rho^2)
+        // would read 0.49 s^2 and an rms 8 % high.
+        for fps in [30.0, 1000.0] {
+            let mut s = crate::physics::defaults::scenario(crate::physics::scenario::Link::I2v);
+            s.vibration = Default::default();
+            s.fps = fps;
+            Effect::CameraRoll { rms_mrad: 4.0 }.apply(&mut s);
+            let frames = 400_000;
+            let series = s.vibration.sample(7, frames, fps, s.speed_mps());
+            let roll = &series.camera[Dof::Roll as usize];
+            let steps: Vec<f64> = roll.windows(2).map(|w| w[1] - w[0]).collect();
+            let var = steps.iter().map(|d| d * d).sum::<f64>() / steps.len() as f64;
+            let rms = roll_rms_mrad(fps, var);
+            assert!((rms / 4.0 - 1.0).abs() < 0.02, "{fps} fps: {rms} mrad");
+        }
     }
 
     #[test]

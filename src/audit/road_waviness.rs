@@ -110,15 +110,16 @@ impl<'a> TiltProbe<'a> {
             waviness: w,
             axis: self.axis,
         })?;
-        let tilts: Vec<f64> = self
-            .seeds
-            .par_iter()
-            .map(|&seed| {
-                let flows = simulate(&s, seed, self.measurement)?;
-                let st = stats(&flows, self.range.clone(), self.geometry, self.fps);
-                Ok(self.tilt(&st.psd[self.axis as usize]))
-            })
-            .collect::<Result<_, AuditError>>()?;
+        let tilts: Vec<f64> = super::in_order(
+            self.seeds
+                .par_iter()
+                .map(|&seed| {
+                    let flows = simulate(&s, seed, self.measurement)?;
+                    let st = stats(&flows, self.range.clone(), self.geometry, self.fps);
+                    Ok(self.tilt(&st.psd[self.axis as usize]))
+                })
+                .collect(),
+        )?;
         Ok(tilts.iter().sum::<f64>() / tilts.len() as f64)
     }
 

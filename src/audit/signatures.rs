@@ -185,7 +185,9 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
         if geometry.closes && gg > 0.0 {
             let slope = dot(&r, g) / gg;
             offset_m[i] = slope;
-            drift_r[i] = chunk_correlation(axis.flows(flows)[range.clone()].as_ref(), g);
+            // The shape of what the model's own drift leaves: with a nominal offset the raw flows
+            // follow 1/z^2 whatever the extra trend is.
+            drift_r[i] = chunk_correlation(&r, g);
             r.iter_mut().zip(g).for_each(|(v, gk)| *v -= slope * gk);
         }
         mean_px[i] = r.iter().sum::<f64>() / r.len() as f64;
@@ -432,6 +434,27 @@ mod tests {
         assert!((s.offset_m[0] - 1.2).abs() < 1e-9, "{:?}", s.offset_m);
         assert!((s.offset_m[1] + 0.4).abs() < 1e-9, "{:?}", s.offset_m);
         assert!(s.drift_r[0] > 0.999);
+    }
+
+    #[test]
+    fn the_drift_shape_is_read_from_what_the_nominal_offset_leaves() {
+        use crate::audit::model::simulate;
+        use crate::physics::defaults;
+        use crate::physics::scenario::Link;
+        // A nominal offset drifts as 1/z^2 itself; a trend that falls over the record is no
+        // offset, however much the raw flows (nominal drift included) follow 1/z^2.
+        let mut nominal = defaults::scenario(Link::I2v);
+        nominal.vibration = Vibration::default();
+        nominal.led_offset_m = [2.0, 1.0];
+        let mut flows = simulate(&nominal, 1, Default::default()).unwrap();
+        let n = flows.du.len();
+        for (k, du) in flows.du.iter_mut().enumerate() {
+            *du += 0.05 * (1.0 - k as f64 / n as f64);
+        }
+        let g = Geometry::of(&nominal, &Model::baseline()).unwrap();
+        let s = stats(&flows, 0..n, &g, nominal.fps);
+        assert!(s.drift_r[0] < -0.5, "{:?}", s.drift_r);
+        assert!(chunk_correlation(&flows.du, &g.drift_per_m[..n]) > 0.9);
     }
 
     #[test]

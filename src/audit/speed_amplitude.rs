@@ -180,18 +180,19 @@ impl Probe<'_> {
             exponent,
             axis: self.axis,
         })?;
-        let slopes: Vec<f64> = self
-            .seeds
-            .par_iter()
-            .map(|&seed| {
-                let flows = simulate(&s, seed, self.measurement)?;
-                let st = stats(&flows, self.range.clone(), self.geometry, self.nominal.fps);
-                Ok(self
-                    .regressor
-                    .slope(self.axis.flows(&st.residual))
-                    .per_ln_speed)
-            })
-            .collect::<Result<_, AuditError>>()?;
+        let slopes: Vec<f64> = super::in_order(
+            self.seeds
+                .par_iter()
+                .map(|&seed| {
+                    let flows = simulate(&s, seed, self.measurement)?;
+                    let st = stats(&flows, self.range.clone(), self.geometry, self.nominal.fps);
+                    Ok(self
+                        .regressor
+                        .slope(self.axis.flows(&st.residual))
+                        .per_ln_speed)
+                })
+                .collect(),
+        )?;
         Ok(slopes.iter().sum::<f64>() / slopes.len() as f64)
     }
 

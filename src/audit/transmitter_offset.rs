@@ -105,7 +105,8 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
         side(x_m, "right of", "left of"),
         side(y_m, "below", "above"),
     );
-    if r.abs() < SHAPE_R_MIN {
+    // A NaN r (chunk means without any trend) does not follow 1/z^2 either.
+    if r.is_nan() || r.abs() < SHAPE_R_MIN {
         return Some(Candidate {
             signature: SIGNATURE,
             effect: None,

@@ -238,16 +238,14 @@ async fn check(parts: Vec<Part>) -> Result<Checked> {
             // The reader's own parser: a .cihx is a binary preamble then XML, a .cih text.
             let parsed = crate::measure::photron::parse_header(&bytes, &header.filename)
                 .map_err(|e| invalid(e.to_string()))?;
-            if (raw.bytes as u64) < parsed.frame_bytes() {
-                return Err(invalid(format!(
-                    "the .mraw has {} bytes, less than one {} x {} frame of {} bits ({} bytes)",
-                    raw.bytes,
-                    parsed.width_px,
-                    parsed.height_px,
-                    parsed.storage_bits,
-                    parsed.frame_bytes()
-                )));
-            }
+            // Exactly the frames the header promises, as the jobs' reader requires.
+            crate::measure::frames::check_data_len(
+                &raw.filename,
+                raw.bytes as u64,
+                parsed.frame_bytes(),
+                parsed.frames,
+            )
+            .map_err(|e| invalid(e.to_string()))?;
             let details = json!({
                 "header": header.ext,
                 "mraw_bytes": raw.bytes,

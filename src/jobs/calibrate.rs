@@ -86,6 +86,18 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
         CalibrationTarget::Variances(t) => (*t, None),
         CalibrationTarget::Measured(src) => {
             let m = load_flows(ctx, src, "measured")?;
+            let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
+            if m.du.len() > max_pairs {
+                return Err(SpecError::new(
+                    "measured",
+                    format!(
+                        "has {} flow pairs; a calibration takes at most {max_pairs} (the \
+                         scenario's frame limit): calibrate on a part of the record",
+                        m.du.len()
+                    ),
+                )
+                .into());
+            }
             let frames = m.du.len() as u32 + 1;
             if spec.frames_given && frames != scenario.frames {
                 return Err(SpecError::new(

@@ -120,14 +120,18 @@ impl Queue {
                     return Err(SubmitError::Invalid(unknown_dataset(field, id)));
                 };
                 check_dataset_kind(&parsed, field, &row).map_err(SubmitError::Invalid)?;
-                if let Some(frames) = audit_cost_frames(&parsed, &row) {
+                if let Some(frames) = dataset_cost_frames(&parsed, &row) {
                     if frames > self.config.max_job_frames {
+                        let runs = match parsed {
+                            JobSpec::Calibrate(_) => format!("{CALIBRATE_RUNS}"),
+                            _ => format!("null_simulations + {AUDIT_EXTRA_RUNS}"),
+                        };
                         return Err(SubmitError::Invalid(SpecError::new(
                             field.clone(),
                             format!(
-                                "this audit would simulate about {frames} frames (its record \
-                                 about null_simulations + {AUDIT_EXTRA_RUNS} times); this \
-                                 server allows at most {} per job (audit a part of the record)",
+                                "this job would simulate about {frames} frames (the dataset's \
+                                 record about {runs} times); this server allows at most {} per \
+                                 job (use a part of the record)",
                                 self.config.max_job_frames
                             ),
                         )));
@@ -535,20 +539,32 @@ fn failed(e: &JobError) -> Outcome {
     }
 }
 
+/// The calibration fit simulates at most this many times.
+const CALIBRATE_RUNS: u64 = 24;
+
 /// Runs of the whole record an audit simulates besides its nulls: 4 x 32 KL runs, the
 /// calibrations (2 per seed, several models) and the probes; an estimate, for the frame limit.
 const AUDIT_EXTRA_RUNS: u64 = 160;
 
-/// The frames an audit of a flow dataset simulates (None for other jobs, or frames data).
-fn audit_cost_frames(spec: &JobSpec, row: &crate::store::datasets::DatasetRow) -> Option<u64> {
-    let JobSpec::Audit(audit) = spec else {
-        return None;
+/// The frames a job simulates when its record's length comes from a dataset: an audit (of a
+/// flow series, or of frames it tracks) or a calibration to measured flows. None for other jobs.
+fn dataset_cost_frames(spec: &JobSpec, row: &crate::store::datasets::DatasetRow) -> Option<u64> {
+    let runs = match spec {
+        JobSpec::Audit(audit) => audit.options.null_simulations as u64 + AUDIT_EXTRA_RUNS,
+        JobSpec::Calibrate(_) => CALIBRATE_RUNS,
+        _ => return None,
     };
-    let rows = serde_json::from_str::<Value>(&row.details)
-        .ok()?
-        .get("rows")?
-        .as_u64()?;
-    Some((rows + 1) * (audit.options.null_simulations as u64 + AUDIT_EXTRA_RUNS))
+    let details = serde_json::from_str::<Value>(&row.details).ok()?;
+    // Flow pairs for a CSV; frames (the record, hence its pairs + 1) for an .npy or Photron file.
+    let frames = match details.get("rows").and_then(Value::as_u64) {
+        Some(rows) => rows + 1,
+        None => details
+            .get("shape")
+            .and_then(|s| s.get(0))
+            .or_else(|| details.get("frames"))
+            .and_then(Value::as_u64)?,
+    };
+    Some(frames.saturating_mul(runs))
 }
 
 /// A dataset named where the job reads frames must hold frames, and a CSV must hold what the
@@ -676,8 +692,6 @@ pub fn sources_in(spec: &Value) -> Vec<(String, Source)> {
 /// Simulated frames a job would compute, and the field to name when that is too many. Kinds
 /// without a frame count (or added later) cost 0 here: their own validation bounds them.
 pub fn cost_frames(spec: &JobSpec) -> (&'static str, u64) {
-    // The calibration fit simulates at most this many times.
-    const CALIBRATE_RUNS: u64 = 24;
     #[allow(unreachable_patterns)]
     match spec {
         JobSpec::Simulate(s) => ("scenario.frames", u64::from(s.scenario.frames)),
@@ -685,6 +699,14 @@ pub fn cost_frames(spec: &JobSpec) -> (&'static str, u64) {
             "axes",
             s.points.iter().map(|p| u64::from(p.scenario.frames)).sum(),
         ),
+        // A calibration to measured flows runs at their length unless the spec fixes it: the
+        // dataset's record is counted when it is resolved (`dataset_cost_frames`).
+        JobSpec::Calibrate(s)
+            if matches!(s.target, crate::spec::CalibrationTarget::Measured(_))
+                && !s.frames_given =>
+        {
+            ("", 0)
+        }
         JobSpec::Calibrate(s) => (
             "scenario.frames",
             u64::from(s.scenario.frames) * CALIBRATE_RUNS,

@@ -7,6 +7,7 @@ use super::{load_flows, JobContext, JobError};
 use crate::physics::motion::{analytic_flows, Flows, MotionError};
 use crate::physics::scenario::Scenario;
 use crate::spec::{join, Method, SimulateSpec, SpecError};
+use crate::stats::histogram::{joint_cells, JOINT_CELLS_MAX};
 use crate::stats::{flow_stats, kl_flows, FlowStats, Histogram1d, Histogram2d, Kl, BIN_PX};
 
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
@@ -114,6 +115,29 @@ pub fn scenario_flows(s: &Scenario, path: &str) -> Result<Flows, JobError> {
     })
 }
 
+/// Refuses flows whose dense joint histogram would exceed [`JOINT_CELLS_MAX`] cells (motion of
+/// hundreds of px per frame, from a spec that is valid field by field).
+fn check_histogram_size(flows: &Flows) -> Result<(), JobError> {
+    let cells = joint_cells(&flows.du, &flows.dv);
+    if cells <= JOINT_CELLS_MAX {
+        return Ok(());
+    }
+    let span = |x: &[f64]| {
+        let finite = x.iter().filter(|v| v.is_finite());
+        finite.clone().fold(f64::MIN, |a, &b| a.max(b)) - finite.fold(f64::MAX, |a, &b| a.min(b))
+    };
+    Err(JobError::Invalid(SpecError::new(
+        "scenario.vibration",
+        format!(
+            "the flows span {:.0} px (du) by {:.0} px (dv) per frame: their joint histogram of 0.1 px \
+             bins would hold {cells} cells, more than {JOINT_CELLS_MAX}; motion this large is far \
+             beyond any tracking window: make the vibration's amplitudes smaller",
+            span(&flows.du),
+            span(&flows.dv)
+        ),
+    )))
+}
+
 pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobError> {
     ctx.progress.checkpoint(0.0)?;
     let flows = match spec.method {
@@ -144,6 +168,7 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
         }
     };
     ctx.progress.checkpoint(0.5)?;
+    check_histogram_size(&flows)?;
     let (measured, kl) = match &spec.measured {
         Some(src) => {
             let m = load_flows(ctx, src, "measured")?;

@@ -141,7 +141,9 @@ fn run_logged(
     let total = indices.len().max(1) as f64;
     ctx.progress
         .set(finished.load(Ordering::Relaxed) as f64 / total);
-    let new: Vec<PointResult> = todo
+    // Every point runs (a failure does not stop the others, which the log keeps for a resubmit),
+    // so the error reported is the lowest-indexed point's, whatever the thread count.
+    let new: Vec<Result<PointResult, JobError>> = todo
         .par_iter()
         .map(|&i| {
             if ctx.progress.is_cancelled() {
@@ -155,7 +157,8 @@ fn run_logged(
             ctx.progress.set(n as f64 / total);
             Ok(r)
         })
-        .collect::<Result<_, _>>()?;
+        .collect();
+    let new: Vec<PointResult> = new.into_iter().collect::<Result<_, _>>()?;
     have.extend(new.into_iter().map(|p| (p.index, p)));
     Ok(indices
         .iter()

@@ -18,8 +18,11 @@ pub struct CsvError {
 pub const ROWS_MAX: usize = 10_000_000;
 
 fn columns(header: &str, want: &[&str], optional: &[&str]) -> Result<Vec<Option<usize>>, String> {
+    // One name more than the known ones is enough to find the unexpected or repeated one (and
+    // a header of a million commas costs no more than a short one).
     let names: Vec<String> = header
         .split(',')
+        .take(want.len() + optional.len() + 1)
         .map(|s| s.trim().trim_start_matches('\u{feff}').to_string())
         .collect();
     for (i, n) in names.iter().enumerate() {
@@ -76,6 +79,8 @@ fn parse_rows<R: BufRead>(
         }
     };
     let idx = columns(&header, want, optional).map_err(|m| err(1, m))?;
+    // Cells past the last column read are ignored, and not split out.
+    let cells_read = idx.iter().flatten().max().map_or(0, |&p| p + 1);
     let mut n = 0;
     for (i, line) in lines.enumerate() {
         let row = i + 2;
@@ -86,7 +91,7 @@ fn parse_rows<R: BufRead>(
         if n >= ROWS_MAX {
             return Err(err(row, format!("more than {ROWS_MAX} rows")));
         }
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let cells: Vec<&str> = line.split(',').take(cells_read).map(str::trim).collect();
         let mut vals = Vec::with_capacity(idx.len());
         for (w, pos) in want.iter().chain(optional).zip(&idx) {
             let Some(p) = *pos else {
@@ -253,6 +258,16 @@ mod tests {
             .unwrap_err()
             .message
             .contains("dv is missing"));
+        // A header of commas: the first name past the known ones is the unexpected one.
+        let e = read_flows(
+            format!("frame,du,dv{}\n", ",".repeat(100_000)).as_bytes(),
+            "f.csv",
+        )
+        .unwrap_err();
+        assert!(e.message.starts_with("unexpected column ''"), "{e}");
+        // Cells past the last column are ignored, however many.
+        let wide = format!("frame,du,dv\n0,0.1,0.2{}\n", ",".repeat(100_000));
+        assert_eq!(read_flows(wide.as_bytes(), "f.csv").unwrap().du, vec![0.1]);
     }
 
     #[test]

@@ -26,6 +26,9 @@ use crate::physics::motion::Flows;
 /// a region that does not blink correlates with an 11-chip code by chance with an sd of about
 /// 1 / sqrt(10) = 0.32, so 0.8 is about 3 sds (Fisher z); a lit-and-dark LED gives nearly 1.
 pub const MIN_BLINK_CORRELATION: f64 = 0.8;
+/// Largest tracking window (pixels): 2048 x 2048, about 160 MB of phase-correlation buffers.
+/// A whole large frame (no pixel at the threshold) or a huge roi is refused, not allocated.
+pub const POC_WINDOW_PIXELS_MAX: usize = 1 << 22;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackOptions {
@@ -182,6 +185,23 @@ pub fn track(
             }
         },
     };
+    if roi.width_px * roi.height_px > POC_WINDOW_PIXELS_MAX {
+        return Err(input(
+            "roi",
+            format!(
+                "the tracking window would be {} x {} px, more than the {POC_WINDOW_PIXELS_MAX} \
+                 pixels phase correlation takes (its buffers hold about 40 bytes a pixel): give \
+                 a roi around the transmitter{}",
+                roi.width_px,
+                roi.height_px,
+                if opts.roi.is_none() {
+                    " or a threshold its image reaches"
+                } else {
+                    ""
+                }
+            ),
+        ));
+    }
     let first_roi = roi;
     // The motion model bounds the POC search (a pixel of slack): no aliasing to an LED pitch,
     // and the bounded search skips the inverse FFT.

@@ -430,6 +430,8 @@ fn parse_simulate(value: &Value) -> Result<SimulateSpec, SpecError> {
 
 /// Most points one sweep may have.
 pub const SWEEP_POINTS_MAX: usize = 100_000;
+/// Most bytes of spec (base plus axis values, as JSON) all the points of a sweep may copy.
+pub const SWEEP_POINT_BYTES_MAX: usize = 64_000_000;
 
 /// `sweep`: scenario fields varied over a grid, one point per combination.
 #[derive(Deserialize, utoipa::ToSchema)]
@@ -495,6 +497,30 @@ fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
         return Err(SpecError::new(
             "axes",
             format!("the axes make {total} points; at most {SWEEP_POINTS_MAX}"),
+        ));
+    }
+    // Every point holds its own copy of the base and of its axis values: bound what that costs
+    // before building them (a few large vibration patches times many seeds would take gigabytes).
+    let point_bytes = total
+        .saturating_mul(dto.base.to_string().len())
+        .saturating_add(
+            axes.iter()
+                .map(|(_, list)| {
+                    let bytes: usize = list.iter().map(|v| v.to_string().len()).sum();
+                    bytes.saturating_mul(total / list.len())
+                })
+                .fold(0usize, usize::saturating_add),
+        );
+    if point_bytes > SWEEP_POINT_BYTES_MAX {
+        return Err(SpecError::new(
+            "axes",
+            format!(
+                "the {total} points, each a copy of base with its axis values, come to {} MB of \
+                 spec; at most {} MB: sweep fewer points, or smaller values (what does not change \
+                 belongs in base, once)",
+                point_bytes / 1_000_000,
+                SWEEP_POINT_BYTES_MAX / 1_000_000
+            ),
         ));
     }
     let mut points = Vec::with_capacity(total);
@@ -893,4 +919,25 @@ fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError> {
         target,
         fit_axes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sweep_that_would_copy_too_much_spec_into_its_points_is_refused() {
+        let modes: Vec<Value> = (0..64)
+            .map(|i| serde_json::json!({"freq_hz": 1.0 + i as f64 * 0.37, "amplitude_mrad": 0.001}))
+            .collect();
+        let seeds: Vec<Value> = (0..30_000).map(Value::from).collect();
+        let spec = serde_json::json!({
+            "kind": "sweep",
+            "base": {"link": "i2v", "vibration": {"camera": {"pitch": {"modes": modes}}}},
+            "axes": {"seed": seeds},
+        });
+        let e = parse_job(&spec).unwrap_err();
+        assert_eq!(e.field, "axes", "{e}");
+        assert!(e.message.contains("30000 points"), "{e}");
+    }
 }

@@ -32,6 +32,30 @@ pub struct Histogram2d {
     pub counts: Vec<Vec<u64>>,
 }
 
+/// Most cells a dense joint histogram may hold (rows x columns, empty cells included): 2000 x
+/// 2000 bins, 200 px of flow per frame on each axis, 32 MB of counts. Flows that span more are
+/// far beyond any tracking window, and their dense histogram (and its JSON) would exhaust memory.
+pub const JOINT_CELLS_MAX: u64 = 4_000_000;
+
+/// Cells of the dense joint histogram of (du, dv): the span of du's bins times dv's, over the
+/// pairs where both are finite (0 when there are none).
+pub fn joint_cells(du: &[f64], dv: &[f64]) -> u64 {
+    let mut span = [(i64::MAX, i64::MIN); 2];
+    for (&u, &v) in du
+        .iter()
+        .zip(dv)
+        .filter(|(u, v)| u.is_finite() && v.is_finite())
+    {
+        for (s, x) in span.iter_mut().zip([u, v]) {
+            let i = bin_index(x);
+            *s = (s.0.min(i), s.1.max(i));
+        }
+    }
+    span.iter()
+        .map(|&(lo, hi)| if lo > hi { 0 } else { (hi - lo + 1) as u64 })
+        .fold(1u64, |a, b| a.saturating_mul(b))
+}
+
 /// Sparse counts by bin index: the form KL and merging work on.
 pub fn counts_1d(xs: &[f64]) -> BTreeMap<i64, u64> {
     let mut m = BTreeMap::new();
@@ -124,6 +148,8 @@ mod tests {
         let h = Histogram1d::from_samples(&xs);
         assert_eq!(h.first_center_px, -0.3);
         assert_eq!(h.counts, vec![1, 0, 0, 2, 0, 0, 1]);
+        assert_eq!(joint_cells(&[0.0, 0.1, 0.1], &[-0.1, 0.2, 0.2]), 2 * 4);
+        assert_eq!(joint_cells(&[f64::NAN], &[0.0]), 0);
         let j = Histogram2d::from_samples(&[0.0, 0.1, 0.1], &[-0.1, 0.2, 0.2]);
         assert_eq!((j.du_first_center_px, j.dv_first_center_px), (0.0, -0.1));
         assert_eq!(
