@@ -945,3 +945,25 @@ fn impulses_on_an_axis_whose_road_grows_with_the_speed_are_both_named_and_refitt
         );
     }
 }
+
+#[test]
+fn the_illumination_audit_example_finds_the_fill_factor_its_curve_was_made_with() {
+    // examples/peaks_synthetic_fill_factor.csv is `pixel_case(FillFactor, 5)` (docs/audit.md).
+    let p = pixel_case(HiddenPixel::FillFactor, 5);
+    let text = std::fs::read_to_string("examples/peaks_synthetic_fill_factor.csv").unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert_eq!(rows.len(), p.samples.len());
+    for (row, s) in rows.iter().zip(&p.samples) {
+        assert_eq!(*row, format!("{},{}", s.distance_m, s.peak));
+    }
+    let spec = std::fs::read_to_string("examples/illumination_audit_synthetic.json").unwrap();
+    let out = run_job(serde_json::from_str(&spec).unwrap()).unwrap();
+    let top = &out["findings"][0];
+    assert_eq!(top["effect"], "fill_factor", "{out}");
+    let fitted = top["params"]["fill_factor"].as_f64().unwrap();
+    assert!(
+        (fitted - p.truth.fill_factor).abs() <= 0.1,
+        "{fitted} vs {}",
+        p.truth.fill_factor
+    );
+}

@@ -295,6 +295,7 @@ fn a_result_of_every_kind_fits_its_documented_schema() {
         example("audit_comma2k19_5s"),
         json!({"kind": "audit", "scenario": {"link": "v2v"}, "measured": {"frames": {"file": frames}}}),
         json!({"kind": "illumination_audit", "measured": {"file": peaks}}),
+        example("illumination_audit_synthetic"),
         example("design_frame_rate"),
         example("design_led_diameter"),
         example("design_tracking_window"),
