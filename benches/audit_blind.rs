@@ -83,6 +83,7 @@ fn main() {
     let measurement = |quantised: bool| Measurement {
         resolution_px: if quantised { 0.1 } else { 0.0 },
         gyro,
+        bridged: &[],
     };
     let options = FlowAuditOptions {
         gyro,
@@ -165,7 +166,7 @@ fn main() {
                         // refit and scored the same way: what the figure allows at best.
                         let true_ext = calibrate(&case.nominal, std::slice::from_ref(truth), &case.measured, 0..half, &calibration_seeds(&case), measurement(false)).expect("calibrate");
                         let s = true_ext.scenario(&case.nominal);
-                        let res = Measurement { resolution_px: detect_resolution_px(&case.measured), gyro };
+                        let res = Measurement { resolution_px: detect_resolution_px(&case.measured, &[]), gyro, bridged: &[] };
                         let mut pooled = Flows::default();
                         for i in 0..KL_SIMULATIONS {
                             let f = simulate(&s, split_seed(case.nominal.seed, 3000 + i as u64), res).expect("simulate");

@@ -281,14 +281,14 @@ fn clean_data_at_a_measured_varying_speed_is_consistent() {
 
 /// A blind case whose flows a 104.4 Hz gyro measured (the comma2k19 IMU's chain), and the
 /// options that say so.
-fn through_imu(hidden: Hidden, case_seed: u64) -> (FlowCase, FlowAuditOptions) {
+fn through_imu(hidden: Hidden, case_seed: u64) -> (FlowCase, FlowAuditOptions<'static>) {
     let gyro = Some(Gyro {
         sample_rate_hz: 104.4,
         resolution_px: 0.0,
     });
     let m = Measurement {
-        resolution_px: 0.0,
         gyro,
+        ..Default::default()
     };
     let options = FlowAuditOptions {
         gyro,
@@ -345,8 +345,8 @@ fn flows_from_a_slow_gyro_are_audited_through_its_chain() {
         let mut actual = clean.nominal.clone();
         truth.apply(&mut actual);
         let m = Measurement {
-            resolution_px: 0.0,
             gyro: options.gyro,
+            ..Default::default()
         };
         let measured = simulate(&actual, 7 + case, m).unwrap();
         let r = audit_flows(&clean.nominal, &measured, options, &Progress::new()).unwrap();

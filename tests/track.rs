@@ -166,7 +166,20 @@ fn image_and_analytic_methods_agree() {
 /// Frames of `scenario` rendered in full (the camera is small, so the frames are too), as an
 /// 8-bit .npy in `dir`.
 fn rendered_npy(dir: &Path, scenario: &Value) -> std::path::PathBuf {
-    use occsim::measure::render::{render_frame, RenderOptions, Roi};
+    rendered_npy_with(
+        dir,
+        scenario,
+        &occsim::measure::render::RenderOptions::default(),
+    )
+}
+
+/// [`rendered_npy`] with other render options (a blink sequence).
+fn rendered_npy_with(
+    dir: &Path,
+    scenario: &Value,
+    options: &occsim::measure::render::RenderOptions,
+) -> std::path::PathBuf {
+    use occsim::measure::render::{render_frame, Roi};
     let s = occsim::spec::scenario::parse_scenario(scenario, "scenario").unwrap();
     let vib = s
         .vibration
@@ -184,7 +197,7 @@ fn rendered_npy(dir: &Path, scenario: &Value) -> std::path::PathBuf {
         .iter()
         .enumerate()
         .map(|(k, pose)| {
-            render_frame(&s, &RenderOptions::default(), pose, k, roi, &mut buf);
+            render_frame(&s, options, pose, k, roi, &mut buf);
             buf.clone()
         })
         .collect();
@@ -263,4 +276,102 @@ fn an_audit_of_frames_names_bad_fields_under_measured() {
             other => panic!("want an invalid-spec error at {field}, got {other:?}"),
         }
     }
+}
+
+#[test]
+fn a_blinking_transmitter_is_audited_across_its_off_frames() {
+    // The transmitter sends Barker 11 (lit in 5 frames of 11): the runs of off frames are
+    // bridged by correlating the lit frames around them, and the audit reports every
+    // simulation alike, so the record is audited whole.
+    use occsim::measure::render::{RenderOptions, BARKER_11};
+    let scenario = serde_json::json!({"link": "i2v", "frames": 2000, "seed": 5,
+        "camera": {"width_px": 96, "height_px": 96},
+        "transmitter": {"type": "led", "diameter_mm": 50}});
+    let dir = tempfile::tempdir().unwrap();
+    let options = RenderOptions {
+        blink: Some(BARKER_11.to_vec()),
+        ..Default::default()
+    };
+    let npy = rendered_npy_with(dir.path(), &scenario, &options);
+    let chips = "11100010010";
+    let tracked = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}},"fps":1000.0,"blink":"{chips}","threshold":30}}"#,
+        npy.display()
+    ))
+    .unwrap();
+    // The bridges carry the analytic displacement over their pairs.
+    let analytic = run(
+        &serde_json::json!({"kind": "simulate", "scenario": scenario,
+        "include_flows": true})
+        .to_string(),
+    )
+    .unwrap();
+    let truth = |axis: &str| -> Vec<f64> {
+        analytic["flows"][axis]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (tu, tv) = (truth("du"), truth("dv"));
+    let bridged = tracked["bridged"].as_array().unwrap();
+    assert!(bridged.len() > 400, "{} bridges", bridged.len());
+    let mut worst: f64 = 0.0;
+    for b in bridged {
+        let (first, n) = (
+            b["first_pair"].as_u64().unwrap() as usize,
+            b["pairs"].as_u64().unwrap() as usize,
+        );
+        let want_u: f64 = tu[first..first + n].iter().sum();
+        let want_v: f64 = tv[first..first + n].iter().sum();
+        worst = worst
+            .max((b["du_px"].as_f64().unwrap() - want_u).abs())
+            .max((b["dv_px"].as_f64().unwrap() - want_v).abs());
+    }
+    assert!(
+        worst < 0.2,
+        "a bridge is {worst} px off the analytic displacement"
+    );
+
+    // The audit takes the record's length from the frames (the last two pairs follow the last
+    // lit frame, 1997, and are left out).
+    let mut nominal = scenario.clone();
+    nominal.as_object_mut().unwrap().remove("frames");
+    let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
+        "measured": {"frames": {"file": npy}, "blink": chips, "threshold": 30}});
+    let audit = run(&spec.to_string()).unwrap();
+    let bridged_pairs: u64 = bridged.iter().map(|b| b["pairs"].as_u64().unwrap()).sum();
+    assert_eq!(audit["tracked"]["bridged_pairs"], bridged_pairs);
+    assert!(
+        audit["tracked"]["warnings"][0]
+            .as_str()
+            .unwrap()
+            .starts_with("the last 2 frame pairs follow the last lit frame (1997)"),
+        "{}",
+        audit["tracked"]
+    );
+    // Clean data, bridged like every simulation: nothing to claim.
+    assert_eq!(audit["verdict"], "consistent", "{audit}");
+
+    // A 20 Hz yaw mode the nominal scenario does not have, in the same blinking record.
+    let mut modes = analytic["scenario"]["vibration"]["camera"]["yaw"]["modes"].clone();
+    modes
+        .as_array_mut()
+        .unwrap()
+        .push(serde_json::json!({"freq_hz": 20.0, "amplitude_mrad": 0.3}));
+    let mut shaken = scenario.clone();
+    shaken["vibration"] = serde_json::json!({"camera": {"yaw": {"modes": modes}}});
+    let npy = rendered_npy_with(dir.path(), &shaken, &options);
+    let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
+        "measured": {"frames": {"file": npy}, "blink": chips, "threshold": 30}});
+    let audit = run(&spec.to_string()).unwrap();
+    let top = &audit["findings"][0];
+    assert_eq!(top["effect"], "vibration_mode", "{}", audit["findings"]);
+    assert_eq!(top["params"]["axis"], "u");
+    let f = top["params"]["freq_hz"].as_f64().unwrap();
+    assert!((f - 20.0).abs() < 0.2, "{f} Hz");
+    // 0.3 mrad of yaw is 1.05 px of image amplitude at f = 3500 px.
+    let a = top["params"]["amplitude_px"].as_f64().unwrap();
+    assert!((a / 1.05 - 1.0).abs() < 0.3, "{a} px");
 }

@@ -69,7 +69,7 @@ fn signed(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 pub fn flow_case(hidden: Hidden, case_seed: u64, quantised: bool) -> Result<FlowCase, AuditError> {
     let measurement = Measurement {
         resolution_px: if quantised { 0.1 } else { 0.0 },
-        gyro: None,
+        ..Default::default()
     };
     measured_case(hidden, case_seed, measurement)
 }

@@ -448,8 +448,8 @@ mod tests {
             resolution_px: 0.0,
         };
         let behind = Measurement {
-            resolution_px: 0.0,
             gyro: Some(gyro),
+            ..Default::default()
         };
         let n = 50_000;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);

@@ -30,7 +30,7 @@ use crate::stats::Histogram1d;
 pub const MIN_FLOWS: usize = 256;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FlowAuditOptions {
+pub struct FlowAuditOptions<'a> {
     /// Simulations of the calibrated baseline that make each signature's null distribution.
     pub null_simulations: usize,
     /// Seeds the variance calibration pools.
@@ -39,14 +39,19 @@ pub struct FlowAuditOptions {
     /// the frame rate; every simulation goes through the same chain (see [`Measurement`]).
     /// None: the motion was measured at every frame (a camera).
     pub gyro: Option<Gyro>,
+    /// Spans of flow pairs the tracker measured as one displacement, the transmitter being off
+    /// inside them (a blinking transmitter; see [`Measurement::bridged`]): every simulation is
+    /// reported alike.
+    pub bridged: &'a [std::ops::Range<usize>],
 }
 
-impl Default for FlowAuditOptions {
+impl Default for FlowAuditOptions<'_> {
     fn default() -> Self {
         Self {
             null_simulations: 24,
             calibration_seeds: 4,
             gyro: None,
+            bridged: &[],
         }
     }
 }
@@ -56,7 +61,7 @@ pub struct Evidence<'a> {
     pub measured: &'a Flows,
     pub nominal: &'a Scenario,
     /// How the data were measured; the null's simulations are measured alike.
-    pub measurement: Measurement,
+    pub measurement: Measurement<'a>,
     /// The top of the spectral search band (Hz).
     pub band_hi_hz: f64,
     /// What the null simulates, for evidence sentences ("the calibrated model's", ...).
@@ -78,7 +83,7 @@ impl<'a> Evidence<'a> {
         measured: &'a Flows,
         nominal: &'a Scenario,
         against: &'static str,
-        measurement: Measurement,
+        measurement: Measurement<'a>,
         geometry: &'a Geometry,
         data: &'a Stats,
         null: &'a [Stats],
@@ -179,7 +184,7 @@ fn check_measured(measured: &Flows, nominal: &Scenario) -> Result<(), AuditError
 
 struct Context<'a> {
     nominal: &'a Scenario,
-    measurement: Measurement,
+    measurement: Measurement<'a>,
     calibration_seeds: Vec<u64>,
     progress: &'a Progress,
 }
@@ -357,8 +362,9 @@ pub fn audit_flows(
     let ctx = Context {
         nominal,
         measurement: Measurement {
-            resolution_px: detect_resolution_px(measured),
+            resolution_px: detect_resolution_px(measured, options.bridged),
             gyro: options.gyro,
+            bridged: options.bridged,
         },
         calibration_seeds: (0..options.calibration_seeds.max(1) as u64)
             .map(|i| split_seed(nominal.seed, i))

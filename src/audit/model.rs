@@ -354,10 +354,13 @@ pub fn quantise(x: &mut [f64], resolution_px: f64) {
 }
 
 /// The grid the data lives on: 0.1 px if every value is a multiple of 0.1 (as the paper's POC
-/// gave), else 0 (continuous).
-pub fn detect_resolution_px(f: &Flows) -> f64 {
+/// gave), else 0 (continuous). Pairs in `bridged` spans (a displacement spread over several
+/// pairs) are left out.
+pub fn detect_resolution_px(f: &Flows, bridged: &[std::ops::Range<usize>]) -> f64 {
     let on_grid = |x: &f64| ((x * 10.0) - (x * 10.0).round()).abs() < 1e-6;
-    if f.du.iter().chain(&f.dv).all(on_grid) {
+    let own = |k: &usize| !bridged.iter().any(|r| r.contains(k));
+    let values = (0..f.du.len()).filter(own).flat_map(|k| [f.du[k], f.dv[k]]);
+    if values.clone().all(|x| on_grid(&x)) && values.count() > 0 {
         0.1
     } else {
         0.0
@@ -367,20 +370,26 @@ pub fn detect_resolution_px(f: &Flows) -> f64 {
 /// How the measured flows were made, so that every simulation the audit compares with them is
 /// made alike.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Measurement {
+pub struct Measurement<'a> {
     /// The grid the flows are rounded to (0: continuous).
     pub resolution_px: f64,
     /// The flows come from a gyro's rates, sampled, integrated and interpolated to the frame
     /// times (an IMU's; [`through_gyro`]); None: measured at every frame.
     pub gyro: Option<Gyro>,
+    /// Spans of flow pairs measured as one displacement (a blinking transmitter was off between
+    /// their ends: the tracker correlated the frames on either side), each reported as the
+    /// span's displacement, rounded once, spread evenly over its pairs. Empty: every pair was
+    /// measured on its own.
+    pub bridged: &'a [std::ops::Range<usize>],
 }
 
-impl Measurement {
+impl Measurement<'_> {
     /// Continuous values through the same sampler: what the variance calibration works on.
     pub fn continuous(self) -> Self {
         Self {
             resolution_px: 0.0,
             gyro: self.gyro.map(Gyro::continuous),
+            ..self
         }
     }
 
@@ -414,8 +423,37 @@ impl Measurement {
             flows.du = through_gyro(&flows.du, fps, gyro);
             flows.dv = through_gyro(&flows.dv, fps, gyro);
         }
-        quantise(&mut flows.du, self.resolution_px);
-        quantise(&mut flows.dv, self.resolution_px);
+        for x in [&mut flows.du, &mut flows.dv] {
+            let spans = bridge(x, self.bridged, self.resolution_px);
+            quantise_outside(x, &spans, self.resolution_px);
+        }
+    }
+}
+
+/// Replaces each span of `x` by its sum, rounded to `resolution_px`, spread evenly over the
+/// span (what a tracker reports for pairs it measured as one displacement); returns a mask of
+/// the pairs so set.
+pub fn bridge(x: &mut [f64], spans: &[std::ops::Range<usize>], resolution_px: f64) -> Vec<bool> {
+    let mut bridged = vec![false; if spans.is_empty() { 0 } else { x.len() }];
+    let n = x.len();
+    for span in spans.iter().filter(|r| r.end <= n && !r.is_empty()) {
+        let mut total = [x[span.clone()].iter().sum::<f64>()];
+        quantise(&mut total, resolution_px);
+        let each = total[0] / span.len() as f64;
+        x[span.clone()].iter_mut().for_each(|v| *v = each);
+        bridged[span.clone()].iter_mut().for_each(|b| *b = true);
+    }
+    bridged
+}
+
+/// [`quantise`] of the values whose `bridged` mask is unset (an empty mask: all of them).
+fn quantise_outside(x: &mut [f64], bridged: &[bool], resolution_px: f64) {
+    if resolution_px > 0.0 {
+        for (k, v) in x.iter_mut().enumerate() {
+            if !bridged.get(k).copied().unwrap_or(false) {
+                *v = (*v / resolution_px).round() * resolution_px;
+            }
+        }
     }
 }
 
@@ -591,6 +629,35 @@ mod tests {
     }
 
     #[test]
+    fn bridged_spans_report_their_displacement_rounded_once_and_spread_evenly() {
+        let mut f = Flows {
+            du: vec![0.12, 0.04, 0.04, 0.05, 0.31],
+            dv: vec![0.0; 5],
+        };
+        let span = 1..4;
+        let m = Measurement {
+            resolution_px: 0.1,
+            bridged: std::slice::from_ref(&span),
+            ..Default::default()
+        };
+        m.apply(&mut f, 1000.0);
+        // Pairs 1-3 carry 0.13 px together: rounded once to 0.1, a third each; the others
+        // are rounded one by one.
+        for (got, want) in f.du.iter().zip([0.1, 0.1 / 3.0, 0.1 / 3.0, 0.1 / 3.0, 0.3]) {
+            assert!((got - want).abs() < 1e-12, "{:?}", f.du);
+        }
+        let data = Flows {
+            du: f.du.clone(),
+            dv: vec![0.0; 5],
+        };
+        assert_eq!(
+            detect_resolution_px(&data, std::slice::from_ref(&span)),
+            0.1
+        );
+        assert_eq!(detect_resolution_px(&data, &[]), 0.0);
+    }
+
+    #[test]
     fn split_seeds_differ_and_quantise_rounds_to_the_grid() {
         assert_ne!(split_seed(1, 0), split_seed(1, 1));
         assert_ne!(split_seed(1, 0), split_seed(2, 0));
@@ -603,6 +670,6 @@ mod tests {
             du: x.clone(),
             dv: x,
         };
-        assert_eq!(detect_resolution_px(&f), 0.1);
+        assert_eq!(detect_resolution_px(&f, &[]), 0.1);
     }
 }

@@ -57,7 +57,7 @@ pub struct TiltProbe<'a> {
     pub peak_hz: f64,
     pub axis: ImageAxis,
     pub seeds: &'a [u64],
-    pub measurement: Measurement,
+    pub measurement: Measurement<'a>,
     pub band_hi_hz: f64,
     pub fps: f64,
 }
@@ -75,7 +75,7 @@ impl<'a> TiltProbe<'a> {
         null: &[Stats],
         axis: ImageAxis,
         seeds: &'a [u64],
-        measurement: Measurement,
+        measurement: Measurement<'a>,
     ) -> Self {
         let i = axis as usize;
         let fps = nominal.fps;

@@ -171,7 +171,7 @@ struct Probe<'a> {
     regressor: &'a SpeedRegressor,
     axis: ImageAxis,
     seeds: Vec<u64>,
-    measurement: Measurement,
+    measurement: Measurement<'a>,
 }
 
 impl Probe<'_> {

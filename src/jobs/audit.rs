@@ -30,6 +30,10 @@ pub struct Tracked {
     /// The window of the first pair (given, or found by detection).
     pub roi: Roi,
     pub warnings: Vec<String>,
+    /// Flow pairs in runs the transmitter was off inside (blinking), each run measured as one
+    /// displacement spread evenly over its pairs, and every simulation reported alike; 0
+    /// without a blink sequence.
+    pub bridged_pairs: usize,
 }
 
 /// Audit errors are the data's fault: they name a field (or a row) and map to exit 2 / 4xx.
@@ -41,10 +45,13 @@ pub fn invalid(e: AuditError) -> JobError {
 }
 
 /// Runs an audit on flows already at hand, with the speed measured over each pair if known.
+/// The audit of `measured` (with its speed over each pair, if measured; `bridged`: runs of
+/// pairs measured as one displacement, see [`crate::audit::model::Measurement::bridged`]).
 pub fn run_on(
     spec: &AuditSpec,
     measured: &Flows,
     speed_kmh: Option<&[f64]>,
+    bridged: &[std::ops::Range<usize>],
     ctx: &JobContext,
 ) -> Result<AuditResult, JobError> {
     let mut scenario = spec.scenario.clone();
@@ -84,7 +91,11 @@ pub fn run_on(
             ),
         )));
     }
-    let report = audit_flows(&scenario, measured, spec.options, ctx.progress).map_err(invalid)?;
+    let options = crate::audit::FlowAuditOptions {
+        bridged,
+        ..spec.options
+    };
+    let report = audit_flows(&scenario, measured, options, ctx.progress).map_err(invalid)?;
     Ok(AuditResult {
         kind: "audit",
         report,
@@ -96,42 +107,78 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
     match &spec.measured {
         AuditMeasured::Flows(source) => {
             let measured = load_flow_series(ctx, source, "measured")?;
-            run_on(spec, &measured.flows, measured.speed_kmh.as_deref(), ctx)
+            run_on(
+                spec,
+                &measured.flows,
+                measured.speed_kmh.as_deref(),
+                &[],
+                ctx,
+            )
         }
         AuditMeasured::Frames(track_spec) => {
             let t = super::track::run_at(track_spec, ctx, "measured")?;
-            // A gap would shift every later flow in time against the model: say where.
-            if let Some(k) = t
-                .flows
+            // A blinking transmitter's off frames: each run of pairs they leave without an
+            // estimate was measured as one displacement, spread evenly over its pairs here and
+            // in every simulation alike.
+            let mut measured = Flows {
+                du: t.flows.du,
+                dv: t.flows.dv,
+            };
+            let spans: Vec<std::ops::Range<usize>> = t
+                .bridged
+                .iter()
+                .map(|b| b.first_pair..b.first_pair + b.pairs)
+                .collect();
+            for (b, span) in t.bridged.iter().zip(&spans) {
+                for k in span.clone() {
+                    measured.du[k] = b.du_px / b.pairs as f64;
+                    measured.dv[k] = b.dv_px / b.pairs as f64;
+                }
+            }
+            // Pairs after the last lit frame have no lit frame to bridge to: the record ends
+            // at the last lit frame (unless the spec fixed its length).
+            let mut warnings = t.warnings;
+            if let (Some(last_lit), false) = (t.last_lit_frame, spec.frames_given) {
+                // Pairs from the last lit frame on: pair k joins frames k and k + 1.
+                let after = measured.du.len().saturating_sub(last_lit);
+                if after > 0 && last_lit > 0 {
+                    warnings.push(format!(
+                        "the last {after} frame pairs follow the last lit frame ({last_lit}) \
+                         and cannot be bridged: audited the record up to it"
+                    ));
+                    measured.du.truncate(last_lit);
+                    measured.dv.truncate(last_lit);
+                }
+            }
+            // A gap left would shift every later flow in time against the model: say where.
+            if let Some(k) = measured
                 .du
                 .iter()
-                .zip(&t.flows.dv)
+                .zip(&measured.dv)
                 .position(|(a, b)| !a.is_finite() || !b.is_finite())
             {
-                let gaps = t.flows.du.iter().filter(|x| !x.is_finite()).count();
+                let gaps = measured.du.iter().filter(|x| !x.is_finite()).count();
                 return Err(SpecError::new(
                     "measured.frames",
                     format!(
                         "tracking gave no estimate for {gaps} frame pairs (the first: pair {k}, \
                          frames {k} and {}); an audit needs an unbroken series (check the \
-                         roi, the threshold, or a blink sequence)",
+                         roi, the threshold, or a blink sequence: with one, runs of unlit \
+                         frames between lit ones are bridged)",
                         k + 1
                     ),
                 )
                 .into());
             }
-            let measured = Flows {
-                du: t.flows.du,
-                dv: t.flows.dv,
-            };
-            let mut result = run_on(spec, &measured, None, ctx)?;
+            let mut result = run_on(spec, &measured, None, &spans, ctx)?;
             result.tracked = Some(Tracked {
                 frames: t.frames,
                 width_px: t.width_px,
                 height_px: t.height_px,
                 bit_depth: t.bit_depth,
                 roi: t.roi,
-                warnings: t.warnings,
+                warnings,
+                bridged_pairs: spans.iter().map(|r| r.len()).sum(),
             });
             Ok(result)
         }

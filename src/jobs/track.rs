@@ -34,6 +34,25 @@ pub struct TrackResult {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub kl: Option<Kl>,
     pub warnings: Vec<String>,
+    /// Under a blink sequence: the runs of pairs whose `flows` are null because the transmitter
+    /// was off inside them, each measured as one displacement between the lit frames at its
+    /// ends. Absent when there are none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub bridged: Vec<BridgedPairs>,
+    /// Under a blink sequence, the last frame the transmitter was lit in (for an audit, which
+    /// ends the record there).
+    #[serde(skip)]
+    pub last_lit_frame: Option<usize>,
+}
+
+/// Flow pairs `first_pair .. first_pair + pairs` measured as one displacement.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct BridgedPairs {
+    pub first_pair: usize,
+    pub pairs: usize,
+    /// The displacement over the whole run, px.
+    pub du_px: f64,
+    pub dv_px: f64,
 }
 
 pub fn run(spec: &TrackSpec, ctx: &JobContext) -> Result<TrackResult, JobError> {
@@ -120,5 +139,16 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
         simulated,
         kl,
         warnings: result.warnings,
+        last_lit_frame: result.last_lit_frame,
+        bridged: result
+            .bridges
+            .into_iter()
+            .map(|b| BridgedPairs {
+                first_pair: b.pairs.start,
+                pairs: b.pairs.len(),
+                du_px: b.du_px,
+                dv_px: b.dv_px,
+            })
+            .collect(),
     })
 }

@@ -79,6 +79,53 @@ pub struct TrackResult {
     /// The window of the first pair.
     pub roi: Roi,
     pub warnings: Vec<String>,
+    /// Under a blink sequence: the runs of pairs with no estimate of their own (the transmitter
+    /// off inside them), each measured as one displacement between the lit frames at its ends.
+    pub bridges: Vec<Bridge>,
+    /// Under a blink sequence: the last frame the transmitter was lit in (None: never).
+    pub last_lit_frame: Option<usize>,
+}
+
+/// Pairs in the longest run a cyclic chip sequence's off chips leave between lit frames (its
+/// longest run of off chips, plus one): 4 for Barker 11. 0 when no chip is lit.
+pub fn longest_bridge_pairs(chips: &[bool]) -> usize {
+    if !chips.iter().any(|&c| c) {
+        return 0;
+    }
+    let n = chips.len();
+    let start = chips.iter().position(|&c| c).expect("a lit chip");
+    let (mut longest, mut run) = (0, 0);
+    for i in 1..=n {
+        if chips[(start + i) % n] {
+            longest = longest.max(run);
+            run = 0;
+        } else {
+            run += 1;
+        }
+    }
+    longest + 1
+}
+
+/// A run of flow pairs measured as one displacement: the transmitter was off in the frames
+/// inside it, so the lit frames at its ends were correlated directly (each in the window as it
+/// stood then, the windows' offset added back; the search bound is the per-pair one times the
+/// longest run the blink sequence makes). A dark run longer than the sequence's is not the code
+/// (an occlusion, a dropout): it is not bridged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bridge {
+    pub pairs: std::ops::Range<usize>,
+    pub du_px: f64,
+    pub dv_px: f64,
+}
+
+/// The pixels of `roi` in a frame of `frame_width` px rows, row-major.
+fn window_pixels(frame: &[u16], frame_width: usize, roi: Roi) -> Vec<f32> {
+    (roi.y_px..roi.y_px + roi.height_px)
+        .flat_map(|y| {
+            let start = y * frame_width + roi.x_px;
+            frame[start..start + roi.width_px].iter().map(|&p| p as f32)
+        })
+        .collect()
 }
 
 /// Grows an inclusive box by `margin` px, clipped to the frame.
@@ -225,6 +272,13 @@ pub fn track(
     // Sub-pixel drift of the transmitter since the window was last placed.
     let (mut drift_u, mut drift_v) = (0.0f64, 0.0f64);
     let mut prev_on = true;
+    // The last lit frame, its window and that window's pixels, for bridging the off frames
+    // after it; one correlator for every bridge, bounded for the longest run the code makes.
+    let mut last_lit: Option<(usize, Roi)> = None;
+    let mut lit_pixels: Vec<f32> = Vec::new();
+    let longest_pairs = opts.blink.as_deref().map_or(0, longest_bridge_pairs);
+    let mut bridge_poc: Option<Poc> = None;
+    let mut bridges = Vec::new();
     // Only the band of rows the window can reach in this frame is decoded (seekable readers
     // skip the rest): the window's rows plus the farthest one move can take it.
     let reach = margin + config.max_shift_px.map_or(h, |b| b.ceil() as usize + 1);
@@ -253,6 +307,51 @@ pub fn track(
                 drift_u += du;
                 drift_v += dv;
             }
+            if let (true, false, Some((j, then))) = (on, prev_on, last_lit) {
+                let pairs = j..k;
+                let estimate = if pairs.len() <= longest_pairs {
+                    let poc = bridge_poc.get_or_insert_with(|| {
+                        let bound = config.max_shift_px.map(|b| b * longest_pairs as f64);
+                        Poc::new(
+                            roi.width_px,
+                            roi.height_px,
+                            PocConfig {
+                                max_shift_px: bound,
+                                ..config
+                            },
+                        )
+                    });
+                    poc.estimate(&lit_pixels, &window_pixels(&frame, w, roi))
+                } else {
+                    None
+                };
+                match estimate {
+                    Some(s) => {
+                        // Positions in the window plus where each window stood.
+                        let du_px = s.du_px + roi.x_px as f64 - then.x_px as f64;
+                        let dv_px = s.dv_px + roi.y_px as f64 - then.y_px as f64;
+                        drift_u += du_px;
+                        drift_v += dv_px;
+                        bridges.push(Bridge {
+                            pairs,
+                            du_px,
+                            dv_px,
+                        });
+                    }
+                    None if pairs.len() > longest_pairs => warnings.push(format!(
+                        "unlit from frame {} to {}, longer than the blink sequence leaves it: \
+                         pairs {j} to {} not bridged",
+                        j + 1,
+                        k - 1,
+                        k - 1
+                    )),
+                    None => warnings.push(format!(
+                        "lit frames {j} and {k} could not be correlated: pairs {j} to {} not \
+                         bridged",
+                        k - 1
+                    )),
+                }
+            }
         }
         if !on {
             poc.reset();
@@ -279,6 +378,11 @@ pub fn track(
                 poc.push_roi(&frame, w, roi.x_px, roi.y_px);
             }
         }
+        if on && check_lit {
+            last_lit = Some((k, roi));
+            lit_pixels.clear();
+            lit_pixels.extend(window_pixels(&frame, w, roi));
+        }
         if k % 64 == 0 && !progress(k as f64 / info.frames as f64) {
             return Err(input("frames", "cancelled".into()));
         }
@@ -290,6 +394,8 @@ pub fn track(
         flows,
         roi: first_roi,
         warnings,
+        bridges,
+        last_lit_frame: last_lit.map(|(k, _)| k),
     })
 }
 
@@ -438,16 +544,24 @@ mod tests {
     }
 
     #[test]
-    fn blinking_transmitter_is_found_and_off_pairs_are_null() {
-        // A steady lamp at (70, 20) and a blinking one drifting from (20, 30).
-        let base = moving_spot(22, 96, 64, (0.2, 0.1), Some((70.0, 20.0)));
+    fn the_longest_bridge_is_the_longest_cyclic_off_run_plus_one() {
+        assert_eq!(longest_bridge_pairs(&BARKER_11), 4);
+        // Off chips at both ends join across the cycle: 0 1 0 0 -> an off run of 3.
+        assert_eq!(longest_bridge_pairs(&[false, true, false, false]), 4);
+        assert_eq!(longest_bridge_pairs(&[true, true]), 1);
+        assert_eq!(longest_bridge_pairs(&[false, false]), 0);
+    }
+
+    /// A steady lamp at (70, 20) and one drifting from (20, 30) by (0.2, 0.1) px a frame,
+    /// sending Barker 11 and dark too in the frames `dark` picks; tracked with the code.
+    fn track_blinking(dark: impl Fn(usize) -> bool) -> TrackResult {
+        let mut src = moving_spot(22, 96, 64, (0.2, 0.1), Some((70.0, 20.0)));
         let mut frames = Vec::new();
         let mut buf = Vec::new();
-        let mut src = base;
         let mut k = 0;
         while src.next_frame(&mut buf).unwrap() {
             let mut f = buf.clone();
-            if !BARKER_11[k % 11] {
+            if !BARKER_11[k % 11] || dark(k) {
                 // Switch the drifting one off: keep only the steady lamp's half.
                 for (i, p) in f.iter_mut().enumerate() {
                     if i % 96 < 45 {
@@ -463,11 +577,46 @@ mod tests {
             blink: Some(BARKER_11.to_vec()),
             ..Default::default()
         };
-        let r = track(&mut src, &opts, |_| true).unwrap();
+        track(&mut src, &opts, |_| true).unwrap()
+    }
+
+    #[test]
+    fn a_dark_run_longer_than_the_code_makes_is_not_bridged() {
+        // Frames 11-13 dark as well: unlit from 10 to 16, 8 pairs where Barker 11 makes 4.
+        let r = track_blinking(|k| (11..14).contains(&k));
+        let spans: Vec<_> = r.bridges.iter().map(|b| b.pairs.clone()).collect();
+        assert_eq!(spans, vec![2..6, 6..9, 17..20]);
+        assert!(
+            r.warnings
+                .iter()
+                .any(|w| w.starts_with("unlit from frame 10 to 16, longer than the blink")),
+            "{:?}",
+            r.warnings
+        );
+        assert_eq!(r.last_lit_frame, Some(20));
+    }
+
+    #[test]
+    fn blinking_transmitter_is_found_and_off_pairs_are_null() {
+        let r = track_blinking(|_| false);
         assert!(r.roi.x_px < 30, "picked the blinking one: {:?}", r.roi);
         // Pair 0 (on, on) is measured; pair 2 (on, off) is not.
         assert!((r.flows.du[0] - 0.2).abs() < 0.02);
         assert!(r.flows.du[2].is_nan() && r.flows.du[3].is_nan());
+        // Barker 11 is lit in frames 0-2, 6, 9 of every 11: the off runs are bridged from
+        // the lit frames around them, each with the drift over its pairs.
+        let spans: Vec<_> = r.bridges.iter().map(|b| b.pairs.clone()).collect();
+        assert_eq!(spans, vec![2..6, 6..9, 9..11, 13..17, 17..20]);
+        for b in &r.bridges {
+            let n = b.pairs.len() as f64;
+            assert!((b.du_px - 0.2 * n).abs() < 0.05, "{b:?}");
+            assert!((b.dv_px - 0.1 * n).abs() < 0.05, "{b:?}");
+        }
+        // Every pair without an estimate of its own is in a bridge, but the last: the record
+        // ends in an off frame (21), with no lit frame after it.
+        let bridged = |k: usize| spans.iter().any(|r| r.contains(&k));
+        assert!((0..20).all(|k| r.flows.du[k].is_finite() || bridged(k)));
+        assert!(r.flows.du[20].is_nan() && !bridged(20));
     }
 
     #[test]

@@ -154,7 +154,7 @@ pub struct AuditSpec {
     /// True when the spec set `scenario.speed_kmh`; else a measured speed's mean stands in.
     pub speed_given: bool,
     pub measured: AuditMeasured,
-    pub options: FlowAuditOptions,
+    pub options: FlowAuditOptions<'static>,
 }
 
 /// What an audit measures: a flow series (CSV `frame,du,dv`), or frames that `track` turns
