@@ -374,4 +374,22 @@ fn a_blinking_transmitter_is_audited_across_its_off_frames() {
     // 0.3 mrad of yaw is 1.05 px of image amplitude at f = 3500 px.
     let a = top["params"]["amplitude_px"].as_f64().unwrap();
     assert!((a / 1.05 - 1.0).abs() < 0.3, "{a} px");
+
+    // A record that starts inside the code (its first three frames dark): audited from the
+    // first lit frame, where the camera is 3 frames nearer.
+    let rotated: Vec<bool> = (0..11).map(|i| BARKER_11[(i + 3) % 11]).collect();
+    let late = RenderOptions {
+        blink: Some(rotated),
+        ..Default::default()
+    };
+    let npy = rendered_npy_with(dir.path(), &scenario, &late);
+    let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
+        "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
+    let audit = run(&spec.to_string()).unwrap();
+    let warnings = audit["tracked"]["warnings"].to_string();
+    assert!(
+        warnings.contains("the first 3 frames are unlit"),
+        "{warnings}"
+    );
+    assert_eq!(audit["verdict"], "consistent", "{audit}");
 }

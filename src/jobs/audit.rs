@@ -124,7 +124,7 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
                 du: t.flows.du,
                 dv: t.flows.dv,
             };
-            let spans: Vec<std::ops::Range<usize>> = t
+            let mut spans: Vec<std::ops::Range<usize>> = t
                 .bridged
                 .iter()
                 .map(|b| b.first_pair..b.first_pair + b.pairs)
@@ -150,6 +150,30 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
                     measured.dv.truncate(last_lit);
                 }
             }
+            // Dark frames before the first lit one (a record that starts inside the code): the
+            // record starts at the first lit frame, with the scenario where that frame is.
+            let mut spec = std::borrow::Cow::Borrowed(spec);
+            if let (Some(first_lit), false) = (t.first_lit_frame, spec.frames_given) {
+                if first_lit > 0 && first_lit < measured.du.len() {
+                    let s = &spec.scenario;
+                    let moved_m = if s.link.closes_distance() {
+                        s.speed_mps() * first_lit as f64 / s.fps
+                    } else {
+                        0.0
+                    };
+                    warnings.push(format!(
+                        "the first {first_lit} frames are unlit (the record starts inside the \
+                         code): audited from frame {first_lit}, {moved_m:.2} m nearer the light \
+                         than scenario.distance_m"
+                    ));
+                    measured.du.drain(..first_lit);
+                    measured.dv.drain(..first_lit);
+                    for r in spans.iter_mut() {
+                        *r = r.start - first_lit..r.end - first_lit;
+                    }
+                    spec.to_mut().scenario.distance_m -= moved_m;
+                }
+            }
             // A gap left would shift every later flow in time against the model: say where.
             if let Some(k) = measured
                 .du
@@ -170,7 +194,7 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
                 )
                 .into());
             }
-            let mut result = run_on(spec, &measured, None, &spans, ctx)?;
+            let mut result = run_on(&spec, &measured, None, &spans, ctx)?;
             result.tracked = Some(Tracked {
                 frames: t.frames,
                 width_px: t.width_px,

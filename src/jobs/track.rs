@@ -39,8 +39,10 @@ pub struct TrackResult {
     /// ends. Absent when there are none.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub bridged: Vec<BridgedPairs>,
-    /// Under a blink sequence, the last frame the transmitter was lit in (for an audit, which
-    /// ends the record there).
+    /// Under a blink sequence, the first and the last frame the transmitter was lit in (for an
+    /// audit, which starts and ends the record there).
+    #[serde(skip)]
+    pub first_lit_frame: Option<usize>,
     #[serde(skip)]
     pub last_lit_frame: Option<usize>,
 }
@@ -139,6 +141,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
         simulated,
         kl,
         warnings: result.warnings,
+        first_lit_frame: result.first_lit_frame,
         last_lit_frame: result.last_lit_frame,
         bridged: result
             .bridges

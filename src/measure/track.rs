@@ -82,7 +82,9 @@ pub struct TrackResult {
     /// Under a blink sequence: the runs of pairs with no estimate of their own (the transmitter
     /// off inside them), each measured as one displacement between the lit frames at its ends.
     pub bridges: Vec<Bridge>,
-    /// Under a blink sequence: the last frame the transmitter was lit in (None: never).
+    /// Under a blink sequence: the first and the last frame the transmitter was lit in (None:
+    /// never).
+    pub first_lit_frame: Option<usize>,
     pub last_lit_frame: Option<usize>,
 }
 
@@ -275,6 +277,7 @@ pub fn track(
     // The last lit frame, its window and that window's pixels, for bridging the off frames
     // after it; one correlator for every bridge, bounded for the longest run the code makes.
     let mut last_lit: Option<(usize, Roi)> = None;
+    let mut first_lit_frame = None;
     let mut lit_pixels: Vec<f32> = Vec::new();
     let longest_pairs = opts.blink.as_deref().map_or(0, longest_bridge_pairs);
     let mut bridge_poc: Option<Poc> = None;
@@ -379,6 +382,7 @@ pub fn track(
             }
         }
         if on && check_lit {
+            first_lit_frame.get_or_insert(k);
             last_lit = Some((k, roi));
             lit_pixels.clear();
             lit_pixels.extend(window_pixels(&frame, w, roi));
@@ -395,6 +399,7 @@ pub fn track(
         roi: first_roi,
         warnings,
         bridges,
+        first_lit_frame,
         last_lit_frame: last_lit.map(|(k, _)| k),
     })
 }
@@ -593,7 +598,7 @@ mod tests {
             "{:?}",
             r.warnings
         );
-        assert_eq!(r.last_lit_frame, Some(20));
+        assert_eq!((r.first_lit_frame, r.last_lit_frame), (Some(0), Some(20)));
     }
 
     #[test]
