@@ -520,6 +520,31 @@ fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
 }
 
 #[test]
+fn a_record_longer_than_the_approach_is_refused_naming_the_distance_it_needs() {
+    // No speed column: 10 s at the nominal 30 km/h drive 83.3 m, past a light 60 m away
+    // (the spec alone, at its default 5000 frames, stops short of it).
+    let dir = tempfile::tempdir().unwrap();
+    let c = flow_case(Hidden::Nothing, 2, false).unwrap();
+    let flows = dir.path().join("long.csv");
+    let mut text = String::from("frame,du,dv\n");
+    for k in 0..2 * c.measured.du.len() {
+        let i = k % c.measured.du.len();
+        text += &format!("{k},{},{}\n", c.measured.du[i], c.measured.dv[i]);
+    }
+    std::fs::write(&flows, text).unwrap();
+    let e = run_job(
+        json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 60},
+                           "measured": {"file": flows}}),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "measured"
+            && s.message.contains("greater than 84.3")),
+        "{e}"
+    );
+}
+
+#[test]
 fn bad_curves_are_refused_by_row() {
     let c = pixel_case(HiddenPixel::Nothing, 3);
     let mut swapped = c.samples.clone();

@@ -179,6 +179,16 @@ fn rendered_npy_with(
     scenario: &Value,
     options: &occsim::measure::render::RenderOptions,
 ) -> std::path::PathBuf {
+    rendered_npy_dark_in(dir, scenario, options, 0..0)
+}
+
+/// [`rendered_npy_with`], with the frames in `dark` black (an occlusion).
+fn rendered_npy_dark_in(
+    dir: &Path,
+    scenario: &Value,
+    options: &occsim::measure::render::RenderOptions,
+    dark: std::ops::Range<usize>,
+) -> std::path::PathBuf {
     use occsim::measure::render::{render_frame, Roi};
     let s = occsim::spec::scenario::parse_scenario(scenario, "scenario").unwrap();
     let vib = s
@@ -198,6 +208,9 @@ fn rendered_npy_with(
         .enumerate()
         .map(|(k, pose)| {
             render_frame(&s, options, pose, k, roi, &mut buf);
+            if dark.contains(&k) {
+                buf.iter_mut().for_each(|p| *p = 0);
+            }
             buf.clone()
         })
         .collect();
@@ -391,5 +404,59 @@ fn a_blinking_transmitter_is_audited_across_its_off_frames() {
         warnings.contains("the first 3 frames are unlit"),
         "{warnings}"
     );
+    assert_eq!(audit["tracked"]["first_audited_frame"], 3);
+    let at_start_m = analytic["scenario"]["distance_m"].as_f64().unwrap();
+    let speed_mps = analytic["scenario"]["speed_kmh"].as_f64().unwrap() / 3.6;
+    let moved_m = at_start_m - audit["tracked"]["distance_m"].as_f64().unwrap();
+    assert!(
+        (moved_m - speed_mps * 0.003).abs() < 1e-9,
+        "moved {moved_m} m"
+    );
     assert_eq!(audit["verdict"], "consistent", "{audit}");
+}
+
+#[test]
+fn a_blinking_record_that_starts_unlit_on_a_v2v_link_keeps_its_spacing() {
+    // v2v: both cars drive at one speed, so the spacing at the first lit frame is the spec's.
+    use occsim::measure::render::{RenderOptions, BARKER_11};
+    let scenario = serde_json::json!({"link": "v2v", "frames": 1000, "seed": 8,
+        "camera": {"width_px": 96, "height_px": 96},
+        "transmitter": {"type": "led", "diameter_mm": 50}});
+    let dir = tempfile::tempdir().unwrap();
+    let rotated: Vec<bool> = (0..11).map(|i| BARKER_11[(i + 3) % 11]).collect();
+    let options = RenderOptions {
+        blink: Some(rotated),
+        ..Default::default()
+    };
+    let npy = rendered_npy_with(dir.path(), &scenario, &options);
+    let mut nominal = scenario.clone();
+    nominal.as_object_mut().unwrap().remove("frames");
+    let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
+        "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
+    let audit = run(&spec.to_string()).unwrap();
+    let tracked = &audit["tracked"];
+    assert_eq!(tracked["first_audited_frame"], 3, "{tracked}");
+    let spacing_m = occsim::spec::scenario::parse_scenario(&nominal, "scenario")
+        .unwrap()
+        .distance_m;
+    assert_eq!(tracked["distance_m"].as_f64().unwrap(), spacing_m);
+    assert!(
+        tracked["warnings"]
+            .to_string()
+            .contains("the link keeps it"),
+        "{tracked}"
+    );
+
+    // An occlusion of frames 500-519 cannot be bridged: the error counts frames as the file
+    // does (the last lit frame before it is 498), not from the first audited frame.
+    let npy = rendered_npy_dark_in(dir.path(), &scenario, &options, 500..520);
+    let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
+        "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
+    match run(&spec.to_string()) {
+        Err(JobError::Invalid(e)) => assert!(
+            e.field == "measured.frames" && e.message.contains("pair 498, frames 498 and 499"),
+            "{e}"
+        ),
+        other => panic!("{other:?}"),
+    }
 }

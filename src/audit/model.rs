@@ -358,7 +358,15 @@ pub fn quantise(x: &mut [f64], resolution_px: f64) {
 /// pairs) are left out.
 pub fn detect_resolution_px(f: &Flows, bridged: &[std::ops::Range<usize>]) -> f64 {
     let on_grid = |x: &f64| ((x * 10.0) - (x * 10.0).round()).abs() < 1e-6;
-    let own = |k: &usize| !bridged.iter().any(|r| r.contains(k));
+    // One mask, so a long record of many short spans costs one pass.
+    let mut in_span = vec![false; f.du.len()];
+    for r in bridged {
+        let end = r.end.min(in_span.len());
+        in_span[r.start.min(end)..end]
+            .iter_mut()
+            .for_each(|b| *b = true);
+    }
+    let own = |k: &usize| !in_span[*k];
     let values = (0..f.du.len()).filter(own).flat_map(|k| [f.du[k], f.dv[k]]);
     if values.clone().all(|x| on_grid(&x)) && values.count() > 0 {
         0.1

@@ -34,6 +34,11 @@ pub struct Tracked {
     /// displacement spread evenly over its pairs, and every simulation reported alike; 0
     /// without a blink sequence.
     pub bridged_pairs: usize,
+    /// The first frame audited (0, or a blinking record's first lit frame) ...
+    pub first_audited_frame: usize,
+    /// ... and the scenario's distance there, m (`scenario.distance_m` less the distance
+    /// driven to it on a closing link).
+    pub distance_m: f64,
 }
 
 /// Audit errors are the data's fault: they name a field (or a row) and map to exit 2 / 4xx.
@@ -76,21 +81,7 @@ pub fn run_on(
         }
         scenario.frames = measured.du.len() as u32 + 1;
     }
-    if let (Some(v), Some(frame)) = (
-        speed_kmh,
-        crate::physics::motion::frame_reaching_transmitter(&scenario),
-    ) {
-        let travel_m: f64 = v.iter().sum::<f64>() / 3.6 / scenario.fps;
-        return Err(JobError::Invalid(SpecError::new(
-            "measured",
-            format!(
-                "at the measured speed (the speed_kmh column) the camera comes within 1 m of the \
-                 light at frame {frame}: the record drives {travel_m:.1} m; make \
-                 scenario.distance_m greater than {:.1}",
-                travel_m + 1.0
-            ),
-        )));
-    }
+    stays_clear_of_the_light(&scenario, speed_kmh)?;
     let options = crate::audit::FlowAuditOptions {
         bridged,
         ..spec.options
@@ -101,6 +92,38 @@ pub fn run_on(
         report,
         tracked: None,
     })
+}
+
+/// The record, driven at the measured speed (or the scenario's), must stay more than
+/// [`MIN_DEPTH_M`] from the light: else an error naming `measured` and the distance needed.
+fn stays_clear_of_the_light(
+    scenario: &crate::physics::scenario::Scenario,
+    speed_kmh: Option<&[f64]>,
+) -> Result<(), JobError> {
+    use crate::physics::motion::{frame_reaching_transmitter, MIN_DEPTH_M};
+    let Some(frame) = frame_reaching_transmitter(scenario) else {
+        return Ok(());
+    };
+    let (travel_m, at) = match speed_kmh {
+        Some(v) => (
+            v.iter().sum::<f64>() / 3.6 / scenario.fps,
+            "at the measured speed (the speed_kmh column)".to_string(),
+        ),
+        None => (
+            scenario.speed_mps() * scenario.duration_s(),
+            format!("at scenario.speed_kmh {}", scenario.speed_kmh),
+        ),
+    };
+    Err(JobError::Invalid(SpecError::new(
+        "measured",
+        format!(
+            "{at} the camera comes within {MIN_DEPTH_M} m of the light at frame {frame}: the \
+             record's {} frames drive {travel_m:.1} m; make scenario.distance_m greater than \
+             {:.1}",
+            scenario.frames,
+            travel_m + MIN_DEPTH_M
+        ),
+    )))
 }
 
 pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> {
@@ -135,64 +158,75 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
                     measured.dv[k] = b.dv_px / b.pairs as f64;
                 }
             }
-            // Pairs after the last lit frame have no lit frame to bridge to: the record ends
-            // at the last lit frame (unless the spec fixed its length).
+            // Unlit frames at the record's ends have no lit frame on one side to bridge to: the
+            // record is audited from its first lit frame to its last (unless the spec fixed its
+            // length). Pair k joins frames k and k + 1.
             let mut warnings = t.warnings;
-            if let (Some(last_lit), false) = (t.last_lit_frame, spec.frames_given) {
-                // Pairs from the last lit frame on: pair k joins frames k and k + 1.
-                let after = measured.du.len().saturating_sub(last_lit);
-                if after > 0 && last_lit > 0 {
-                    warnings.push(format!(
-                        "the last {after} frame pairs follow the last lit frame ({last_lit}) \
-                         and cannot be bridged: audited the record up to it"
-                    ));
-                    measured.du.truncate(last_lit);
-                    measured.dv.truncate(last_lit);
-                }
-            }
-            // Dark frames before the first lit one (a record that starts inside the code): the
-            // record starts at the first lit frame, with the scenario where that frame is.
-            let mut spec = std::borrow::Cow::Borrowed(spec);
-            if let (Some(first_lit), false) = (t.first_lit_frame, spec.frames_given) {
-                if first_lit > 0 && first_lit < measured.du.len() {
-                    let s = &spec.scenario;
-                    let moved_m = if s.link.closes_distance() {
-                        s.speed_mps() * first_lit as f64 / s.fps
-                    } else {
-                        0.0
-                    };
-                    warnings.push(format!(
-                        "the first {first_lit} frames are unlit (the record starts inside the \
-                         code): audited from frame {first_lit}, {moved_m:.2} m nearer the light \
-                         than scenario.distance_m"
-                    ));
-                    measured.du.drain(..first_lit);
-                    measured.dv.drain(..first_lit);
-                    for r in spans.iter_mut() {
-                        *r = r.start - first_lit..r.end - first_lit;
-                    }
-                    spec.to_mut().scenario.distance_m -= moved_m;
-                }
-            }
-            // A gap left would shift every later flow in time against the model: say where.
-            if let Some(k) = measured
-                .du
-                .iter()
-                .zip(&measured.dv)
-                .position(|(a, b)| !a.is_finite() || !b.is_finite())
+            let n = measured.du.len();
+            let (start, end) = match (t.first_lit_frame, t.last_lit_frame, spec.frames_given) {
+                (Some(first), Some(last), false) if first < last.min(n) => (first, last.min(n)),
+                _ => (0, n),
+            };
+            // A gap left would shift every later flow in time against the model: say where,
+            // in the file's frame numbers.
+            if let Some(k) =
+                (start..end).find(|&k| !measured.du[k].is_finite() || !measured.dv[k].is_finite())
             {
-                let gaps = measured.du.iter().filter(|x| !x.is_finite()).count();
+                let gaps = (start..end)
+                    .filter(|&k| !measured.du[k].is_finite())
+                    .count();
                 return Err(SpecError::new(
                     "measured.frames",
                     format!(
                         "tracking gave no estimate for {gaps} frame pairs (the first: pair {k}, \
                          frames {k} and {}); an audit needs an unbroken series (check the \
                          roi, the threshold, or a blink sequence: with one, runs of unlit \
-                         frames between lit ones are bridged)",
+                         frames between lit ones are bridged, and unlit frames at the \
+                         record's ends are left out when scenario.frames is not given)",
                         k + 1
                     ),
                 )
                 .into());
+            }
+            if end < n {
+                warnings.push(format!(
+                    "the last {} frame pairs follow the last lit frame ({end}) and cannot be \
+                     bridged: audited the record up to it",
+                    n - end
+                ));
+            }
+            measured.du.truncate(end);
+            measured.dv.truncate(end);
+            // The whole record to the last lit frame must stay clear of the light (checked
+            // before the start moves, so the distance the error asks for is the spec's).
+            if !spec.frames_given {
+                let mut to_end = spec.scenario.clone();
+                to_end.frames = end as u32 + 1;
+                stays_clear_of_the_light(&to_end, None)?;
+            }
+            // A record that starts unlit (inside the code, or before the light is seen) starts
+            // at its first lit frame, with the scenario where the camera is then.
+            let mut spec = std::borrow::Cow::Borrowed(spec);
+            if start > 0 {
+                let s = &spec.scenario;
+                let moved = if s.link.closes_distance() {
+                    let moved_m = s.speed_mps() * start as f64 / s.fps;
+                    format!("{moved_m:.2} m nearer the light than scenario.distance_m")
+                } else {
+                    "at the spacing of scenario.distance_m (the link keeps it)".to_string()
+                };
+                warnings.push(format!(
+                    "the first {start} frames are unlit: audited from frame {start}, {moved}"
+                ));
+                measured.du.drain(..start);
+                measured.dv.drain(..start);
+                for r in spans.iter_mut() {
+                    *r = r.start - start..r.end - start;
+                }
+                let s = &mut spec.to_mut().scenario;
+                if s.link.closes_distance() {
+                    s.distance_m -= s.speed_mps() * start as f64 / s.fps;
+                }
             }
             let mut result = run_on(&spec, &measured, None, &spans, ctx)?;
             result.tracked = Some(Tracked {
@@ -203,6 +237,8 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
                 roi: t.roi,
                 warnings,
                 bridged_pairs: spans.iter().map(|r| r.len()).sum(),
+                first_audited_frame: start,
+                distance_m: spec.scenario.distance_m,
             });
             Ok(result)
         }

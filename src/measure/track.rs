@@ -18,7 +18,7 @@ use super::binary::{
     blink_correlation, components, default_threshold, open_close, threshold, Square,
 };
 use super::frames::{FrameError, FrameSource};
-use super::poc::{Poc, PocConfig};
+use super::poc::{Poc, PocConfig, Shift};
 use super::render::Roi;
 use crate::physics::motion::Flows;
 
@@ -128,6 +128,15 @@ fn window_pixels(frame: &[u16], frame_width: usize, roi: Roi) -> Vec<f32> {
             frame[start..start + roi.width_px].iter().map(|&p| p as f32)
         })
         .collect()
+}
+
+/// The transmitter's displacement in the frame from a correlation of two windows' pixels
+/// (`then`'s, earlier; `now`'s): its shift within the windows plus how far the window moved.
+fn frame_displacement(s: Shift, then: Roi, now: Roi) -> (f64, f64) {
+    (
+        s.du_px + now.x_px as f64 - then.x_px as f64,
+        s.dv_px + now.y_px as f64 - then.y_px as f64,
+    )
 }
 
 /// Grows an inclusive box by `margin` px, clipped to the frame.
@@ -330,9 +339,7 @@ pub fn track(
                 };
                 match estimate {
                     Some(s) => {
-                        // Positions in the window plus where each window stood.
-                        let du_px = s.du_px + roi.x_px as f64 - then.x_px as f64;
-                        let dv_px = s.dv_px + roi.y_px as f64 - then.y_px as f64;
+                        let (du_px, dv_px) = frame_displacement(s, then, roi);
                         drift_u += du_px;
                         drift_v += dv_px;
                         bridges.push(Bridge {
@@ -477,7 +484,10 @@ fn detect(
             .max_by(|a, b| luminance(a, &frames[0]).total_cmp(&luminance(b, &frames[0])))
             .expect("not empty"),
     };
-    let margin = (opts.max_flow_px.ceil() as usize + 2).max(3) * 2;
+    // The window holds the motion between two lit frames: a blinking transmitter's moves
+    // over its code's longest dark run before the tracker sees it again.
+    let between_lit = opts.blink.as_deref().map_or(1, longest_bridge_pairs).max(1);
+    let margin = ((opts.max_flow_px * between_lit as f64).ceil() as usize + 2).max(3) * 2;
     Ok(Some(window_around(
         best.x0, best.y0, best.x1, best.y1, margin, w, h,
     )))
@@ -549,6 +559,36 @@ mod tests {
     }
 
     #[test]
+    fn a_bridge_across_windows_that_moved_adds_the_move_back() {
+        // The spot moves (+4.3, -2.6) px in the frame; the window moved (+3, -2) meanwhile,
+        // so the correlation sees (+1.3, -0.6) and the move is added back.
+        let (w, h) = (96, 64);
+        let to_u16 = |img: Vec<f32>| -> Vec<u16> { img.iter().map(|&p| p as u16 + 5).collect() };
+        let a = to_u16(spot_image(w, h, 30.0, 30.0, 4.0, 0.7, 250.0));
+        let b = to_u16(spot_image(w, h, 34.3, 27.4, 4.0, 0.7, 250.0));
+        let window = |x_px, y_px| Roi {
+            x_px,
+            y_px,
+            width_px: 32,
+            height_px: 32,
+        };
+        let (then, now) = (window(14, 14), window(17, 12));
+        let mut poc = Poc::new(32, 32, PocConfig::default());
+        let s = poc
+            .estimate(&window_pixels(&a, w, then), &window_pixels(&b, w, now))
+            .unwrap();
+        assert!(
+            (s.du_px - 1.3).abs() < 0.05 && (s.dv_px + 0.6).abs() < 0.05,
+            "{s:?}"
+        );
+        let (du, dv) = frame_displacement(s, then, now);
+        assert!(
+            (du - 4.3).abs() < 0.05 && (dv + 2.6).abs() < 0.05,
+            "{du} {dv}"
+        );
+    }
+
+    #[test]
     fn the_longest_bridge_is_the_longest_cyclic_off_run_plus_one() {
         assert_eq!(longest_bridge_pairs(&BARKER_11), 4);
         // Off chips at both ends join across the cycle: 0 1 0 0 -> an off run of 3.
@@ -583,6 +623,62 @@ mod tests {
             ..Default::default()
         };
         track(&mut src, &opts, |_| true).unwrap()
+    }
+
+    #[test]
+    fn a_transmitter_that_speeds_up_stays_in_its_window_across_the_longest_dark_run() {
+        // Slow while it is detected (0.2 px a frame over the first 11), then 2.6 px a frame
+        // (the tracker told so): 10.4 px over Barker 11's longest run of 4 pairs, twice the
+        // follow step's margin; the window must still hold it at the next lit frame.
+        let (w, h) = (160, 64);
+        let u_px = |k: usize| 20.0 + 0.2 * k.min(11) as f64 + 2.6 * k.saturating_sub(11) as f64;
+        let frames: Vec<Vec<u16>> = (0..44)
+            .map(|k| {
+                let lit = BARKER_11[k % 11];
+                spot_image(w, h, u_px(k), 30.0, 4.0, 0.7, if lit { 250.0 } else { 0.0 })
+                    .iter()
+                    .map(|&p| (p + 5.0).round().min(255.0) as u16)
+                    .collect()
+            })
+            .collect();
+        let opts = TrackOptions {
+            blink: Some(BARKER_11.to_vec()),
+            max_flow_px: 2.6,
+            ..Default::default()
+        };
+        let r = track(&mut MemoryFrames::new(w, h, 8, frames), &opts, |_| true).unwrap();
+        let spans: Vec<_> = r.bridges.iter().map(|b| b.pairs.clone()).collect();
+        assert_eq!(spans.len(), 11, "{spans:?} {:?}", r.warnings);
+        for b in &r.bridges {
+            let want: f64 = b.pairs.clone().map(|k| u_px(k + 1) - u_px(k)).sum();
+            assert!(
+                (b.du_px - want).abs() < 0.1 && b.dv_px.abs() < 0.1,
+                "{b:?} {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_blinking_spot_moving_farther_than_its_size_per_dark_run_is_not_detected() {
+        // The limit docs/measure.md states: 2.9 px a frame breaks a 4 px spot's trail over
+        // the code's first frames into pieces, none of which blinks with the code.
+        let mut src = moving_spot(22, 128, 64, (2.9, 0.0), None);
+        let mut frames = Vec::new();
+        let mut buf = Vec::new();
+        while src.next_frame(&mut buf).unwrap() {
+            if !BARKER_11[frames.len() % 11] {
+                buf.iter_mut().for_each(|p| *p = 5);
+            }
+            frames.push(buf.clone());
+        }
+        let opts = TrackOptions {
+            blink: Some(BARKER_11.to_vec()),
+            ..Default::default()
+        };
+        match track(&mut MemoryFrames::new(128, 64, 8, frames), &opts, |_| true) {
+            Err(TrackError::Input { field, .. }) => assert_eq!(field, "blink"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
