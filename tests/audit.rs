@@ -487,6 +487,21 @@ fn bad_flows_are_refused_by_name() {
     );
 }
 
+/// An audit 60 m from the light of the flows in `csv`, refused naming `measured` and the
+/// distance it needs.
+fn refused_at_60_m(csv: &std::path::Path, needs: &str) {
+    let e = run_job(
+        json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 60},
+                           "measured": {"file": csv}}),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, JobError::Invalid(ref s) if s.field == "measured"
+            && s.message.contains(&format!("greater than {needs}"))),
+        "{e}"
+    );
+}
+
 #[test]
 fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
     let dir = tempfile::tempdir().unwrap();
@@ -498,16 +513,7 @@ fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
     }
     std::fs::write(&flows, text).unwrap();
     // 5 s at 60 km/h drive 83 m; the nominal 30 km/h would drive 42.
-    let e = run_job(
-        json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 60},
-                           "measured": {"file": flows}}),
-    )
-    .unwrap_err();
-    assert!(
-        matches!(e, JobError::Invalid(ref s) if s.field == "measured"
-            && s.message.contains("greater than 84.3")),
-        "{e}"
-    );
+    refused_at_60_m(&flows, "84.3");
     // Far enough, it runs, and the result says at what speed.
     let out = run_job(
         json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 120,
@@ -517,31 +523,17 @@ fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
     .unwrap();
     let mean = out["details"]["speed_kmh"]["mean"].as_f64().unwrap();
     assert!((mean - 60.0).abs() < 1e-9, "{mean}");
-}
 
-#[test]
-fn a_record_longer_than_the_approach_is_refused_naming_the_distance_it_needs() {
-    // No speed column: 10 s at the nominal 30 km/h drive 83.3 m, past a light 60 m away
-    // (the spec alone, at its default 5000 frames, stops short of it).
-    let dir = tempfile::tempdir().unwrap();
-    let c = flow_case(Hidden::Nothing, 2, false).unwrap();
-    let flows = dir.path().join("long.csv");
+    // No speed column: 10 s at the nominal 30 km/h drive 83.3 m, past the light too (the
+    // spec alone, at its default 5000 frames, stops short of it).
+    let long = dir.path().join("long.csv");
     let mut text = String::from("frame,du,dv\n");
     for k in 0..2 * c.measured.du.len() {
         let i = k % c.measured.du.len();
         text += &format!("{k},{},{}\n", c.measured.du[i], c.measured.dv[i]);
     }
-    std::fs::write(&flows, text).unwrap();
-    let e = run_job(
-        json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 60},
-                           "measured": {"file": flows}}),
-    )
-    .unwrap_err();
-    assert!(
-        matches!(e, JobError::Invalid(ref s) if s.field == "measured"
-            && s.message.contains("greater than 84.3")),
-        "{e}"
-    );
+    std::fs::write(&long, text).unwrap();
+    refused_at_60_m(&long, "84.3");
 }
 
 #[test]

@@ -291,20 +291,31 @@ fn an_audit_of_frames_names_bad_fields_under_measured() {
     }
 }
 
+/// A 50 mm LED on a 96 x 96 px camera: a small image to render blinking records of.
+fn led_on_a_small_camera(link: &str, frames: u32, seed: u64) -> Value {
+    serde_json::json!({"link": link, "frames": frames, "seed": seed,
+        "camera": {"width_px": 96, "height_px": 96},
+        "transmitter": {"type": "led", "diameter_mm": 50}})
+}
+
+/// Render options sending Barker 11 from its chip `start` (a record that starts inside the
+/// code when start > 0).
+fn barker_11_from_chip(start: usize) -> occsim::measure::render::RenderOptions {
+    use occsim::measure::render::BARKER_11;
+    occsim::measure::render::RenderOptions {
+        blink: Some((0..11).map(|i| BARKER_11[(i + start) % 11]).collect()),
+        ..Default::default()
+    }
+}
+
 #[test]
 fn a_blinking_transmitter_is_audited_across_its_off_frames() {
     // The transmitter sends Barker 11 (lit in 5 frames of 11): the runs of off frames are
     // bridged by correlating the lit frames around them, and the audit reports every
     // simulation alike, so the record is audited whole.
-    use occsim::measure::render::{RenderOptions, BARKER_11};
-    let scenario = serde_json::json!({"link": "i2v", "frames": 2000, "seed": 5,
-        "camera": {"width_px": 96, "height_px": 96},
-        "transmitter": {"type": "led", "diameter_mm": 50}});
+    let scenario = led_on_a_small_camera("i2v", 2000, 5);
     let dir = tempfile::tempdir().unwrap();
-    let options = RenderOptions {
-        blink: Some(BARKER_11.to_vec()),
-        ..Default::default()
-    };
+    let options = barker_11_from_chip(0);
     let npy = rendered_npy_with(dir.path(), &scenario, &options);
     let chips = "11100010010";
     let tracked = run(&format!(
@@ -390,12 +401,7 @@ fn a_blinking_transmitter_is_audited_across_its_off_frames() {
 
     // A record that starts inside the code (its first three frames dark): audited from the
     // first lit frame, where the camera is 3 frames nearer.
-    let rotated: Vec<bool> = (0..11).map(|i| BARKER_11[(i + 3) % 11]).collect();
-    let late = RenderOptions {
-        blink: Some(rotated),
-        ..Default::default()
-    };
-    let npy = rendered_npy_with(dir.path(), &scenario, &late);
+    let npy = rendered_npy_with(dir.path(), &scenario, &barker_11_from_chip(3));
     let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
         "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
     let audit = run(&spec.to_string()).unwrap();
@@ -418,16 +424,9 @@ fn a_blinking_transmitter_is_audited_across_its_off_frames() {
 #[test]
 fn a_blinking_record_that_starts_unlit_on_a_v2v_link_keeps_its_spacing() {
     // v2v: both cars drive at one speed, so the spacing at the first lit frame is the spec's.
-    use occsim::measure::render::{RenderOptions, BARKER_11};
-    let scenario = serde_json::json!({"link": "v2v", "frames": 1000, "seed": 8,
-        "camera": {"width_px": 96, "height_px": 96},
-        "transmitter": {"type": "led", "diameter_mm": 50}});
+    let scenario = led_on_a_small_camera("v2v", 1000, 8);
     let dir = tempfile::tempdir().unwrap();
-    let rotated: Vec<bool> = (0..11).map(|i| BARKER_11[(i + 3) % 11]).collect();
-    let options = RenderOptions {
-        blink: Some(rotated),
-        ..Default::default()
-    };
+    let options = barker_11_from_chip(3);
     let npy = rendered_npy_with(dir.path(), &scenario, &options);
     let mut nominal = scenario.clone();
     nominal.as_object_mut().unwrap().remove("frames");
