@@ -99,16 +99,17 @@ fn bad_track_inputs_name_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let empty = dir.path().join("empty.npy");
     std::fs::write(&empty, write_npy(8, 8, 8, &[])).unwrap();
-    match run(&format!(
-        r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
-        empty.display()
-    )) {
-        Err(JobError::Invalid(e)) => assert!(
-            e.field == "frames" && e.message.contains("zero frames"),
-            "{e}"
-        ),
+    let track_file = |path: &Path| {
+        run(&format!(
+            r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
+            path.display()
+        ))
+    };
+    let refused = |got: Result<Value, JobError>, field: &str, says: &str| match got {
+        Err(JobError::Invalid(e)) => assert!(e.field == field && e.message.contains(says), "{e}"),
         other => panic!("{other:?}"),
-    }
+    };
+    refused(track_file(&empty), "frames", "zero frames");
     // A dark frame too large for phase correlation as a whole: refused, not allocated.
     let dark = dir.path().join("dark.npy");
     let (h, w) = (1024, 4200);
@@ -117,16 +118,7 @@ fn bad_track_inputs_name_the_field() {
         write_npy(w, h, 8, &[vec![0u16; h * w], vec![0u16; h * w]]),
     )
     .unwrap();
-    match run(&format!(
-        r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
-        dark.display()
-    )) {
-        Err(JobError::Invalid(e)) => assert!(
-            e.field == "roi" && e.message.contains("4200 x 1024 px"),
-            "{e}"
-        ),
-        other => panic!("{other:?}"),
-    }
+    refused(track_file(&dark), "roi", "4200 x 1024 px");
     match run(r#"{"kind":"track","fps":1000}"#) {
         Err(JobError::Invalid(e)) => assert_eq!(e.field, "frames"),
         other => panic!("{other:?}"),
