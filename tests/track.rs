@@ -110,6 +110,14 @@ fn bad_track_inputs_name_the_field() {
         other => panic!("{other:?}"),
     };
     refused(track_file(&empty), "frames", "zero frames");
+    // A path that is not there is said to be missing, whatever its name ends in.
+    for missing in ["no_such_dir", "no_such_dir/", "frame_0001.png"] {
+        refused(
+            track_file(&dir.path().join(missing)),
+            "frames",
+            "no such file or directory",
+        );
+    }
     // A dark frame too large for phase correlation as a whole: refused, not allocated.
     let dark = dir.path().join("dark.npy");
     let (h, w) = (1024, 4200);

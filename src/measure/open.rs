@@ -32,6 +32,9 @@ pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource + Send>, FrameErro
     if path.is_dir() {
         return open_dir(path);
     }
+    if !path.exists() {
+        return Err(FrameError::new(&shown(path), "no such file or directory"));
+    }
     match ext_lower(path).as_str() {
         "npy" => Ok(Box::new(NpyReader::new(open_file(path)?, &shown(path))?)),
         "cih" | "cihx" => open_photron(path),

@@ -300,11 +300,16 @@ fn parse_render(
 
 /// Parses an on/off chip string such as "11100010010".
 fn parse_chips(text: &str, path: &str) -> Result<Vec<bool>, SpecError> {
-    if text.is_empty() || text.len() > 4096 || !text.chars().all(|c| c == '0' || c == '1') {
-        return Err(SpecError::new(
-            path,
-            "must be a string of 1 to 4096 chips '0' (off) and '1' (on), e.g. \"11100010010\"",
-        ));
+    let rule = "must be a string of 1 to 4096 chips '0' (off) and '1' (on), e.g. \"11100010010\"";
+    if text.is_empty() || text.len() > 4096 {
+        return Err(SpecError::new(path, rule));
+    }
+    if let Some((i, c)) = text
+        .chars()
+        .enumerate()
+        .find(|(_, c)| *c != '0' && *c != '1')
+    {
+        return Err(SpecError::new(path, format!("{rule}; chip {i} is {c:?}")));
     }
     Ok(text.chars().map(|c| c == '1').collect())
 }
