@@ -513,7 +513,7 @@ fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
     }
     std::fs::write(&flows, text).unwrap();
     // 5 s at 60 km/h drive 83 m; the nominal 30 km/h would drive 42.
-    refused_at_60_m(&flows, "84.3");
+    refused_at_60_m(&flows, "84.4");
     // Far enough, it runs, and the result says at what speed.
     let out = run_job(
         json!({"kind": "audit", "scenario": {"link": "i2v", "distance_m": 120,
@@ -533,7 +533,7 @@ fn a_measured_speed_that_reaches_the_light_is_refused_naming_the_measurement() {
         text += &format!("{k},{},{}\n", c.measured.du[i], c.measured.dv[i]);
     }
     std::fs::write(&long, text).unwrap();
-    refused_at_60_m(&long, "84.3");
+    refused_at_60_m(&long, "84.4");
 }
 
 #[test]

@@ -131,9 +131,18 @@ fn bad_track_inputs_name_the_field() {
         Err(JobError::Invalid(e)) => assert_eq!(e.field, "frames"),
         other => panic!("{other:?}"),
     }
-    match run(r#"{"kind":"track","frames":{"file":"x.npy"},"blink":"10a"}"#) {
-        Err(JobError::Invalid(e)) => assert_eq!(e.field, "blink"),
-        other => panic!("{other:?}"),
+    // A bad chip is named by its place, counted in characters from 0.
+    for (chips, says) in [
+        ("10a", "chip 2 (counted from 0) is 'a'"),
+        ("1é0", "chip 1 (counted from 0) is 'é'"),
+    ] {
+        refused(
+            run(&format!(
+                r#"{{"kind":"track","frames":{{"file":"x.npy"}},"blink":"{chips}"}}"#
+            )),
+            "blink",
+            says,
+        );
     }
 }
 
@@ -419,6 +428,28 @@ fn a_blinking_transmitter_is_audited_across_its_off_frames() {
         "moved {moved_m} m"
     );
     assert_eq!(audit["verdict"], "consistent", "{audit}");
+}
+
+#[test]
+fn a_blinking_record_longer_than_its_nominal_approach_is_refused_naming_the_distance() {
+    // 6 s rendered from 60 m at 30 km/h, audited against a nominal 50 m: the spec alone (5 s)
+    // stops short of the light, the record (to its last lit frame, 5998) does not.
+    let scenario = led_on_a_small_camera("i2v", 6000, 9);
+    let dir = tempfile::tempdir().unwrap();
+    let npy = rendered_npy_with(dir.path(), &scenario, &barker_11_from_chip(3));
+    let spec = serde_json::json!({"kind": "audit",
+        "scenario": {"link": "i2v", "distance_m": 50.0,
+                     "camera": {"width_px": 96, "height_px": 96},
+                     "transmitter": {"type": "led", "diameter_mm": 50}},
+        "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
+    match run(&spec.to_string()) {
+        // 5999 frames from frame 0 drive 49.99 m: the light must be over 50.99 m away.
+        Err(JobError::Invalid(e)) => assert!(
+            e.field == "measured" && e.message.contains("greater than 51.0"),
+            "{e}"
+        ),
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]

@@ -100,7 +100,7 @@ fn stays_clear_of_the_light(
     scenario: &crate::physics::scenario::Scenario,
     speed_kmh: Option<&[f64]>,
 ) -> Result<(), JobError> {
-    use crate::physics::motion::{frame_reaching_transmitter, MIN_DEPTH_M};
+    use crate::physics::motion::{distance_clear_of_m, frame_reaching_transmitter, MIN_DEPTH_M};
     let Some(frame) = frame_reaching_transmitter(scenario) else {
         return Ok(());
     };
@@ -121,7 +121,7 @@ fn stays_clear_of_the_light(
              record's {} frames drive {travel_m:.1} m; make scenario.distance_m greater than \
              {:.1}",
             scenario.frames,
-            travel_m + MIN_DEPTH_M
+            distance_clear_of_m(travel_m)
         ),
     )))
 }

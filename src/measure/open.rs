@@ -32,8 +32,12 @@ pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource + Send>, FrameErro
     if path.is_dir() {
         return open_dir(path);
     }
-    if !path.exists() {
-        return Err(FrameError::new(&shown(path), "no such file or directory"));
+    // Said before the extension is read, which a missing folder's name lacks (other errors,
+    // such as permission, come from opening the file itself).
+    if let Err(e) = std::fs::metadata(path) {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            return Err(FrameError::new(&shown(path), "no such file or directory"));
+        }
     }
     match ext_lower(path).as_str() {
         "npy" => Ok(Box::new(NpyReader::new(open_file(path)?, &shown(path))?)),

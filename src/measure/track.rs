@@ -434,8 +434,9 @@ fn detect(
     } else {
         mask
     };
-    let candidates: Vec<_> = components(&mask, w, h)
-        .into_iter()
+    let regions = components(&mask, w, h);
+    let candidates: Vec<_> = regions
+        .iter()
         .filter(|c| !c.touches_border(w, h) && c.area_px * 4 <= w * h)
         .collect();
     if candidates.is_empty() {
@@ -485,12 +486,44 @@ fn detect(
             .expect("not empty"),
     };
     // The window holds the motion between two lit frames: a blinking transmitter's moves
-    // over its code's longest dark run before the tracker sees it again.
+    // over its code's longest dark run before the tracker sees it again. It grows past one
+    // pair's margin at most halfway to any other bright region (whose light, or the faint halo
+    // around it, would make the off frames look lit and pull the correlation towards zero)
+    // and within what phase correlation takes.
+    let margin_for = |flow_px: f64| ((flow_px.min((w + h) as f64)).ceil() as usize + 2).max(3) * 2;
+    let one_pair = margin_for(opts.max_flow_px);
     let between_lit = opts.blink.as_deref().map_or(1, longest_bridge_pairs).max(1);
-    let margin = ((opts.max_flow_px * between_lit as f64).ceil() as usize + 2).max(3) * 2;
-    Ok(Some(window_around(
-        best.x0, best.y0, best.x1, best.y1, margin, w, h,
-    )))
+    let clearance = regions
+        .iter()
+        .filter(|o| !std::ptr::eq(*o, *best))
+        .map(|o| box_gap_px(best, o) / 2)
+        .min()
+        .unwrap_or(usize::MAX);
+    let wanted = margin_for(opts.max_flow_px * between_lit as f64).min(clearance);
+    let window = |m| window_around(best.x0, best.y0, best.x1, best.y1, m, w, h);
+    let grown = window(wanted.max(one_pair));
+    Ok(Some(
+        if grown.width_px * grown.height_px <= POC_WINDOW_PIXELS_MAX {
+            grown
+        } else {
+            window(one_pair)
+        },
+    ))
+}
+
+/// How far a window's margin around `a`'s box can grow before it reaches `b`'s box: the larger
+/// of the column and row gaps between them (0 when they touch or overlap in both).
+fn box_gap_px(a: &super::binary::Component, b: &super::binary::Component) -> usize {
+    let gap = |a0: usize, a1: usize, b0: usize, b1: usize| {
+        if b0 > a1 {
+            b0 - a1 - 1
+        } else if a0 > b1 {
+            a0 - b1 - 1
+        } else {
+            0
+        }
+    };
+    gap(a.x0, a.x1, b.x0, b.x1).max(gap(a.y0, a.y1, b.y0, b.y1))
 }
 
 #[cfg(test)]
@@ -655,6 +688,47 @@ mod tests {
                 (b.du_px - want).abs() < 0.1 && b.dv_px.abs() < 0.1,
                 "{b:?} {want}"
             );
+        }
+    }
+
+    #[test]
+    fn the_window_grown_for_a_dark_run_stops_short_of_a_steady_lamp() {
+        // A steady lamp 28 px to the right: the window Barker 11's longest run asks for (a
+        // 28 px margin) would take it in, and its light would make every off frame look lit.
+        let mut src = moving_spot(22, 96, 64, (-0.2, 0.1), Some((48.0, 30.0)));
+        let mut frames = Vec::new();
+        let mut buf = Vec::new();
+        while src.next_frame(&mut buf).unwrap() {
+            if !BARKER_11[frames.len() % 11] {
+                for (i, p) in buf.iter_mut().enumerate() {
+                    if i % 96 < 31 {
+                        *p = 5;
+                    }
+                }
+            }
+            frames.push(buf.clone());
+        }
+        let opts = TrackOptions {
+            blink: Some(BARKER_11.to_vec()),
+            ..Default::default()
+        };
+        let r = track(&mut MemoryFrames::new(96, 64, 8, frames), &opts, |_| true).unwrap();
+        assert!(
+            r.roi.x_px + r.roi.width_px < 40,
+            "stopped halfway: {:?}",
+            r.roi
+        );
+        assert!(r.flows.du[2].is_nan(), "an off frame looked lit");
+        let spans: Vec<_> = r.bridges.iter().map(|b| b.pairs.clone()).collect();
+        assert_eq!(
+            spans,
+            vec![2..6, 6..9, 9..11, 13..17, 17..20],
+            "{:?}",
+            r.warnings
+        );
+        for b in &r.bridges {
+            let n = b.pairs.len() as f64;
+            assert!((b.du_px + 0.2 * n).abs() < 0.05, "{b:?}");
         }
     }
 

@@ -80,6 +80,12 @@ fn nominal_depths_m(s: &Scenario) -> Vec<f64> {
         .collect()
 }
 
+/// The start distance an error asks for when a record of `travel_m` comes within
+/// [`MIN_DEPTH_M`] of the light: rounded up to 0.1 m, so the number shown is enough.
+pub fn distance_clear_of_m(travel_m: f64) -> f64 {
+    ((travel_m + MIN_DEPTH_M) * 10.0).ceil() / 10.0
+}
+
 /// First frame at which the nominal motion comes within [`MIN_DEPTH_M`], if any.
 pub fn frame_reaching_transmitter(s: &Scenario) -> Option<usize> {
     if s.speed_profile_mps.is_some() {

@@ -309,7 +309,10 @@ fn parse_chips(text: &str, path: &str) -> Result<Vec<bool>, SpecError> {
         .enumerate()
         .find(|(_, c)| *c != '0' && *c != '1')
     {
-        return Err(SpecError::new(path, format!("{rule}; chip {i} is {c:?}")));
+        return Err(SpecError::new(
+            path,
+            format!("{rule}; chip {i} (counted from 0) is {c:?}"),
+        ));
     }
     Ok(text.chars().map(|c| c == '1').collect())
 }

@@ -7,7 +7,7 @@ use serde_json::Value;
 use super::error::{from_value, join, Range, SpecError};
 use crate::physics::camera::Camera;
 use crate::physics::defaults;
-use crate::physics::motion::{frame_reaching_transmitter, MIN_DEPTH_M};
+use crate::physics::motion::{distance_clear_of_m, frame_reaching_transmitter, MIN_DEPTH_M};
 use crate::physics::scenario::{Link, Scenario, Transmitter};
 use crate::physics::vibration::Vibration;
 
@@ -465,7 +465,7 @@ impl ScenarioDto {
                     frame as f64 / fps,
                     s.frames,
                     s.speed_kmh,
-                    travel_m + MIN_DEPTH_M
+                    distance_clear_of_m(travel_m)
                 ),
             ));
         }
