@@ -20,6 +20,14 @@ fn run(spec: &str) -> Result<Value, JobError> {
     )
 }
 
+/// `got` is an invalid-spec error at `field` whose message says `says`.
+fn refused(got: Result<Value, JobError>, field: &str, says: &str) {
+    match got {
+        Err(JobError::Invalid(e)) => assert!(e.field == field && e.message.contains(says), "{e}"),
+        other => panic!("want an error at {field}, got {other:?}"),
+    }
+}
+
 fn series(v: &Value, axis: &str) -> Vec<Option<f64>> {
     v["flows"][axis]
         .as_array()
@@ -104,10 +112,6 @@ fn bad_track_inputs_name_the_field() {
             r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
             path.display()
         ))
-    };
-    let refused = |got: Result<Value, JobError>, field: &str, says: &str| match got {
-        Err(JobError::Invalid(e)) => assert!(e.field == field && e.message.contains(says), "{e}"),
-        other => panic!("{other:?}"),
     };
     refused(track_file(&empty), "frames", "zero frames");
     // A path that is not there is said to be missing, whatever its name ends in.
@@ -442,14 +446,8 @@ fn a_blinking_record_longer_than_its_nominal_approach_is_refused_naming_the_dist
                      "camera": {"width_px": 96, "height_px": 96},
                      "transmitter": {"type": "led", "diameter_mm": 50}},
         "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
-    match run(&spec.to_string()) {
-        // 5999 frames from frame 0 drive 49.99 m: the light must be over 50.99 m away.
-        Err(JobError::Invalid(e)) => assert!(
-            e.field == "measured" && e.message.contains("greater than 51.0"),
-            "{e}"
-        ),
-        other => panic!("{other:?}"),
-    }
+    // 5999 frames from frame 0 drive 49.99 m: the light must be over 50.99 m away.
+    refused(run(&spec.to_string()), "measured", "greater than 51.0");
 }
 
 #[test]
@@ -482,11 +480,9 @@ fn a_blinking_record_that_starts_unlit_on_a_v2v_link_keeps_its_spacing() {
     let npy = rendered_npy_dark_in(dir.path(), &scenario, &options, 500..520);
     let spec = serde_json::json!({"kind": "audit", "scenario": nominal,
         "measured": {"frames": {"file": npy}, "blink": "00010010111", "threshold": 30}});
-    match run(&spec.to_string()) {
-        Err(JobError::Invalid(e)) => assert!(
-            e.field == "measured.frames" && e.message.contains("pair 498, frames 498 and 499"),
-            "{e}"
-        ),
-        other => panic!("{other:?}"),
-    }
+    refused(
+        run(&spec.to_string()),
+        "measured.frames",
+        "pair 498, frames 498 and 499",
+    );
 }
