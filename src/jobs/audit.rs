@@ -209,24 +209,26 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
             let mut spec = std::borrow::Cow::Borrowed(spec);
             if start > 0 {
                 let s = &spec.scenario;
-                let moved = if s.link.closes_distance() {
-                    let moved_m = s.speed_mps() * start as f64 / s.fps;
+                let closes = s.link.closes_distance();
+                let moved_m = if closes {
+                    s.speed_mps() * start as f64 / s.fps
+                } else {
+                    0.0
+                };
+                let where_m = if closes {
                     format!("{moved_m:.2} m nearer the light than scenario.distance_m")
                 } else {
                     "at the spacing of scenario.distance_m (the link keeps it)".to_string()
                 };
                 warnings.push(format!(
-                    "the first {start} frames are unlit: audited from frame {start}, {moved}"
+                    "the first {start} frames are unlit: audited from frame {start}, {where_m}"
                 ));
                 measured.du.drain(..start);
                 measured.dv.drain(..start);
                 for r in spans.iter_mut() {
                     *r = r.start - start..r.end - start;
                 }
-                let s = &mut spec.to_mut().scenario;
-                if s.link.closes_distance() {
-                    s.distance_m -= s.speed_mps() * start as f64 / s.fps;
-                }
+                spec.to_mut().scenario.distance_m -= moved_m;
             }
             let mut result = run_on(&spec, &measured, None, &spans, ctx)?;
             result.tracked = Some(Tracked {
