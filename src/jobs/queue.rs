@@ -20,6 +20,7 @@ use super::{execute_logged, DataSources, JobContext, JobError};
 use crate::config::Config;
 use crate::progress::Progress;
 use crate::spec::{join, parse_job, JobSpec, Source, SpecError};
+use crate::store::jobs::Insert;
 use crate::store::jobs::{Claimed, KeyFigures, NewJob, Outcome};
 use crate::store::{new_id, Store};
 
@@ -148,14 +149,19 @@ impl Queue {
             datasets: &datasets,
         };
         match self.store.insert_job(&job, self.config.max_queued).await {
-            Ok(true) => {}
-            Ok(false) => return Err(SubmitError::QueueFull(self.config.max_queued)),
+            Ok(Insert::Queued) => {}
+            Ok(Insert::QueueFull) => return Err(SubmitError::QueueFull(self.config.max_queued)),
             // A dataset deleted between the check above and the insert.
-            Err(sqlx::Error::Database(e)) if e.is_foreign_key_violation() => {
+            Ok(Insert::DatasetGone(id)) => {
+                let field = sources
+                    .iter()
+                    .find(|(_, s)| matches!(s, Source::Dataset(d) if *d == id))
+                    .map(|(f, _)| f.clone())
+                    .unwrap_or_default();
                 return Err(SubmitError::Invalid(SpecError::new(
-                    sources.first().map(|(f, _)| f.clone()).unwrap_or_default(),
-                    "a dataset this job names was deleted meanwhile",
-                )))
+                    field,
+                    format!("dataset '{id}' was deleted while this job was being submitted"),
+                )));
             }
             Err(e) => return Err(e.into()),
         }

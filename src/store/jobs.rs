@@ -204,11 +204,12 @@ pub struct JobMetrics {
 pub const DURATION_BUCKETS_S: [f64; 8] = [0.1, 0.5, 1.0, 5.0, 10.0, 60.0, 300.0, 1800.0];
 
 impl Store {
-    /// Inserts a queued job unless `max_queued` jobs are already queued (then `false`). The
-    /// bound is checked in the insert statement itself, so concurrent submissions cannot
-    /// overshoot it. Returns once the job is committed (durable): submissions that arrive
+    /// Inserts a queued job unless `max_queued` jobs are already queued, or a dataset it names
+    /// is gone (deleted since the submission checked it). Both are checked inside the insert's
+    /// transaction, so concurrent submissions cannot overshoot the bound and a delete racing
+    /// the submission fails this job alone, not the others in its commit. Returns once the job is committed (durable): submissions that arrive
     /// together share one commit, see [`group_commit`].
-    pub async fn insert_job(&self, job: &NewJob<'_>, max_queued: i64) -> sqlx::Result<bool> {
+    pub async fn insert_job(&self, job: &NewJob<'_>, max_queued: i64) -> sqlx::Result<Insert> {
         let (reply, answer) = oneshot::channel();
         let submission = Submission {
             id: job.id.to_string(),
@@ -566,6 +567,15 @@ impl Store {
     }
 }
 
+/// What became of a submission.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Insert {
+    Queued,
+    QueueFull,
+    /// A dataset the job names (this id) no longer exists.
+    DatasetGone(String),
+}
+
 /// A submission waiting for the group commit.
 #[derive(Debug)]
 pub(super) struct Submission {
@@ -574,7 +584,7 @@ pub(super) struct Submission {
     spec: String,
     datasets: Vec<String>,
     max_queued: i64,
-    reply: oneshot::Sender<sqlx::Result<bool>>,
+    reply: oneshot::Sender<sqlx::Result<Insert>>,
 }
 
 /// Most submissions one commit carries.
@@ -655,7 +665,10 @@ pub(super) async fn group_commit(
     }
 }
 
-async fn insert_batch(writer: &sqlx::SqlitePool, batch: &[Submission]) -> sqlx::Result<Vec<bool>> {
+async fn insert_batch(
+    writer: &sqlx::SqlitePool,
+    batch: &[Submission],
+) -> sqlx::Result<Vec<Insert>> {
     let mut tx = writer.begin().await?;
     // Counted once per batch, not per insert (a count walks every queued job): inside this
     // transaction on the one writing connection nothing else changes it.
@@ -664,28 +677,91 @@ async fn insert_batch(writer: &sqlx::SqlitePool, batch: &[Submission]) -> sqlx::
         .await?;
     let mut inserted = Vec::with_capacity(batch.len());
     for s in batch {
-        let ok = queued < s.max_queued;
-        if ok {
-            sqlx::query("INSERT INTO jobs (id, kind, spec, created_at) VALUES (?1, ?2, ?3, ?4)")
-                .bind(&s.id)
-                .bind(&s.kind)
-                .bind(&s.spec)
-                .bind(now_ms())
-                .execute(&mut *tx)
+        if queued >= s.max_queued {
+            inserted.push(Insert::QueueFull);
+            continue;
+        }
+        let mut gone = None;
+        for dataset in &s.datasets {
+            let present: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM datasets WHERE id = ?1")
+                .bind(dataset)
+                .fetch_one(&mut *tx)
                 .await?;
-            queued += 1;
-            for dataset in &s.datasets {
-                sqlx::query(
-                    "INSERT OR IGNORE INTO job_datasets (job_id, dataset_id) VALUES (?1, ?2)",
-                )
+            if present == 0 {
+                gone = Some(dataset.clone());
+                break;
+            }
+        }
+        if let Some(id) = gone {
+            inserted.push(Insert::DatasetGone(id));
+            continue;
+        }
+        sqlx::query("INSERT INTO jobs (id, kind, spec, created_at) VALUES (?1, ?2, ?3, ?4)")
+            .bind(&s.id)
+            .bind(&s.kind)
+            .bind(&s.spec)
+            .bind(now_ms())
+            .execute(&mut *tx)
+            .await?;
+        queued += 1;
+        for dataset in &s.datasets {
+            sqlx::query("INSERT OR IGNORE INTO job_datasets (job_id, dataset_id) VALUES (?1, ?2)")
                 .bind(&s.id)
                 .bind(dataset)
                 .execute(&mut *tx)
                 .await?;
-            }
         }
-        inserted.push(ok);
+        inserted.push(Insert::Queued);
     }
     tx.commit().await?;
     Ok(inserted)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::datasets::{DatasetRow, DeleteOutcome};
+
+    /// A delete that lands between a submission's dataset check and its insert fails that
+    /// submission alone; the jobs committed beside it are queued.
+    #[tokio::test]
+    async fn a_job_whose_dataset_is_gone_fails_alone_in_its_commit() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let store = Store::open(&dir.path().join("occsim.db"))
+            .await
+            .expect("store");
+        let dataset = DatasetRow {
+            id: "d1".into(),
+            format: "csv".into(),
+            filename: "flows.csv".into(),
+            bytes: 1,
+            path: "d1.csv".into(),
+            details: "{}".into(),
+            created_at: 0,
+        };
+        store.insert_dataset(&dataset).await.expect("dataset");
+        assert!(matches!(
+            store.delete_dataset("d1").await.expect("delete"),
+            DeleteOutcome::Deleted { .. }
+        ));
+        let (none, named) = (Vec::new(), vec!["d1".to_string()]);
+        let job = |id, datasets| NewJob {
+            id,
+            kind: "simulate",
+            spec: "{}",
+            datasets,
+        };
+        let (j1, j2, j3) = (job("j1", &none), job("j2", &named), job("j3", &none));
+        let (a, b, c) = tokio::join!(
+            store.insert_job(&j1, 100),
+            store.insert_job(&j2, 100),
+            store.insert_job(&j3, 100),
+        );
+        assert_eq!(a.expect("j1"), Insert::Queued);
+        assert_eq!(b.expect("j2"), Insert::DatasetGone("d1".into()));
+        assert_eq!(c.expect("j3"), Insert::Queued);
+        assert!(store.job("j1").await.expect("read").is_some());
+        assert!(store.job("j2").await.expect("read").is_none());
+        assert!(store.job("j3").await.expect("read").is_some());
+    }
 }
