@@ -93,6 +93,61 @@ fn ball_12bit_falls_about_2_7_px_per_frame_in_its_roi() {
     assert!(v["stats"]["du"]["mean_px"].as_f64().unwrap().abs() < 0.05);
 }
 
+/// Without `fps` a Photron record runs at its header's record rate; a scenario at another
+/// rate or length is named in the warnings, and a file with no rate of its own says 1000 fps
+/// was assumed.
+#[test]
+fn a_track_takes_the_files_frame_rate_and_warns_of_a_scenario_that_differs() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/photron/ball_12bit.cihx");
+    let roi = r#""roi":{"x_px":96,"y_px":16,"width_px":160,"height_px":224}"#;
+    let v = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}},{roi},"scenario":{{"link":"i2v"}}}}"#,
+        file.display()
+    ))
+    .unwrap();
+    assert_eq!(v["fps"], 30000.0);
+    let warnings = v["warnings"].to_string();
+    assert!(
+        warnings.contains("scenario.fps is 1000 but the frames run at 30000 fps"),
+        "{warnings}"
+    );
+    assert!(warnings.contains("the file holds 15 frames"), "{warnings}");
+    let told = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}},{roi},"fps":1000}}"#,
+        file.display()
+    ))
+    .unwrap();
+    assert_eq!(told["fps"], 1000.0);
+    assert!(
+        told["warnings"]
+            .to_string()
+            .contains("recorded at 30000 fps"),
+        "{}",
+        told["warnings"]
+    );
+
+    let spot = |k: usize| -> Vec<u16> {
+        spot_image(32, 32, 14.0 + 0.3 * k as f64, 17.0, 2.0, 1.2, 220.0)
+            .iter()
+            .map(|&p| (p + 20.0).round() as u16)
+            .collect()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("x.npy");
+    std::fs::write(&path, write_npy(32, 32, 8, &[spot(0), spot(1), spot(2)])).unwrap();
+    let v = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}}}}"#,
+        path.display()
+    ))
+    .unwrap();
+    assert_eq!(v["fps"], 1000.0);
+    assert!(
+        v["warnings"].to_string().contains("1000 fps assumed"),
+        "{}",
+        v["warnings"]
+    );
+}
+
 #[test]
 fn bad_track_inputs_name_the_field() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/photron/ball_12bit.cihx");

@@ -101,7 +101,45 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
         TrackError::Read(e) => SpecError::new(frames_field.clone(), e.to_string()).into(),
         TrackError::Input { field, message } => SpecError::new(join(at, field), message).into(),
     })?;
+    let mut warnings = result.warnings;
+    let fps = match (spec.fps, info.record_rate_hz) {
+        (Some(f), _) => f,
+        (None, Some(f)) => f,
+        (None, None) => {
+            warnings
+                .push("no `fps` given and the file states no frame rate: 1000 fps assumed".into());
+            1000.0
+        }
+    };
+    if let (Some(f), Some(rate)) = (spec.fps, info.record_rate_hz) {
+        if (f - rate).abs() > 1e-6 * rate {
+            warnings.push(format!(
+                "the frame rate used is {f} fps (`fps`, or an audit's scenario.fps) but the \
+                 file was recorded at {rate} fps: flows are per recorded frame, so a model \
+                 compared with them should run at {rate} fps"
+            ));
+        }
+    }
     let flows = result.flows;
+    if let Some(s) = &spec.scenario {
+        if (s.fps - fps).abs() > 1e-6 * fps {
+            warnings.push(format!(
+                "scenario.fps is {} but the frames run at {fps} fps: the KL compares flows per \
+                 frame at different frame rates",
+                s.fps
+            ));
+        }
+        if s.frames as usize != info.frames {
+            warnings.push(format!(
+                "scenario.frames is {} but the file holds {} frames: the KL compares histograms \
+                 of {} simulated and {} measured pairs",
+                s.frames,
+                info.frames,
+                s.frames.saturating_sub(1),
+                info.frames.saturating_sub(1)
+            ));
+        }
+    }
     let (simulated, kl) = match simulated {
         Some(sim) => {
             let (stats, p) = flow_stats(&sim.du, &sim.dv);
@@ -126,7 +164,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
     };
     Ok(TrackResult {
         kind: "track",
-        fps: spec.fps,
+        fps,
         frames: info.frames,
         width_px: info.width_px,
         height_px: info.height_px,
@@ -140,7 +178,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
         },
         simulated,
         kl,
-        warnings: result.warnings,
+        warnings,
         first_lit_frame: result.first_lit_frame,
         last_lit_frame: result.last_lit_frame,
         bridged: result

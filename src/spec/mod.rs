@@ -136,7 +136,9 @@ pub struct CalibrateSpec {
 #[derive(Debug, Clone)]
 pub struct TrackSpec {
     pub frames: Source,
-    pub fps: f64,
+    /// The frame rate; when not given, the file's own (a Photron header's record rate), else
+    /// 1000 fps with a warning.
+    pub fps: Option<f64>,
     pub roi: Option<crate::measure::render::Roi>,
     /// A scenario to compare the measured flows with (KL).
     pub scenario: Option<Scenario>,
@@ -376,7 +378,10 @@ fn parse_track_at(value: &Value, path: &str) -> Result<TrackSpec, SpecError> {
             "missing; a frame source {\"file\": ...} or {\"dataset\": ...}",
         )
     })?;
-    let fps = Range::open_closed(0.0, 1e7).check(&join(path, "fps"), dto.fps.unwrap_or(1000.0))?;
+    let fps = dto
+        .fps
+        .map(|f| Range::open_closed(0.0, 1e7).check(&join(path, "fps"), f))
+        .transpose()?;
     let roi = dto.roi.map(|r| crate::measure::render::Roi {
         x_px: r.x_px as usize,
         y_px: r.y_px as usize,
@@ -735,8 +740,8 @@ fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     }
     let measured = if dto.measured.get("frames").is_some() {
         let mut track = parse_track_at(&dto.measured, "measured")?;
-        if dto.measured.get("fps").is_none() {
-            track.fps = scenario.fps;
+        if track.fps.is_none() {
+            track.fps = Some(scenario.fps);
         }
         AuditMeasured::Frames(Box::new(track))
     } else {
