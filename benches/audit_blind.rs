@@ -85,8 +85,16 @@ fn main() {
         gyro,
         bridged: &[],
     };
+    let null_simulations: usize = std::env::args()
+        .skip(1)
+        .find_map(|a| {
+            a.strip_prefix("nulls=")
+                .map(|n| n.parse().expect("nulls=<count>"))
+        })
+        .unwrap_or(FlowAuditOptions::default().null_simulations);
     let options = FlowAuditOptions {
         gyro,
+        null_simulations,
         ..FlowAuditOptions::default()
     };
     let pool = rayon::ThreadPoolBuilder::new()

@@ -12,10 +12,10 @@ use super::signatures::{
     window_variances, Geometry, Peak, Stats,
 };
 use super::{
-    body_resonance, camera_roll, confidence, road_impulses, road_waviness, significant_digits,
-    sort_findings, speed_amplitude, transmitter_offset, vibration_mode, z_threshold, AuditError,
-    AuditReport, Finding, KlSummary, Marginals, ModelScores, SamplingFloors, Unexplained, Verdict,
-    KL_SIMULATIONS, Z_CLAIM,
+    body_resonance, camera_roll, confidence, near_threshold_note, road_impulses, road_waviness,
+    significant_digits, sort_findings, speed_amplitude, transmitter_offset, vibration_mode,
+    z_standard_error, z_threshold, AuditError, AuditReport, Finding, KlSummary, Marginals,
+    ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS, Z_CLAIM,
 };
 use crate::measure::sampling::Gyro;
 use crate::physics::motion::Flows;
@@ -31,7 +31,10 @@ pub const MIN_FLOWS: usize = 256;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlowAuditOptions<'a> {
-    /// Simulations of the calibrated baseline that make each signature's null distribution.
+    /// Simulations of the calibrated baseline that make each signature's null distribution. 96
+    /// by default: at 24 a real record's borderline signatures (z near 5) read anywhere from 4 to
+    /// 8 as the scenario seed changed; at 96 their spread halves, as the z-score's standard
+    /// error (sqrt((1 + z^2 / 2) / M)) says (docs/real_data.md).
     pub null_simulations: usize,
     /// Seeds the variance calibration pools.
     pub calibration_seeds: usize,
@@ -48,7 +51,7 @@ pub struct FlowAuditOptions<'a> {
 impl Default for FlowAuditOptions<'_> {
     fn default() -> Self {
         Self {
-            null_simulations: 24,
+            null_simulations: 96,
             calibration_seeds: 4,
             gyro: None,
             bridged: &[],
@@ -550,23 +553,51 @@ pub fn audit_flows(
     let mut findings = Vec::new();
     let mut unexplained = Vec::new();
     let mut effects = Vec::new();
+    // The signatures behind `effects`, in the same order, and those of effects moved to
+    // `unexplained` because the model cannot run with them.
+    let mut claimed = Vec::new();
+    let mut out_of_domain = Vec::new();
+    let near =
+        |z: f64, threshold: f64| near_threshold_note(z, threshold, m_null).unwrap_or_default();
     for c in &candidates {
         match &c.effect {
             Some(e) if c.z > z_threshold(e.fitted_parameters(), n) => {
+                let threshold = z_threshold(e.fitted_parameters(), n);
                 findings.push(Finding {
                     effect: e.name(),
                     confidence: confidence(c.z, e.fitted_parameters(), n, m_null),
                     params: e.params(),
-                    evidence: c.evidence.clone(),
+                    evidence: format!("{}{}", c.evidence, near(c.z, threshold)),
                     z: c.z,
+                    z_sd: z_standard_error(c.z, m_null),
                     signature: signature_series(e, &ev),
                 });
                 effects.push(e.clone());
+                claimed.push(c.signature);
+            }
+            // A signature that stands out but not by enough to pay for its effect's parameters
+            // is reported, not dropped: the model misses something the record cannot yet name.
+            Some(e) if c.z > Z_CLAIM => {
+                let k = e.fitted_parameters();
+                let threshold = z_threshold(k, n);
+                unexplained.push(Unexplained {
+                    signature: c.signature,
+                    z: c.z,
+                    z_sd: z_standard_error(c.z, m_null),
+                    evidence: format!(
+                        "{}; but {} fits {k} parameters, which {n} flow pairs let it claim only \
+                         past z = {threshold:.2} (the BIC penalty), so it is not claimed{}",
+                        c.evidence,
+                        e.name(),
+                        near(c.z, threshold),
+                    ),
+                });
             }
             None if c.z > Z_CLAIM => unexplained.push(Unexplained {
                 signature: c.signature,
                 z: c.z,
-                evidence: c.evidence.clone(),
+                z_sd: z_standard_error(c.z, m_null),
+                evidence: format!("{}{}", c.evidence, near(c.z, Z_CLAIM)),
             }),
             _ => {}
         }
@@ -588,6 +619,7 @@ pub fn audit_flows(
             Err(_) => {}
         }
         let e = effects.pop().expect("not empty");
+        out_of_domain.extend(claimed.pop());
         let pos = findings
             .iter()
             .rposition(|f| f.effect == e.name())
@@ -596,6 +628,7 @@ pub fn audit_flows(
         unexplained.push(Unexplained {
             signature: "model_domain",
             z: f.z,
+            z_sd: f.z_sd,
             evidence: format!(
                 "{}; but the fitted {} takes the model out of its domain, so it is not claimed",
                 f.evidence, f.effect
@@ -615,7 +648,12 @@ pub fn audit_flows(
             unexplained.push(Unexplained {
                 signature: c.signature,
                 z: c.z,
-                evidence: c.evidence.clone(),
+                z_sd: z_standard_error(c.z, KL_SIMULATIONS),
+                evidence: format!(
+                    "{}{}",
+                    c.evidence,
+                    near_threshold_note(c.z, Z_CLAIM, KL_SIMULATIONS).unwrap_or_default()
+                ),
             });
         }
         candidates.push(c);
@@ -793,9 +831,30 @@ pub fn audit_flows(
         }),
     );
 
+    // Every signature with what became of it; the evidence of one that did not stand out says
+    // what it would mean if it had.
     let signatures: Vec<_> = candidates
         .iter()
-        .map(|c| json!({"signature": c.signature, "z": c.z, "evidence": c.evidence}))
+        .map(|c| {
+            let status = if claimed.contains(&c.signature) {
+                "claimed"
+            } else if out_of_domain.contains(&c.signature)
+                || unexplained.iter().any(|u| u.signature == c.signature)
+            {
+                "unexplained"
+            } else {
+                "not significant"
+            };
+            let evidence = if status == "not significant" {
+                format!(
+                    "not significant (z = {:.1}); had it stood out: {}",
+                    c.z, c.evidence
+                )
+            } else {
+                c.evidence.clone()
+            };
+            json!({"signature": c.signature, "z": c.z, "status": status, "evidence": evidence})
+        })
         .collect();
     let verdict = if findings.is_empty() && unexplained.is_empty() {
         Verdict::Consistent

@@ -461,6 +461,8 @@ pub fn audit_illumination(
                 params: params(k, &model),
                 evidence: evidence(k, &model, d_bic, crossover),
                 z: d_bic.max(0.0).sqrt(),
+                // A likelihood ratio of the whole curve, not a simulated null's z.
+                z_sd: 0.0,
                 signature: None,
             }
         })
@@ -491,6 +493,7 @@ pub fn audit_illumination(
         unexplained.push(Unexplained {
             signature: "curve_residual",
             z: z.abs(),
+            z_sd: 0.0,
             evidence: format!(
                 "at {d:.1} m the measured peak sits {z:.1} sd {} the best catalogued model: \
                  a cause outside the catalogue (a tilted LED, a changing exposure, a second source)",

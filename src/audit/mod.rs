@@ -9,9 +9,14 @@
 //! - Selection: an effect with k fitted parameters is claimed when its signature has
 //!   z > max([`Z_CLAIM`], sqrt(k ln N)) (N flow pairs): z^2 is the signature's likelihood-ratio
 //!   statistic and k ln N the BIC penalty of the extra parameters.
+//! - A z-score's own standard error, from its null's finite size: sqrt((1 + z^2 / 2) / M) for M
+//!   null simulations (the null mean's error sd / sqrt(M) and the null sd's, about
+//!   sd / sqrt(2M), carried through z; [`z_standard_error`]).
 //! - Confidence = 1 / (1 + exp(-(z^2 - k ln N) / 2)) (the BIC approximation of the posterior
-//!   probability at even prior odds), capped at M / (M + 1) for M null simulations: the null
-//!   cannot vouch for rarer events than it has samples for.
+//!   probability at even prior odds), capped at M / (M + 1) for M null simulations (the null
+//!   cannot vouch for rarer events than it has samples for), times Phi((z - threshold) / z_sd):
+//!   the chance that the null's own sampling error has not carried z across the threshold, so a
+//!   claim that another seed's null might not make is not stated with near certainty.
 //! - KL: D(measured || model) on the joint (du, dv) 0.1 px histogram ([`crate::stats::kl`]),
 //!   the model's histogram pooled over [`KL_SIMULATIONS`] seeds. Held out: the model (effect
 //!   parameters and calibration) is fitted on the first half of the record and scored on the
@@ -79,6 +84,9 @@ pub struct Finding {
     pub evidence: String,
     /// The signature's z-score against the null (what the confidence rests on).
     pub z: f64,
+    /// The z-score's standard error from the null's finite size ([`z_standard_error`]); 0 where
+    /// the statistic has no simulated null (the illumination audit's likelihood ratios).
+    pub z_sd: f64,
     /// The series the deciding signature was read from, for a figure: {`title`, `x_label`,
     /// `y_label`, `x`, `y`, optional `model` (on the same x), `mark_x`, `log_y`}.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -90,6 +98,8 @@ pub struct Finding {
 pub struct Unexplained {
     pub signature: &'static str,
     pub z: f64,
+    /// As [`Finding::z_sd`].
+    pub z_sd: f64,
     pub evidence: String,
 }
 
@@ -184,7 +194,34 @@ pub fn confidence(z: f64, k_params: usize, n: usize, null_simulations: usize) ->
     let lr = z * z - k_params as f64 * (n as f64).ln();
     let bic = 1.0 / (1.0 + (-lr / 2.0).exp());
     let cap = null_simulations as f64 / (null_simulations as f64 + 1.0);
-    bic.min(cap)
+    let margin = (z - z_threshold(k_params, n)) / z_standard_error(z, null_simulations);
+    bic.min(cap) * standard_normal_cdf(margin)
+}
+
+/// The standard error of a z-score (statistic - null mean) / null sd whose mean and sd come from
+/// `null_simulations` draws of a roughly normal null: var(mean) = sd^2 / M and
+/// var(sample sd) ~ sd^2 / 2M, so var(z) ~ (1 + z^2 / 2) / M. The data's own statistic is taken
+/// as fixed; where it is read against the null's mean spectrum its error adds to this.
+pub fn z_standard_error(z: f64, null_simulations: usize) -> f64 {
+    ((1.0 + 0.5 * z * z) / null_simulations.max(1) as f64).sqrt()
+}
+
+/// Phi(x): the standard normal distribution function.
+pub fn standard_normal_cdf(x: f64) -> f64 {
+    0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
+}
+
+/// A note for an evidence sentence when z lies within two of its standard errors of the claim
+/// threshold: whether the signature is claimed then rests on the null's draw.
+pub fn near_threshold_note(z: f64, threshold: f64, null_simulations: usize) -> Option<String> {
+    let sd = z_standard_error(z, null_simulations);
+    ((z - threshold).abs() < 2.0 * sd).then(|| {
+        format!(
+            "; z = {z:.1} +- {sd:.1} lies within two of its standard errors of the claim \
+             threshold {threshold:.1}, so a null drawn from other seeds may decide otherwise \
+             (more `null_simulations` narrow it)"
+        )
+    })
 }
 
 /// The z threshold of the selection rule for an effect with `k_params` parameters.
@@ -209,5 +246,48 @@ mod digits_tests {
         assert_eq!(super::significant_digits(-0.0932, 2), "-0.093");
         assert_eq!(super::significant_digits(12.3, 2), "12");
         assert_eq!(super::significant_digits(0.0, 2), "0");
+    }
+}
+
+#[cfg(test)]
+mod z_tests {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    use super::*;
+
+    /// The standard error of a z-score read against M null draws is the spread its draws give:
+    /// a statistic 6 sds out, z recomputed against 2000 independent nulls of 96.
+    #[test]
+    fn a_z_scores_standard_error_is_the_spread_of_its_nulls() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (m, x) = (96, 6.0);
+        let zs: Vec<f64> = (0..2000)
+            .map(|_| {
+                let null: Vec<f64> = (0..m).map(|_| StandardNormal.sample(&mut rng)).collect();
+                let (mean, sd) = signatures::null_moments(&null, 0.0);
+                (x - mean) / sd
+            })
+            .collect();
+        let mean = zs.iter().sum::<f64>() / zs.len() as f64;
+        let spread = (zs.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / 1999.0).sqrt();
+        let said = z_standard_error(x, m);
+        assert!(
+            (spread / said - 1.0).abs() < 0.1,
+            "spread {spread}, said {said}"
+        );
+    }
+
+    /// A claim at the threshold is a coin toss for another null, whatever the BIC says; far
+    /// past it the confidence is the BIC's, capped by the null's size.
+    #[test]
+    fn the_confidence_falls_to_half_at_the_threshold() {
+        let n = 5000;
+        let at = z_threshold(2, n);
+        assert!((confidence(at, 2, n, 96) - 0.5 * (96.0 / 97.0)).abs() < 0.01);
+        assert!((confidence(20.0, 2, n, 96) - 96.0 / 97.0).abs() < 1e-9);
+        assert!(confidence(at + 0.3, 2, n, 24) < confidence(at + 0.3, 2, n, 96));
+        assert!(near_threshold_note(at + 0.3, at, 96).is_some());
+        assert!(near_threshold_note(at + 3.0, at, 96).is_none());
     }
 }
