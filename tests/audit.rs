@@ -7,7 +7,9 @@ use occsim::audit::blind::{
 };
 use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{simulate, Effect, ImageAxis, Measurement};
-use occsim::audit::{audit_flows, audit_illumination, AuditReport, FlowAuditOptions, Verdict};
+use occsim::audit::{
+    audit_flows, audit_illumination, z_threshold, AuditReport, FlowAuditOptions, Verdict,
+};
 use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::measure::csv::PeakSample;
 use occsim::measure::sampling::Gyro;
@@ -48,7 +50,27 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 "{hidden:?} case {case}: {truth:?} vs {}",
                 top.params
             );
-            assert!(top.confidence > 0.9 && top.confidence < 1.0);
+            // Confident where z clears its threshold by two of its standard errors; nearer,
+            // the confidence falls towards a half and the evidence says why.
+            let threshold = z_threshold(truth.fitted_parameters(), c.measured.du.len());
+            assert!(top.confidence < 1.0);
+            if top.z - threshold > 2.0 * top.z_sd {
+                assert!(
+                    top.confidence > 0.9,
+                    "{hidden:?} case {case}: confidence {} at z = {} +- {}",
+                    top.confidence,
+                    top.z,
+                    top.z_sd
+                );
+            } else {
+                // Phi(2) = 0.977 of the cap at most; at least half of it above the threshold.
+                assert!(top.confidence > 0.5 * 0.96 && top.confidence < 0.977 * 0.96);
+                assert!(
+                    top.evidence.contains("within two of its standard errors"),
+                    "{}",
+                    top.evidence
+                );
+            }
             assert_eq!(r.verdict, Verdict::Discrepant);
             // A mode changes only the histogram's shape, below the KL's sampling floor
             // (docs/audit_results.md), and a body resonance or a road waviness not even that (their

@@ -12,9 +12,11 @@ use super::signatures::null_moments;
 
 pub const SIGNATURE: &str = "du_dv_coupling";
 
-pub fn fit(step_var_rad2: f64, fps: f64) -> Effect {
+/// The roll whose OU process (time constant `time_constant_s`, the nominal scenario's) steps
+/// with variance `step_var_rad2` per frame.
+pub fn fit(step_var_rad2: f64, fps: f64, time_constant_s: f64) -> Effect {
     Effect::CameraRoll {
-        rms_mrad: roll_rms_mrad(fps, step_var_rad2),
+        rms_mrad: roll_rms_mrad(fps, step_var_rad2, time_constant_s),
     }
 }
 
@@ -26,7 +28,11 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
     let null: Vec<f64> = ev.null.iter().map(|s| s.roll_step_var_rad2).collect();
     let (m, sd) = null_moments(&null, 1e-15);
     let z = (s2 - m) / sd;
-    let effect = fit(s2, ev.fps);
+    let effect = fit(
+        s2,
+        ev.fps,
+        ev.nominal.vibration.camera.roll.road_time_constant_s,
+    );
     let Effect::CameraRoll { rms_mrad } = effect else {
         unreachable!("fit returns a roll")
     };

@@ -31,10 +31,10 @@ pub const MIN_FLOWS: usize = 256;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlowAuditOptions<'a> {
-    /// Simulations of the calibrated baseline that make each signature's null distribution. 96
-    /// by default: at 24 a real record's borderline signatures (z near 5) read anywhere from 4 to
-    /// 8 as the scenario seed changed; at 96 their spread halves, as the z-score's standard
-    /// error (sqrt((1 + z^2 / 2) / M)) says (docs/real_data.md).
+    /// Simulations of the calibrated baseline that make each signature's null distribution (24
+    /// by default). Each z carries its standard error, about sqrt((1 + z^2 / 2) / M); on a real
+    /// record a borderline signature (z near 5) read 4.3-8.2 as the scenario seed changed at 24
+    /// and 5.0-5.9 at 96, which the real-data examples use (docs/audit.md, step 4).
     pub null_simulations: usize,
     /// Seeds the variance calibration pools.
     pub calibration_seeds: usize,
@@ -51,7 +51,7 @@ pub struct FlowAuditOptions<'a> {
 impl Default for FlowAuditOptions<'_> {
     fn default() -> Self {
         Self {
-            null_simulations: 96,
+            null_simulations: 24,
             calibration_seeds: 4,
             gyro: None,
             bridged: &[],
@@ -719,7 +719,11 @@ pub fn audit_flows(
                     axis,
                     ctx.measurement,
                 ),
-                Effect::CameraRoll { .. } => camera_roll::fit(first.roll_step_var_rad2, fps),
+                Effect::CameraRoll { .. } => camera_roll::fit(
+                    first.roll_step_var_rad2,
+                    fps,
+                    nominal.vibration.camera.roll.road_time_constant_s,
+                ),
                 Effect::RoadImpulses { axis, .. } => {
                     // The baseline's tails are spread evenly over the record; a speed ramp's
                     // gather at its fast end, so their first-half count is simulated.

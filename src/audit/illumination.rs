@@ -120,13 +120,15 @@ impl Data<'_> {
             })
             .collect();
         let n = self.samples.len() as f64;
-        // Noise: what the residual has beyond the position scatter.
+        // Noise: what the residual has beyond the position scatter and the values' rounding to
+        // whole DN (1/12 DN^2, which the likelihood adds back on its own).
         let noise_at = |gain: f64| {
             let excess = moments
                 .iter()
                 .map(|&(y, m, var)| (y - gain * m).powi(2) - gain * gain * var)
                 .sum::<f64>()
-                / n;
+                / n
+                - 1.0 / 12.0;
             excess.max(NOISE_MIN_DN * NOISE_MIN_DN).sqrt()
         };
         // Gain: least squares on the positions' mean, then weighted by each value's variance
@@ -279,7 +281,12 @@ fn bic_without(data: &Data, model: &PixelModel, chosen: &[Kind], kind: Kind) -> 
     let mut m = *model;
     match kind {
         Kind::PixelStraddle => m.random_position = false,
-        Kind::FillFactor => m.fill_factor = 1.0,
+        // A fill factor brought its straddling with it (two parameters): both go, unless
+        // `pixel_straddle` was chosen on its own.
+        Kind::FillFactor => {
+            m.fill_factor = 1.0;
+            m.random_position = chosen.contains(&Kind::PixelStraddle);
+        }
         Kind::DefocusBlur => m.blur_px_at_1m = 0.0,
         Kind::Saturation => m.saturation_level = f64::INFINITY,
         Kind::AmbientOffset => m.ambient_offset = 0.0,

@@ -157,7 +157,8 @@ impl Effect {
                 }
             }
             Effect::CameraRoll { rms_mrad } => {
-                let r = roll_road_coefficient(s.fps, s.speed_mps(), rms_mrad);
+                let tau_s = s.vibration.camera.roll.road_time_constant_s;
+                let r = roll_road_coefficient(s.fps, s.speed_mps(), rms_mrad, tau_s);
                 s.vibration.camera.roll.road_mrad_per_sqrt_m = r;
             }
             Effect::VibrationMode {
@@ -267,17 +268,18 @@ fn image_axis_dof(s: &mut Scenario, axis: ImageAxis, camera_moves: bool) -> Axis
 
 /// Road coefficient (mrad per sqrt(m)) of an OU roll process with stationary rms `rms_mrad`:
 /// step variance r^2 v dt, stationary variance step / (1 - rho^2) (see `physics::vibration`).
-pub fn roll_road_coefficient(fps: f64, speed_mps: f64, rms_mrad: f64) -> f64 {
+pub fn roll_road_coefficient(fps: f64, speed_mps: f64, rms_mrad: f64, time_constant_s: f64) -> f64 {
     let dt = 1.0 / fps;
-    let rho = (-dt / crate::physics::vibration::DEFAULT_ROAD_TIME_CONSTANT_S).exp();
+    let rho = (-dt / time_constant_s).exp();
     let step_var = rms_mrad * rms_mrad * (1.0 - rho * rho);
     (step_var / (speed_mps.max(1e-9) * dt)).sqrt()
 }
 
 /// Stationary roll rms (mrad) whose per-frame increment has variance `step_var_rad2`: for a
-/// stationary OU of variance s^2 and lag-one correlation rho, var(g_(k+1) - g_k) = 2 s^2 (1 - rho).
-pub fn roll_rms_mrad(fps: f64, step_var_rad2: f64) -> f64 {
-    let rho = (-1.0 / fps / crate::physics::vibration::DEFAULT_ROAD_TIME_CONSTANT_S).exp();
+/// stationary OU of variance s^2 and lag-one correlation rho, var(g_(k+1) - g_k) = 2 s^2 (1 - rho);
+/// rho = exp(-1 / (fps tau)), tau the roll's `road_time_constant_s`.
+pub fn roll_rms_mrad(fps: f64, step_var_rad2: f64, time_constant_s: f64) -> f64 {
+    let rho = (-1.0 / fps / time_constant_s).exp();
     (step_var_rad2.max(0.0) / (2.0 * (1.0 - rho))).sqrt() * 1e3
 }
 
@@ -621,9 +623,13 @@ mod tests {
         use crate::physics::vibration::Dof;
         // At 30 fps the OU's increments carry 2 s^2 (1 - rho) = 0.57 s^2, where s^2 (1 - rho^2)
         // would read 0.49 s^2 and an rms 8 % high.
-        for fps in [30.0, 1000.0] {
+        // A roll with its own time constant (1 s) is read with it: with the default's the rms
+        // read 0.32 of the truth at 1000 fps.
+        let default_s = crate::physics::vibration::DEFAULT_ROAD_TIME_CONSTANT_S;
+        for (fps, tau_s) in [(30.0, default_s), (1000.0, default_s), (1000.0, 1.0)] {
             let mut s = crate::physics::defaults::scenario(crate::physics::scenario::Link::I2v);
             s.vibration = Default::default();
+            s.vibration.camera.roll.road_time_constant_s = tau_s;
             s.fps = fps;
             Effect::CameraRoll { rms_mrad: 4.0 }.apply(&mut s);
             let frames = 400_000;
@@ -631,7 +637,7 @@ mod tests {
             let roll = &series.camera[Dof::Roll as usize];
             let steps: Vec<f64> = roll.windows(2).map(|w| w[1] - w[0]).collect();
             let var = steps.iter().map(|d| d * d).sum::<f64>() / steps.len() as f64;
-            let rms = roll_rms_mrad(fps, var);
+            let rms = roll_rms_mrad(fps, var, tau_s);
             assert!((rms / 4.0 - 1.0).abs() < 0.02, "{fps} fps: {rms} mrad");
         }
     }

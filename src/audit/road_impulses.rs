@@ -45,11 +45,11 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
         "no more than the model's".to_string()
     };
     let evidence = format!(
-        "{count} {runs} of d{} flows beyond {} robust sds ({:.2} px) where {} gives {m:.1} (z = {z:.1}): \
+        "{count} {runs} of d{} flows beyond {:.2} px ({} robust sds, at least 0.3 px) where {} gives {m:.1} (z = {z:.1}): \
          {cause}",
         axis.name(),
+        super::signatures::tail_threshold(ev.data.robust_sd_px[i]),
         super::signatures::TAIL_SDS,
-        super::signatures::TAIL_SDS * ev.data.robust_sd_px[i],
         // "the calibrated model", or it "with the speed exponent" when re-tested against that.
         ev.against.replacen("model's", "model", 1),
     );

@@ -104,6 +104,19 @@ impl<'a> TiltProbe<'a> {
         shape_slope(psd, &self.reference, self.band_hi_hz, self.peak_hz)
     }
 
+    /// The tilt of one of the `runs` null series the reference averages, against the mean of
+    /// the others (leave one out, as the data's tilt is read against a mean it is not in).
+    fn tilt_of_member(&self, psd: &Spectrum, runs: usize) -> f64 {
+        let m = runs as f64;
+        let others: Vec<f64> = self
+            .reference
+            .iter()
+            .zip(&psd.psd)
+            .map(|(r, p)| ((m * r - p) / (m - 1.0)).max(0.0))
+            .collect();
+        shape_slope(psd, &others, self.band_hi_hz, self.peak_hz)
+    }
+
     /// The mean tilt of simulations of the model with road waviness `w` on the axis.
     fn mean_tilt_at(&self, w: f64) -> Result<f64, AuditError> {
         let s = (self.model_at)(&Effect::RoadWaviness {
@@ -162,7 +175,11 @@ pub fn assess(ev: &Evidence, axis: ImageAxis, model_at: &ModelAt) -> Result<Cand
         &seeds,
         ev.measurement,
     );
-    let null: Vec<f64> = ev.null.iter().map(|s| probe.tilt(&s.psd[i])).collect();
+    let null: Vec<f64> = ev
+        .null
+        .iter()
+        .map(|s| probe.tilt_of_member(&s.psd[i], ev.null.len()))
+        .collect();
     let (m, sd) = null_moments(&null, 1e-3);
     let d = probe.tilt(&ev.data.psd[i]);
     let z = ((d - m) / sd).abs();
@@ -246,7 +263,10 @@ pub fn refit(
         &seeds,
         measurement,
     );
-    let null_tilts: Vec<f64> = null.iter().map(|s| probe.tilt(&s.psd[i])).collect();
+    let null_tilts: Vec<f64> = null
+        .iter()
+        .map(|s| probe.tilt_of_member(&s.psd[i], null.len()))
+        .collect();
     let (m, _) = null_moments(&null_tilts, 1e-3);
     match probe.fit(probe.tilt(&data.psd[i]), m)? {
         Some(waviness) => Ok(Effect::RoadWaviness { waviness, axis }),

@@ -251,8 +251,13 @@ pub fn tail_rule(x: &[f64]) -> (f64, f64, f64) {
     let med = median(&mut x.to_vec());
     let mut dev: Vec<f64> = x.iter().map(|y| (y - med).abs()).collect();
     let sd = 1.4826 * median(&mut dev);
-    // On a 0.1 px grid a tiny MAD rounds to 0: never let the threshold fall below a step.
-    (med, sd, (TAIL_SDS * sd).max(0.3))
+    (med, sd, tail_threshold(sd))
+}
+
+/// The tail threshold for a robust sd: [`TAIL_SDS`] of them, and at least 0.3 px (on a 0.1 px
+/// grid a tiny MAD rounds to 0: never let the threshold fall below a step).
+pub fn tail_threshold(robust_sd_px: f64) -> f64 {
+    (TAIL_SDS * robust_sd_px).max(0.3)
 }
 
 /// Sizes of the tail events of `x`: a run of consecutive flows further than `threshold` from

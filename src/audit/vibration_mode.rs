@@ -111,9 +111,11 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
         unreachable!("fit returns a mode")
     };
     let evidence = format!(
-        "the d{} spectrum peaks at {freq_hz:.2} Hz, {:.1}x {} there (z = {z:.1}): \
-         a body or mount mode of about {amplitude_px:.2} px amplitude the model lacks; add a {freq_hz:.2} Hz mode",
+        "the d{} spectrum peaks at {freq_hz:.2} Hz; its Welch bin at {:.2} Hz is {:.1}x {} \
+         (z = {z:.1}): a body or mount mode of about {amplitude_px:.2} px amplitude the model \
+         lacks; add a {freq_hz:.2} Hz mode",
         axis.name(),
+        data.freq_hz,
         data.log_ratio.exp(),
         ev.against,
     );
