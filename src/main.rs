@@ -133,11 +133,7 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
                     return ExitCode::from(1);
                 }
             }
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&value).expect("JSON values serialise")
-            );
-            ExitCode::SUCCESS
+            print_stdout(&serde_json::to_string_pretty(&value).expect("JSON values serialise"))
         }
         Ok(Err(JobError::Invalid(e))) => {
             eprintln!("{e}");
@@ -219,11 +215,7 @@ fn merge_files(paths: &[PathBuf], figures: Option<&Path>) -> ExitCode {
                     return ExitCode::from(1);
                 }
             }
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&v).expect("JSON values serialise")
-            );
-            ExitCode::SUCCESS
+            print_stdout(&serde_json::to_string_pretty(&v).expect("JSON values serialise"))
         }
         Err(e) => {
             eprintln!("occsim merge: {e}");
@@ -278,8 +270,28 @@ fn main() -> ExitCode {
         Command::Merge { results, figures } => merge_files(&results, figures.as_deref()),
         Command::Serve(args) => serve(args),
         Command::Openapi => {
-            print!("{}", occsim::http::openapi::document_json());
-            ExitCode::SUCCESS
+            let mut doc = occsim::http::openapi::document_json();
+            // `print_stdout` ends the document with a newline of its own.
+            if doc.ends_with('\n') {
+                doc.pop();
+            }
+            print_stdout(&doc)
+        }
+    }
+}
+
+/// Writes `text` and a newline to stdout. A reader that closed the pipe early (`| head`) ends
+/// the output quietly with success, as Unix tools do, instead of a panic; any other write error
+/// fails with exit 1.
+fn print_stdout(text: &str) -> ExitCode {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|_| out.flush()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("occsim: cannot write the result: {e}");
+            ExitCode::from(1)
         }
     }
 }

@@ -96,19 +96,27 @@ pub fn scenario_flows(s: &Scenario, path: &str) -> Result<Flows, JobError> {
             q.vibration = crate::physics::vibration::Vibration::default();
             analytic_flows(&q).is_ok()
         };
+        let camera = &s.camera;
         let (field, hint) = match e {
             MotionError::Reached { .. } => (
                 join(path, "distance_m"),
-                "; make distance_m larger or lower speed_kmh or frames",
+                "; make distance_m larger or lower speed_kmh or frames".to_string(),
             ),
-            MotionError::LeavesImage { .. } if still() => (
-                join(path, "vibration"),
-                "; the vibration's amplitudes carry the transmitter out of the image (without \
-                 vibration it stays in): make them smaller",
-            ),
+            MotionError::LeavesImage { .. } if still() => {
+                (
+                    join(path, "vibration"),
+                    format!(
+                    "; the vibration's amplitudes carry the transmitter out of the image (without \
+                     vibration it stays in): make them smaller, or give the camera a larger \
+                     image or a wider view (camera: {} x {} px of {} um at f = {} mm)",
+                    camera.width_px, camera.height_px, camera.pixel_pitch_um, camera.focal_length_mm
+                ),
+                )
+            }
             MotionError::LeavesImage { .. } => (
                 join(path, "led_offset_m"),
-                "; move the transmitter nearer the axis, shorten the record or use a wider image",
+                "; move the transmitter nearer the axis, shorten the record or use a wider image"
+                    .to_string(),
             ),
         };
         JobError::Invalid(SpecError::new(field, format!("{e}{hint}")))

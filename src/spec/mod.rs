@@ -507,9 +507,16 @@ fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
         axes.push((name.clone(), list.clone()));
     }
     if total > SWEEP_POINTS_MAX {
+        // Past usize the product is only known as a power of ten.
+        let count = if total == usize::MAX {
+            let log10: f64 = axes.iter().map(|(_, l)| (l.len() as f64).log10()).sum();
+            format!("about 1e{} points", log10.floor())
+        } else {
+            format!("{total} points")
+        };
         return Err(SpecError::new(
             "axes",
-            format!("the axes make {total} points; at most {SWEEP_POINTS_MAX}"),
+            format!("the axes make {count}; at most {SWEEP_POINTS_MAX}"),
         ));
     }
     // Every point holds its own copy of the base and of its axis values: bound what that costs
@@ -952,5 +959,17 @@ mod tests {
         let e = parse_job(&spec).unwrap_err();
         assert_eq!(e.field, "axes", "{e}");
         assert!(e.message.contains("30000 points"), "{e}");
+    }
+
+    #[test]
+    fn a_sweep_too_large_to_count_is_refused_with_its_order_of_magnitude() {
+        let ten: Vec<Value> = (0..10).map(Value::from).collect();
+        let axes: serde_json::Map<String, Value> = (0..24)
+            .map(|i| (format!("camera.axis{i}"), Value::from(ten.clone())))
+            .collect();
+        let spec = serde_json::json!({"kind": "sweep", "base": {"link": "i2v"}, "axes": axes});
+        let e = parse_job(&spec).unwrap_err();
+        assert_eq!(e.field, "axes", "{e}");
+        assert!(e.message.contains("about 1e24 points"), "{e}");
     }
 }

@@ -106,10 +106,30 @@ pub fn rfc3339(ms: i64) -> String {
 
 /// Parses RFC 3339 (`2026-12-13T12:40:00Z`, fractions and offsets `Z` only) to Unix ms.
 pub fn parse_rfc3339(text: &str) -> Option<i64> {
-    let t = humantime::parse_rfc3339_weak(text.trim_end_matches('Z')).ok()?;
+    // A numeric offset (`+05:30`, `-05:00`) after the time: the local time less the offset.
+    let (local, offset_ms) = match text.len().checked_sub(6).map(|i| text.split_at(i)) {
+        Some((local, off)) if local.contains(['T', 't', ' ']) && is_offset(off) => {
+            let sign = if off.starts_with('-') { -1 } else { 1 };
+            let (h, m): (i64, i64) = (off[1..3].parse().ok()?, off[4..6].parse().ok()?);
+            (local, sign * (h * 60 + m) * 60_000)
+        }
+        _ => (text.trim_end_matches(['Z', 'z']), 0),
+    };
+    let t = humantime::parse_rfc3339_weak(local).ok()?;
     t.duration_since(UNIX_EPOCH)
         .ok()
-        .map(|d| d.as_millis() as i64)
+        .map(|d| d.as_millis() as i64 - offset_ms)
+}
+
+/// `+HH:MM` or `-HH:MM` with hours below 24 and minutes below 60.
+fn is_offset(s: &str) -> bool {
+    let b = s.as_bytes();
+    b.len() == 6
+        && matches!(b[0], b'+' | b'-')
+        && b[3] == b':'
+        && [1, 2, 4, 5].iter().all(|&i| b[i].is_ascii_digit())
+        && s[1..3] < *"24"
+        && s[4..6] < *"60"
 }
 
 /// A fresh opaque id, 32 hex digits: the time in ms (48 bits), then 80 random bits. Ids in
@@ -155,5 +175,11 @@ mod tests {
         assert!(text.ends_with('Z'), "{text}");
         assert_eq!(parse_rfc3339(&text), Some(ms));
         assert_eq!(parse_rfc3339("yesterday"), None);
+        // Numeric offsets name the same instant.
+        let utc = parse_rfc3339("2026-12-20T05:00:00Z").unwrap();
+        assert_eq!(parse_rfc3339("2026-12-20T00:00:00-05:00"), Some(utc));
+        assert_eq!(parse_rfc3339("2026-12-20T10:30:00+05:30"), Some(utc));
+        assert_eq!(parse_rfc3339("2026-12-20T05:00:00+00:00"), Some(utc));
+        assert_eq!(parse_rfc3339("2026-12-20T05:00:00+25:00"), None);
     }
 }
