@@ -1006,3 +1006,53 @@ fn the_illumination_audit_example_finds_the_fill_factor_its_curve_was_made_with(
         p.truth.fill_factor
     );
 }
+
+/// Roll couples du and dv in proportion to where the image is. A transmitter 2 m right and 1 m
+/// up, audited against an on-axis nominal (which gives roll no lever at all), is found at its
+/// offset, and the roll is read at the fitted offset's image position, within 30 %.
+#[test]
+fn roll_is_read_where_a_fitted_offset_puts_the_image() {
+    let c = flow_case(
+        Hidden::CameraRoll,
+        1000 * Hidden::CameraRoll as u64 + 3,
+        false,
+    )
+    .unwrap();
+    let truth = c.truth.clone().unwrap();
+    let Effect::CameraRoll { rms_mrad } = truth else {
+        panic!("{truth:?}")
+    };
+    let mut on_axis = c.nominal.clone();
+    on_axis.led_offset_m = [0.0, 0.0];
+    let r = audit_flows(
+        &on_axis,
+        &c.measured,
+        FlowAuditOptions::default(),
+        &Progress::new(),
+    )
+    .unwrap();
+    let named: Vec<&str> = r.findings.iter().map(|f| f.effect).collect();
+    let offset = r
+        .findings
+        .iter()
+        .find(|f| f.effect == "transmitter_offset")
+        .unwrap_or_else(|| panic!("no offset in {named:?}"));
+    let (x, y) = (
+        offset.params["x_m"].as_f64().unwrap(),
+        offset.params["y_m"].as_f64().unwrap(),
+    );
+    assert!(
+        rel(x, 2.0) < 0.25 && rel(y, 1.0) < 0.25,
+        "offset ({x}, {y})"
+    );
+    let roll = r
+        .findings
+        .iter()
+        .find(|f| f.effect == "camera_roll")
+        .unwrap_or_else(|| panic!("no roll in {named:?}"));
+    let fitted = roll.params["rms_mrad"].as_f64().unwrap();
+    assert!(
+        rel(fitted, rms_mrad) < 0.3,
+        "roll {fitted} mrad for {rms_mrad}"
+    );
+}

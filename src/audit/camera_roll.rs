@@ -8,7 +8,7 @@
 
 use super::flows::{Candidate, Evidence};
 use super::model::{roll_rms_mrad, Effect};
-use super::signatures::null_moments;
+use super::signatures::{null_moments, roll_step_var_rad2};
 
 pub const SIGNATURE: &str = "du_dv_coupling";
 
@@ -20,12 +20,21 @@ pub fn fit(step_var_rad2: f64, fps: f64, time_constant_s: f64) -> Effect {
     }
 }
 
-pub fn assess(ev: &Evidence) -> Option<Candidate> {
-    let s2 = ev.data.roll_step_var_rad2;
+/// The roll signature with the image at `at` (positions from the principal point per pair,
+/// px): the nominal geometry's, or a fitted offset's when one was found (the coupling grows
+/// with a b, so an offset the nominal does not know would misstate the roll, or hide it on an
+/// on-axis nominal).
+pub fn assess(ev: &Evidence, at: (&[f64], &[f64])) -> Option<Candidate> {
+    let (u_rel, v_rel) = at;
+    let s2 = roll_step_var_rad2(&ev.data.residual, u_rel, v_rel);
     if !s2.is_finite() {
         return None;
     }
-    let null: Vec<f64> = ev.null.iter().map(|s| s.roll_step_var_rad2).collect();
+    let null: Vec<f64> = ev
+        .null
+        .iter()
+        .map(|s| roll_step_var_rad2(&s.residual, u_rel, v_rel))
+        .collect();
     let (m, sd) = null_moments(&null, 1e-15);
     let z = (s2 - m) / sd;
     let effect = fit(
@@ -36,8 +45,7 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
     let Effect::CameraRoll { rms_mrad } = effect else {
         unreachable!("fit returns a roll")
     };
-    let n = ev.geometry.u_rel_px.len();
-    let (a, b) = (ev.geometry.u_rel_px[n - 1], ev.geometry.v_rel_px[n - 1]);
+    let (a, b) = (u_rel[u_rel.len() - 1], v_rel[v_rel.len() - 1]);
     let evidence = format!(
         "du and dv are coupled as the rotation about the principal point predicts for an image at \
          ({a:.0}, {b:.0}) px from it (z = {z:.1}): the camera rolls by about {rms_mrad:.2} mrad rms"

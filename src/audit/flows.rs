@@ -8,8 +8,8 @@ use super::model::{
     calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Measurement, Model,
 };
 use super::signatures::{
-    band, null_moments, peak, segment_len, stats, variance_spread, variance_windows,
-    window_variances, Geometry, Peak, Stats,
+    band, null_moments, peak, roll_step_var_rad2, segment_len, stats, variance_spread,
+    variance_windows, window_variances, Geometry, Peak, Stats,
 };
 use super::{
     body_resonance, camera_roll, confidence, near_threshold_note, road_impulses, road_waviness,
@@ -431,6 +431,19 @@ pub fn audit_flows(
     // 3. Candidates: each catalogued effect's signature, and the ones no effect explains.
     let mut candidates: Vec<Candidate> = Vec::new();
     candidates.extend(transmitter_offset::assess(&ev));
+    // Where the image is, for the roll's coupling: at a significant fitted offset, else the
+    // nominal's (the geometry only needs the offset; vibration is set aside).
+    let offset = candidates
+        .iter()
+        .filter(|c| significant(c))
+        .find_map(|c| c.effect.clone())
+        .filter(|e| matches!(e, Effect::TransmitterOffset { .. }));
+    let offset_geometry = offset.and_then(|e| {
+        let mut at = baseline.clone();
+        at.effects.push(e);
+        Geometry::of(nominal, &at).ok()
+    });
+    let image_at = offset_geometry.as_ref().unwrap_or(&geometry);
     // Per axis the spectrum has two signatures that can stand for each other: a peak (a mode or
     // a band) and a tilt (a road waviness). A band at low frequencies tilts the spectrum, and a
     // steeper road's excess there looks like a peak. When both stand out, each is re-tested
@@ -544,7 +557,9 @@ pub fn audit_flows(
         }
         candidates.extend(impulses.map(unless_behind_gyro));
     }
-    candidates.extend(camera_roll::assess(&ev).map(unless_behind_gyro));
+    candidates.extend(
+        camera_roll::assess(&ev, (&image_at.u_rel_px, &image_at.v_rel_px)).map(unless_behind_gyro),
+    );
     candidates.extend(mean_flow_signatures(&ev));
     candidates.extend(tilts);
     candidates.extend(speeds);
@@ -720,7 +735,12 @@ pub fn audit_flows(
                     ctx.measurement,
                 ),
                 Effect::CameraRoll { .. } => camera_roll::fit(
-                    first.roll_step_var_rad2,
+                    // Read where the whole record's roll was: at a fitted offset, if any.
+                    roll_step_var_rad2(
+                        &first.residual,
+                        &image_at.u_rel_px[0..half],
+                        &image_at.v_rel_px[0..half],
+                    ),
                     fps,
                     nominal.vibration.camera.roll.road_time_constant_s,
                 ),

@@ -77,8 +77,6 @@ pub struct Stats {
     pub drift_r: [f64; 2],
     /// Mean of the residual flow after the drift fit, px per frame.
     pub mean_px: [f64; 2],
-    /// Variance of the per-frame roll increment from the du dv cross-moment, rad^2.
-    pub roll_step_var_rad2: f64,
     /// Tail events (runs of flows beyond [`TAIL_SDS`]) per axis, their mean size (summed
     /// excursion of a run) and the robust sd, px.
     pub tail_count: [f64; 2],
@@ -196,23 +194,6 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
             ImageAxis::V => residual.dv = r,
         }
     }
-    // Roll: du = -b dgamma, dv = a dgamma, so E[du dv] = -a b var(dgamma). The body modes of
-    // du and dv share frequencies (3 and 10 Hz) and their random phases would make a cross-moment
-    // of their own, so both are high-passed first; the roll increments are white and keep
-    // 1 - 1/(2w + 1) of their cross-power, which is divided out.
-    let (a, b) = (
-        &geometry.u_rel_px[range.clone()],
-        &geometry.v_rel_px[range.clone()],
-    );
-    let (hu, hv) = (high_pass(&residual.du), high_pass(&residual.dv));
-    let (mut num, mut den) = (0.0, 0.0);
-    for k in 0..a.len() {
-        let ab = a[k] * b[k];
-        num += -ab * hu[k] * hv[k];
-        den += ab * ab;
-    }
-    den *= 1.0 - 1.0 / (2 * HIGH_PASS_HALF_WIDTH + 1) as f64;
-    let roll_step_var_rad2 = if den > 0.0 { num / den } else { f64::NAN };
     let mut tail_count = [0.0; 2];
     let mut tail_mean_abs_px = [0.0; 2];
     let mut robust_sd_px = [0.0; 2];
@@ -236,12 +217,33 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
         offset_m,
         drift_r,
         mean_px,
-        roll_step_var_rad2,
         tail_count,
         tail_mean_abs_px,
         robust_sd_px,
         residual,
         psd,
+    }
+}
+
+/// The roll increments' variance (rad^2 per frame) from residual flows of an image at (a, b)
+/// px from the principal point (per pair). Roll: du = -b dgamma, dv = a dgamma, so
+/// E[du dv] = -a b var(dgamma). The body modes of du and dv share frequencies (3 and 10 Hz) and
+/// their random phases would make a cross-moment of their own, so both are high-passed first;
+/// the roll increments are white and keep 1 - 1/(2w + 1) of their cross-power, which is divided
+/// out. NaN on the axis (a b = 0 throughout), where roll leaves no first-order trace.
+pub fn roll_step_var_rad2(residual: &Flows, a: &[f64], b: &[f64]) -> f64 {
+    let (hu, hv) = (high_pass(&residual.du), high_pass(&residual.dv));
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 0..a.len() {
+        let ab = a[k] * b[k];
+        num += -ab * hu[k] * hv[k];
+        den += ab * ab;
+    }
+    den *= 1.0 - 1.0 / (2 * HIGH_PASS_HALF_WIDTH + 1) as f64;
+    if den > 0.0 {
+        num / den
+    } else {
+        f64::NAN
     }
 }
 
