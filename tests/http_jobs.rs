@@ -166,6 +166,83 @@ async fn an_audit_of_a_dataset_counts_its_simulations_against_the_frame_limit() 
     );
 }
 
+/// What a job would refuse at run time for its dataset's size is refused at submit, naming
+/// the field: an audit's record too short for its statistics, frames too few to track, a roi
+/// outside the frames.
+#[tokio::test]
+async fn a_dataset_too_small_for_its_job_is_refused_at_submit() {
+    let app = TestApp::spawn().await;
+    let short = app.upload(&[("file", "short.csv", flows_csv(100))]).await;
+    let sid = short.body["id"].as_str().unwrap();
+    let audit = app
+        .submit(
+            &json!({"kind": "audit", "scenario": {"link": "i2v"}, "measured": {"dataset": sid}}),
+        )
+        .await;
+    assert_eq!(
+        audit.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        audit.text
+    );
+    assert_eq!(audit.field(), "measured");
+    assert!(
+        audit
+            .text
+            .contains("holds 100 flow pairs; an audit needs at least 256"),
+        "{}",
+        audit.text
+    );
+
+    let one = app.upload(&[("file", "one.npy", npy_u8(1, 32, 32))]).await;
+    let oid = one.body["id"].as_str().unwrap();
+    let track = app
+        .submit(&json!({"kind": "track", "frames": {"dataset": oid}}))
+        .await;
+    assert_eq!(
+        track.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        track.text
+    );
+    assert_eq!(track.field(), "frames");
+    assert!(
+        track.text.contains("tracking needs at least two"),
+        "{}",
+        track.text
+    );
+
+    let frames = app.upload(&[("file", "f.npy", npy_u8(300, 32, 32))]).await;
+    let fid = frames.body["id"].as_str().unwrap();
+    let roi = json!({"x_px": 100, "y_px": 100, "width_px": 10, "height_px": 10});
+    let outside = app
+        .submit(&json!({"kind": "track", "frames": {"dataset": fid}, "roi": roi}))
+        .await;
+    assert_eq!(
+        outside.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        outside.text
+    );
+    assert_eq!(outside.field(), "roi");
+    assert!(
+        outside.text.contains("frames are 32 x 32 px"),
+        "{}",
+        outside.text
+    );
+    let in_audit = app
+        .submit(&json!({"kind": "audit", "scenario": {"link": "i2v"},
+                        "measured": {"frames": {"dataset": fid}, "roi": roi}}))
+        .await;
+    assert_eq!(
+        in_audit.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        in_audit.text
+    );
+    assert_eq!(in_audit.field(), "measured.roi");
+}
+
 #[tokio::test]
 async fn measured_flows_come_from_an_uploaded_dataset() {
     let app = TestApp::spawn().await;

@@ -121,6 +121,7 @@ impl Queue {
                     return Err(SubmitError::Invalid(unknown_dataset(field, id)));
                 };
                 check_dataset_kind(&parsed, field, &row).map_err(SubmitError::Invalid)?;
+                check_dataset_size(&parsed, field, &row).map_err(SubmitError::Invalid)?;
                 if let Some(frames) = dataset_cost_frames(&parsed, &row) {
                     if frames > self.config.max_job_frames {
                         let runs = match parsed {
@@ -614,6 +615,78 @@ fn check_dataset_kind(
             describe(wants)
         ),
     ))
+}
+
+/// What the job will refuse at run time for the dataset's size, refused at submit (the server
+/// knows each dataset's rows or shape): an audit's record shorter than its statistics need,
+/// frames too few to track, a roi outside the frame.
+fn check_dataset_size(
+    spec: &JobSpec,
+    field: &str,
+    row: &crate::store::datasets::DatasetRow,
+) -> Result<(), SpecError> {
+    let Ok(details) = serde_json::from_str::<Value>(&row.details) else {
+        return Ok(());
+    };
+    let get = |k: &str| details.get(k).and_then(Value::as_u64);
+    let shape = |i: usize| {
+        details
+            .get("shape")
+            .and_then(|s| s.get(i))
+            .and_then(Value::as_u64)
+    };
+    // (frames, height, width) of a frame dataset; flow pairs of a CSV.
+    let frames = shape(0).or_else(|| get("frames"));
+    let (height, width) = (
+        shape(1).or_else(|| get("height_px")),
+        shape(2).or_else(|| get("width_px")),
+    );
+    let pairs = get("rows").or_else(|| frames.map(|f| f.saturating_sub(1)));
+    let min_flows = crate::audit::flows::MIN_FLOWS as u64;
+    let refuse = |message: String| {
+        Err(SpecError::new(
+            field,
+            format!("dataset '{}' ({}) {message}", row.id, row.filename),
+        ))
+    };
+    if matches!(spec, JobSpec::Audit(_)) {
+        if let Some(n) = pairs.filter(|&n| n < min_flows) {
+            return refuse(format!(
+                "holds {n} flow pairs; an audit needs at least {min_flows} for its spectra and \
+                 null distributions"
+            ));
+        }
+    }
+    let track = match spec {
+        JobSpec::Track(t) => Some(t),
+        JobSpec::Audit(a) => match &a.measured {
+            crate::spec::AuditMeasured::Frames(t) => Some(t.as_ref()),
+            crate::spec::AuditMeasured::Flows(_) => None,
+        },
+        _ => None,
+    };
+    if let (Some(t), true) = (track, field == "frames" || field.ends_with(".frames")) {
+        if let Some(f) = frames.filter(|&f| f < 2) {
+            return refuse(format!("holds {f} frame(s): tracking needs at least two"));
+        }
+        if let (Some(r), Some(h), Some(w)) = (t.roi, height, width) {
+            let (x_end, y_end) = (
+                r.x_px as u64 + r.width_px as u64,
+                r.y_px as u64 + r.height_px as u64,
+            );
+            if x_end > w || y_end > h {
+                let roi_field = format!("{}roi", field.strip_suffix("frames").unwrap_or(""));
+                return Err(SpecError::new(
+                    roi_field,
+                    format!(
+                        "reaches x {x_end}, y {y_end} px; dataset '{}' frames are {w} x {h} px",
+                        row.id
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn unknown_dataset(field: &str, id: &str) -> SpecError {
