@@ -876,8 +876,18 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
             .iter()
             .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v")
             .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
+        // At 5 s the band stands clear of its threshold at every seed (z 8.2-10.9 over seeds
+        // 1-8, docs/real_data.md); at 30 s it is claimed at 5 of 8 seeds, z 5.4-5.8, and the
+        // finding says it sits within two standard errors of its threshold.
+        let near = pitch["evidence"]
+            .as_str()
+            .unwrap()
+            .contains("within two of its standard errors");
         if window == 5 {
             assert_eq!(&findings[0], pitch, "{window} s: {findings:?}");
+            assert!(!near, "{pitch}");
+        } else {
+            assert!(near, "{pitch}");
         }
         let f = pitch["params"]["freq_hz"].as_f64().unwrap();
         let zeta = pitch["params"]["damping_ratio"].as_f64().unwrap();
