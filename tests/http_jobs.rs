@@ -523,6 +523,23 @@ async fn cancel_stops_running_and_queued_jobs() {
     assert_eq!(unknown.status, StatusCode::NOT_FOUND);
 }
 
+/// A job claimed while the pool is busy with another job's models is cancelled at once, not
+/// when a pool thread frees up (before, it waited for the other sweep to finish).
+#[tokio::test]
+async fn a_claimed_job_waiting_for_the_pool_is_cancelled_at_once() {
+    let app = TestApp::spawn_with(|a| a.workers = Some(2), None).await;
+    let first = app.submit_ok(&slow_sweep()).await;
+    wait_status(&app, &first, "running").await;
+    let second = app.submit_ok(&slow_sweep()).await;
+    wait_status(&app, &second, "running").await;
+    let r = app.cancel(&second).await;
+    assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
+    assert_eq!(app.wait_done(&second).await["status"], "cancelled");
+    assert_eq!(app.job(&first).await.body["status"], "running");
+    app.cancel(&first).await;
+    assert_eq!(app.wait_done(&first).await["status"], "cancelled");
+}
+
 #[tokio::test]
 async fn concurrent_submissions_are_neither_lost_nor_duplicated() {
     let app = std::sync::Arc::new(TestApp::spawn().await);

@@ -280,9 +280,18 @@ impl Queue {
         let started = std::time::Instant::now();
         let progress = Progress::new();
         let (tx, mut rx) = oneshot::channel();
+        // Set when the pool takes the job up: until then (the pool busy with another job's
+        // models) a cancel or a shutdown ends this run at once, without waiting for a thread.
+        let taken_up = Arc::new(std::sync::atomic::AtomicBool::new(false));
         {
             let progress = progress.clone();
+            let taken_up = taken_up.clone();
             self.pool.spawn(move || {
+                taken_up.store(true, std::sync::atomic::Ordering::SeqCst);
+                if progress.is_cancelled() {
+                    let _ = tx.send(Ok(Err(JobError::Cancelled)));
+                    return;
+                }
                 let ctx = JobContext {
                     sources: &sources,
                     progress: &progress,
@@ -314,7 +323,12 @@ impl Queue {
         // Finished sweep points not yet stored; written with each heartbeat.
         let mut points: Vec<(usize, String)> = Vec::new();
         let mut points_open = true;
+        let waiting = || !taken_up.load(std::sync::atomic::Ordering::SeqCst);
         let outcome = loop {
+            if progress.is_cancelled() && waiting() {
+                // The pool task, when it starts, sees the cancel and returns at once.
+                break Ok(Ok(Err(JobError::Cancelled)));
+            }
             tokio::select! {
                 outcome = &mut rx => break outcome,
                 point = point_rx.recv(), if points_open => match point {
