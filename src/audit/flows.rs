@@ -1119,7 +1119,11 @@ fn spectrum_figure(
 ) -> serde_json::Value {
     let i = axis as usize;
     let psd = &ev.data.psd[i];
-    let k = band(psd, ev.band_hi_hz);
+    // Every bin above DC up to the band's top: a band below the search's first Welch bin (a
+    // body mode near 1.5 Hz against bins 0.98 Hz apart) shows between the bins either side.
+    let k: Vec<usize> = (1..psd.freq_hz.len())
+        .filter(|&j| psd.freq_hz[j] <= ev.band_hi_hz)
+        .collect();
     let mut figure = json!({
         "title": format!("Residual d{} spectrum: {title}", axis.name()),
         "x_label": "frequency (Hz)",
