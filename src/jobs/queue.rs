@@ -575,17 +575,45 @@ fn dataset_cost_frames(spec: &JobSpec, row: &crate::store::datasets::DatasetRow)
         JobSpec::Calibrate(_) => CALIBRATE_RUNS,
         _ => return None,
     };
-    let details = serde_json::from_str::<Value>(&row.details).ok()?;
-    // Flow pairs for a CSV; frames (the record, hence its pairs + 1) for an .npy or Photron file.
-    let frames = match details.get("rows").and_then(Value::as_u64) {
-        Some(rows) => rows + 1,
-        None => details
-            .get("shape")
-            .and_then(|s| s.get(0))
-            .or_else(|| details.get("frames"))
-            .and_then(Value::as_u64)?,
-    };
-    Some(frames.saturating_mul(runs))
+    Some(DatasetSize::of(row)?.frames?.saturating_mul(runs))
+}
+
+/// A dataset's size from its stored details: a CSV's rows (flow pairs), or a frame file's
+/// frames and frame size (an .npy's `shape` [frames, height, width], a Photron header's fields).
+struct DatasetSize {
+    /// The record's frames: a CSV's pairs + 1.
+    frames: Option<u64>,
+    pairs: Option<u64>,
+    height_px: Option<u64>,
+    width_px: Option<u64>,
+}
+
+impl DatasetSize {
+    fn of(row: &crate::store::datasets::DatasetRow) -> Option<Self> {
+        let details = serde_json::from_str::<Value>(&row.details).ok()?;
+        let get = |k: &str| details.get(k).and_then(Value::as_u64);
+        let shape = |i: usize| {
+            details
+                .get("shape")
+                .and_then(|s| s.get(i))
+                .and_then(Value::as_u64)
+        };
+        let rows = get("rows");
+        let frames = rows
+            .map(|r| r + 1)
+            .or_else(|| shape(0).or_else(|| get("frames")));
+        Some(Self {
+            frames,
+            pairs: rows.or_else(|| frames.map(|f| f.saturating_sub(1))),
+            height_px: shape(1).or_else(|| get("height_px")),
+            width_px: shape(2).or_else(|| get("width_px")),
+        })
+    }
+}
+
+/// Whether the dataset at `field` is read as frames (`frames`, `measured.frames`).
+fn reads_frames(field: &str) -> bool {
+    field == "frames" || field.ends_with(".frames")
 }
 
 /// A dataset named where the job reads frames must hold frames, and a CSV must hold what the
@@ -595,7 +623,7 @@ fn check_dataset_kind(
     field: &str,
     row: &crate::store::datasets::DatasetRow,
 ) -> Result<(), SpecError> {
-    let wants_frames = field == "frames" || field.ends_with(".frames");
+    let wants_frames = reads_frames(field);
     let holds = match row.format.as_str() {
         "csv" => serde_json::from_str::<Value>(&row.details)
             .ok()
@@ -639,23 +667,9 @@ fn check_dataset_size(
     field: &str,
     row: &crate::store::datasets::DatasetRow,
 ) -> Result<(), SpecError> {
-    let Ok(details) = serde_json::from_str::<Value>(&row.details) else {
+    let Some(size) = DatasetSize::of(row) else {
         return Ok(());
     };
-    let get = |k: &str| details.get(k).and_then(Value::as_u64);
-    let shape = |i: usize| {
-        details
-            .get("shape")
-            .and_then(|s| s.get(i))
-            .and_then(Value::as_u64)
-    };
-    // (frames, height, width) of a frame dataset; flow pairs of a CSV.
-    let frames = shape(0).or_else(|| get("frames"));
-    let (height, width) = (
-        shape(1).or_else(|| get("height_px")),
-        shape(2).or_else(|| get("width_px")),
-    );
-    let pairs = get("rows").or_else(|| frames.map(|f| f.saturating_sub(1)));
     let min_flows = crate::audit::flows::MIN_FLOWS as u64;
     let refuse = |message: String| {
         Err(SpecError::new(
@@ -664,7 +678,7 @@ fn check_dataset_size(
         ))
     };
     if matches!(spec, JobSpec::Audit(_)) {
-        if let Some(n) = pairs.filter(|&n| n < min_flows) {
+        if let Some(n) = size.pairs.filter(|&n| n < min_flows) {
             return refuse(format!(
                 "holds {n} flow pairs; an audit needs at least {min_flows} for its spectra and \
                  null distributions"
@@ -679,11 +693,11 @@ fn check_dataset_size(
         },
         _ => None,
     };
-    if let (Some(t), true) = (track, field == "frames" || field.ends_with(".frames")) {
-        if let Some(f) = frames.filter(|&f| f < 2) {
+    if let (Some(t), true) = (track, reads_frames(field)) {
+        if let Some(f) = size.frames.filter(|&f| f < 2) {
             return refuse(format!("holds {f} frame(s): tracking needs at least two"));
         }
-        if let (Some(r), Some(h), Some(w)) = (t.roi, height, width) {
+        if let (Some(r), Some(h), Some(w)) = (t.roi, size.height_px, size.width_px) {
             let (x_end, y_end) = (
                 r.x_px as u64 + r.width_px as u64,
                 r.y_px as u64 + r.height_px as u64,
