@@ -1,0 +1,213 @@
+//! Step 3: each catalogued effect's signature read against the calibrated baseline's null, with
+//! the re-tests that keep two signatures from standing for each other, and the signatures no
+//! catalogued effect explains. The order of the candidates is the order of selection.
+
+use super::context::Context;
+use super::outside::mean_flow_signatures;
+use super::{Candidate, Evidence};
+use crate::audit::model::{Effect, ImageAxis, Model};
+use crate::audit::signatures::Geometry;
+use crate::audit::{
+    camera_roll, road_impulses, road_waviness, speed_amplitude, transmitter_offset, vibration_mode,
+    AuditError,
+};
+
+pub(super) struct Assessment {
+    pub candidates: Vec<Candidate>,
+    /// The geometry at a significant fitted offset (None: no offset stood out), where the
+    /// roll's coupling is read.
+    offset_geometry: Option<Geometry>,
+    /// Per axis, the speed effect whose model the impulses were re-tested against (the held-out
+    /// refit counts its excess over that model's tails in the first half).
+    pub tails_tested_with_speed: [Option<Effect>; 2],
+}
+
+impl Assessment {
+    /// Where the image is, for the roll's coupling: at a significant fitted offset, else where
+    /// the baseline puts it.
+    pub fn image_at<'g>(&'g self, baseline_geometry: &'g Geometry) -> &'g Geometry {
+        self.offset_geometry.as_ref().unwrap_or(baseline_geometry)
+    }
+}
+
+pub(super) fn assess(
+    ctx: &Context,
+    ev: &Evidence,
+    baseline: &Model,
+) -> Result<Assessment, AuditError> {
+    let n = ctx.n();
+    let mut candidates: Vec<Candidate> = Vec::new();
+    candidates.extend(transmitter_offset::assess(ev));
+    // The geometry only needs the offset; vibration is set aside.
+    let offset = candidates
+        .iter()
+        .filter(|c| c.significant(n))
+        .find_map(|c| c.effect.clone())
+        .filter(|e| matches!(e, Effect::TransmitterOffset { .. }));
+    let offset_geometry = offset.and_then(|e| {
+        let mut at = baseline.clone();
+        at.effects.push(e);
+        Geometry::of(ctx.nominal, &at).ok()
+    });
+    let mut tilts = Vec::new();
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        let (tilt, peak) = peak_and_tilt(ctx, ev, axis)?;
+        tilts.push(tilt);
+        candidates.extend(peak);
+    }
+    let mut speeds = Vec::new();
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        speeds.extend(speed_amplitude::assess(
+            ev,
+            axis,
+            &ctx.model_with(Vec::new(), 0..n),
+        )?);
+    }
+    let mut tails_tested_with_speed: [Option<Effect>; 2] = [None, None];
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        let (impulses, tested_with) = impulses(ctx, ev, axis, &speeds);
+        tails_tested_with_speed[axis as usize] = tested_with;
+        candidates.extend(impulses.map(|c| unless_behind_gyro(ctx, c)));
+    }
+    let image_at = offset_geometry.as_ref().unwrap_or(ev.geometry);
+    candidates.extend(
+        camera_roll::assess(ev, (&image_at.u_rel_px, &image_at.v_rel_px))
+            .map(|c| unless_behind_gyro(ctx, c)),
+    );
+    candidates.extend(mean_flow_signatures(ev));
+    candidates.extend(tilts);
+    candidates.extend(speeds);
+    Ok(Assessment {
+        candidates,
+        offset_geometry,
+        tails_tested_with_speed,
+    })
+}
+
+/// Per axis the spectrum has two signatures that can stand for each other: a peak (a mode or a
+/// band) and a tilt (a road waviness). A band at low frequencies tilts the spectrum, and a
+/// steeper road's excess there looks like a peak. When both stand out, each is re-tested
+/// against simulations of the model with the other; what the other explains is dropped (if
+/// each explains the other, the stronger stays). Returns the tilt's candidate and the peak's.
+fn peak_and_tilt(
+    ctx: &Context,
+    ev: &Evidence,
+    axis: ImageAxis,
+) -> Result<(Candidate, Option<Candidate>), AuditError> {
+    let n = ctx.n();
+    let tilt = road_waviness::assess(ev, axis, &ctx.model_with(Vec::new(), 0..n))?;
+    let peak = match vibration_mode::assess(ev, axis) {
+        Some(peak) if tilt.significant(n) && peak.significant(n) => peak,
+        peak => return Ok((tilt, peak)),
+    };
+    let (tilt_effect, peak_effect) = (
+        tilt.effect.clone().expect("significant"),
+        peak.effect.clone().expect("significant"),
+    );
+    let tilted_null = ctx.null_with(&tilt_effect, ev.geometry)?;
+    let peak_given_tilt = vibration_mode::assess(
+        &ev.against("the calibrated model's with the tilt", &tilted_null),
+        axis,
+    );
+    let peaked_null = ctx.null_with(&peak_effect, ev.geometry)?;
+    let tilt_given_peak = road_waviness::assess(
+        &ev.against("the calibrated model's with the peak", &peaked_null),
+        axis,
+        &ctx.model_with(vec![peak_effect], 0..n),
+    )?;
+    Ok(
+        match keep_peak_and_tilt(
+            peak_given_tilt.as_ref().is_some_and(|c| c.significant(n)),
+            tilt_given_peak.significant(n),
+            peak.z,
+            tilt.z,
+        ) {
+            (true, true) => (tilt_given_peak, peak_given_tilt),
+            (true, false) => (tilt_given_peak, Some(peak)),
+            _ => (tilt, peak_given_tilt),
+        },
+    )
+}
+
+/// Which of a peak and a tilt of one axis, both standing out against the baseline, to keep, given
+/// whether each still stands out against the model with the other: what the other explains is
+/// dropped; if each explains the other, the stronger (larger z against the baseline) stays.
+fn keep_peak_and_tilt(
+    peak_survives: bool,
+    tilt_survives: bool,
+    peak_z: f64,
+    tilt_z: f64,
+) -> (bool, bool) {
+    if peak_survives || tilt_survives {
+        (peak_survives, tilt_survives)
+    } else {
+        (peak_z >= tilt_z, peak_z < tilt_z)
+    }
+}
+
+/// Where the speed varies, a road that grows faster with it puts the record's largest flows at
+/// its fastest end, and a tail count against a model that grows as sqrt(speed) reads them as
+/// kicks: impulses on an axis with a speed signature are re-tested against the model with its
+/// fitted exponent, which is returned beside the candidate when it was.
+fn impulses(
+    ctx: &Context,
+    ev: &Evidence,
+    axis: ImageAxis,
+    speeds: &[Candidate],
+) -> (Option<Candidate>, Option<Effect>) {
+    let n = ctx.n();
+    let impulses = road_impulses::assess(ev, axis);
+    let speed_effect = speeds.iter().filter(|c| c.significant(n)).find_map(|c| {
+        c.effect
+            .clone()
+            .filter(|e| matches!(e, Effect::SpeedAmplitude { axis: a, .. } if *a == axis))
+    });
+    let retest = match speed_effect {
+        Some(e) if impulses.as_ref().is_some_and(|c| c.significant(n)) => {
+            ctx.null_with(&e, ev.geometry).ok().map(|null| (e, null))
+        }
+        _ => None,
+    };
+    match retest {
+        Some((speed_effect, sped_null)) => (
+            road_impulses::assess(
+                &ev.against("the calibrated model's with the speed exponent", &sped_null),
+                axis,
+            ),
+            Some(speed_effect),
+        ),
+        None => (impulses, None),
+    }
+}
+
+/// Behind a gyro the roll and impulse fits read what the gyro reported, not the motion (the
+/// roll's coupling is high-passed, a kick is spread over a sample interval and low-passed), and
+/// the chain cannot be divided out of them: their signatures are reported, not claimed.
+fn unless_behind_gyro(ctx: &Context, mut c: Candidate) -> Candidate {
+    if ctx.measurement.gyro.is_some() {
+        if let Some(e) = c.effect.take() {
+            c.evidence = format!(
+                "{}; but behind a gyro the {} fit states what the gyro reported, not the \
+                 motion, so it is not claimed",
+                c.evidence,
+                e.name()
+            );
+        }
+    }
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::keep_peak_and_tilt;
+
+    #[test]
+    fn a_peak_and_a_tilt_keep_what_the_other_does_not_explain() {
+        assert_eq!(keep_peak_and_tilt(true, true, 9.0, 20.0), (true, true));
+        assert_eq!(keep_peak_and_tilt(true, false, 9.0, 20.0), (true, false));
+        assert_eq!(keep_peak_and_tilt(false, true, 20.0, 9.0), (false, true));
+        // Each explains the other: one of them stays, the stronger.
+        assert_eq!(keep_peak_and_tilt(false, false, 9.0, 20.0), (false, true));
+        assert_eq!(keep_peak_and_tilt(false, false, 20.0, 9.0), (true, false));
+    }
+}
