@@ -88,6 +88,11 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             "scenario.link",
         ),
         (r#"{"kind":"simulate","scenario":{}}"#, "scenario.link"),
+        // A missing file names its field and where a relative path was looked for.
+        (
+            r#"{"kind":"audit","scenario":{"link":"i2v"},"measured":{"file":"no/such_flows.csv"}}"#,
+            "measured: no/such_flows.csv does not exist (a relative path is read from the current directory, /",
+        ),
         (
             r#"{"kind":"simulate","scenario":{"link":"v2v","sped_kmh":3}}"#,
             "scenario.sped_kmh",

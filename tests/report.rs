@@ -277,9 +277,13 @@ fn shards_merged_equal_one_run() {
         .unwrap();
     let b = serde_json::to_value(run_shard(&other, Shard { index: 1, count: 2 }, &ctx).unwrap())
         .unwrap();
-    assert!(merge(&[a, b])
-        .unwrap_err()
-        .contains("not shards of one sweep"));
+    let refused = merge(&[a, b]).unwrap_err();
+    assert!(refused.contains("not shards of one sweep"), "{refused}");
+    // Both sides are named alike: which shard of which sweep.
+    assert!(
+        refused.contains("but result 0 is shard 0/2 of a "),
+        "{refused}"
+    );
     assert!(merge(&[run(json!({"kind": "illumination"}))])
         .unwrap_err()
         .contains("not a sweep"));

@@ -52,6 +52,17 @@ pub struct LocalFiles;
 impl DataSources for LocalFiles {
     fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError> {
         match source {
+            // Said here, before any reader: where a relative path was looked for.
+            Source::File(p) if !p.exists() => {
+                let from = if p.is_relative() {
+                    let cwd = std::env::current_dir()
+                        .map_or_else(|_| "?".into(), |d| d.display().to_string());
+                    format!(" (a relative path is read from the current directory, {cwd})")
+                } else {
+                    String::new()
+                };
+                Err(SpecError::new(field, format!("{} does not exist{from}", p.display())).into())
+            }
             Source::File(p) => Ok(p.clone()),
             Source::Dataset(id) => Err(SpecError::new(
                 field,

@@ -153,11 +153,13 @@ pub fn merge(results: &[Value]) -> Result<Value, String> {
         {
             return Err(format!(
                 "result {k} is shard {}/{} of a {}-point sweep with fingerprint {}, \
-                 but result 0 is of {}/{} points with fingerprint {}: not shards of one sweep",
+                 but result 0 is shard {}/{} of a {}-point sweep with fingerprint {}: not \
+                 shards of one sweep",
                 info.index,
                 info.count,
                 info.total_points,
                 info.fingerprint,
+                first.index,
                 first.count,
                 first.total_points,
                 first.fingerprint
