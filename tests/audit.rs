@@ -615,6 +615,38 @@ fn a_record_without_motion_and_an_unreachable_target_are_refused_naming_the_fiel
     );
 }
 
+/// The paper's V2I flows (0.023 px sd on du) rounded to its POC's 0.1 px grid are mostly 0: their
+/// variance is a fifth below the motion's. A calibration to such a record must round its
+/// simulations alike: at the record's own seed it then finds the record's own vibration (scale
+/// 1), where matching continuous simulations found 0.89 on du and 1.10 on dv.
+#[test]
+fn calibrating_to_flows_on_the_paper_grid_rounds_the_simulations_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = run_job(json!({"kind": "simulate", "include_flows": true,
+        "scenario": {"link": "v2i", "seed": 5}}))
+    .unwrap();
+    let round = |v: &serde_json::Value| (v.as_f64().unwrap() * 10.0).round() / 10.0;
+    let mut text = String::from("frame,du,dv\n");
+    let (du, dv) = (&data["flows"]["du"], &data["flows"]["dv"]);
+    for k in 0..du.as_array().unwrap().len() {
+        text += &format!("{k},{:.1},{:.1}\n", round(&du[k]), round(&dv[k]));
+    }
+    let flows = dir.path().join("v2i_grid.csv");
+    std::fs::write(&flows, text).unwrap();
+    let r = run_job(
+        json!({"kind": "calibrate", "scenario": {"link": "v2i", "seed": 5},
+        "measured": {"file": flows}}),
+    )
+    .unwrap();
+    assert_eq!(r["fit"]["resolution_px"], 0.1);
+    for axis in ["du", "dv"] {
+        let scale = r["scale"][axis].as_f64().unwrap();
+        assert!((scale - 1.0).abs() < 0.01, "{axis}: scale {scale}");
+        let error = r["fit"][format!("relative_error_{axis}")].as_f64().unwrap();
+        assert!(error.abs() < 1e-3, "{axis}: {error}");
+    }
+}
+
 /// A light whose image ends the record a few px inside the edge, where the experimenters
 /// believe it on the axis: the fitted offset's runs may leave the image. The audit still
 /// answers: a refit it cannot run is scored as the whole record's fit (and says so), an

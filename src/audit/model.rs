@@ -434,9 +434,16 @@ impl Measurement<'_> {
             flows.dv = through_gyro(&flows.dv, fps, gyro);
         }
         for x in [&mut flows.du, &mut flows.dv] {
-            let spans = bridge(x, self.bridged, self.resolution_px);
-            quantise_outside(x, &spans, self.resolution_px);
+            self.round(x);
         }
+    }
+
+    /// What this measurement does to one axis's flows after any gyro's chain: each bridged span
+    /// reported as its displacement, rounded once, spread evenly; every other pair rounded on
+    /// its own.
+    fn round(&self, x: &mut [f64]) {
+        let spans = bridge(x, self.bridged, self.resolution_px);
+        quantise_outside(x, &spans, self.resolution_px);
     }
 }
 
@@ -512,6 +519,11 @@ fn covariance(x: &[f64], y: &[f64]) -> f64 {
 /// count of a handful of events, and matching the total would let the record's count rescale
 /// the whole Gaussian road term. The core is monotone in k; solved by bisection on the same
 /// F0 + k (F1 - F0).
+///
+/// Data on a grid (the paper's 0.1 px POC) are matched by F0 + k (F1 - F0) rounded as the data
+/// were, also by bisection: the grid's rounding is not linear, and matching continuous
+/// simulations to rounded data would miss by its variance (2 % of an i2v flow's, and for a V2I
+/// flow of 0.023 px sd, which rounds mostly to 0, 20 % the other way).
 pub fn calibrate(
     nominal: &Scenario,
     effects: &[Effect],
@@ -532,16 +544,12 @@ pub fn calibrate(
         runs.push((simulate(&s0, seed, m)?, simulate(&s1, seed, m)?));
     }
     let scale = |axis: ImageAxis| {
-        // Per seed: the series at scale 0 and its change per unit of scale.
+        // Per seed: the whole series at scale 0 and its change per unit of scale.
         let parts: Vec<(&[f64], Vec<f64>)> = runs
             .iter()
             .map(|(f0, f1)| {
-                let x0 = &axis.flows(f0)[range.clone()];
-                let d = axis.flows(f1)[range.clone()]
-                    .iter()
-                    .zip(x0)
-                    .map(|(a, b)| a - b)
-                    .collect();
+                let x0 = axis.flows(f0);
+                let d = axis.flows(f1).iter().zip(x0).map(|(a, b)| a - b).collect();
                 (x0, d)
             })
             .collect();
@@ -549,10 +557,30 @@ pub fn calibrate(
         let kicked = effects
             .iter()
             .any(|e| matches!(e, Effect::RoadImpulses { axis: a, .. } if *a == axis));
-        if kicked {
-            solve_core(&parts, super::signatures::core_variance(data))
+        let spread = |x: &[f64]| {
+            if kicked {
+                super::signatures::core_variance(x)
+            } else {
+                variance(x)
+            }
+        };
+        if measurement.resolution_px > 0.0 {
+            // Data on a grid are matched by simulations rounded to it: rounding adds about
+            // grid^2 / 12 where the flows spread over many cells, and takes variance away where
+            // they do not (a V2I flow of 0.023 px sd rounds mostly to 0).
+            solve_monotone(&parts, spread(data), |x| {
+                let mut x = x.to_vec();
+                measurement.round(&mut x);
+                spread(&x[range.clone()])
+            })
+        } else if kicked {
+            solve_monotone(&parts, spread(data), |x| spread(&x[range.clone()]))
         } else {
-            solve_variance(&parts, variance(data))
+            let sliced: Vec<(&[f64], Vec<f64>)> = parts
+                .iter()
+                .map(|(x0, d)| (&x0[range.clone()], d[range.clone()].to_vec()))
+                .collect();
+            solve_variance(&sliced, spread(data))
         }
     };
     Ok(Model {
@@ -582,14 +610,19 @@ fn solve_variance(parts: &[(&[f64], Vec<f64>)], target: f64) -> f64 {
     ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
 }
 
-/// The k >= 0 at which the mean over seeds of the core variance of x0 + k d is `target`.
-fn solve_core(parts: &[(&[f64], Vec<f64>)], target: f64) -> f64 {
+/// The k >= 0 at which the mean over seeds of `spread(x0 + k d)` is `target`, for a spread
+/// that grows with k (a core variance, a variance after rounding), by bisection.
+fn solve_monotone(
+    parts: &[(&[f64], Vec<f64>)],
+    target: f64,
+    spread: impl Fn(&[f64]) -> f64,
+) -> f64 {
     let core = |k: f64| {
         parts
             .iter()
             .map(|(x0, d)| {
                 let x: Vec<f64> = x0.iter().zip(d).map(|(a, b)| a + k * b).collect();
-                super::signatures::core_variance(&x)
+                spread(&x)
             })
             .sum::<f64>()
             / parts.len() as f64
@@ -639,6 +672,48 @@ mod tests {
             let var = steps.iter().map(|d| d * d).sum::<f64>() / steps.len() as f64;
             let rms = roll_rms_mrad(fps, var, tau_s);
             assert!((rms / 4.0 - 1.0).abs() < 0.02, "{fps} fps: {rms} mrad");
+        }
+    }
+
+    #[test]
+    fn flows_on_a_grid_are_calibrated_against_simulations_rounded_alike() {
+        use crate::physics::scenario::Link;
+        // Each record calibrated twice: as measured continuously, and rounded to 0.1 px as the
+        // paper's POC reported it. The grid-aware scales must equal the continuous ones up to
+        // the rounding's own noise; matching rounded data with continuous simulations missed by
+        // the rounding's variance. i2v spreads over many cells; v2i's du (0.023 px sd) and
+        // v2v's du (0.08 px sd) hardly leave zero.
+        let grid = Measurement {
+            resolution_px: 0.1,
+            ..Default::default()
+        };
+        let continuous = Measurement::default();
+        for (link, aware_max, unaware_min) in [
+            (Link::I2v, 0.01, 0.005),
+            (Link::V2i, 0.04, 0.08),
+            (Link::V2v, 0.02, 0.04),
+        ] {
+            let nominal = crate::physics::defaults::scenario(link);
+            let (mut aware, mut unaware) = ([0.0f64; 2], [0.0f64; 2]);
+            for record_seed in 0..8 {
+                let seeds: Vec<u64> = (0..4).map(|i| split_seed(11 + record_seed, i)).collect();
+                let clean = simulate(&nominal, 1000 + record_seed, continuous).unwrap();
+                let mut rounded = clean.clone();
+                grid.apply(&mut rounded, nominal.fps);
+                let n = clean.du.len();
+                let fit = |data: &Flows, m: Measurement| {
+                    let model = calibrate(&nominal, &[], data, 0..n, &seeds, m).unwrap();
+                    [model.scale_u, model.scale_v]
+                };
+                let truth = fit(&clean, continuous);
+                let (on_grid, off_grid) = (fit(&rounded, grid), fit(&rounded, continuous));
+                for i in 0..2 {
+                    aware[i] = aware[i].max((on_grid[i] / truth[i] - 1.0).abs());
+                    unaware[i] = unaware[i].max((off_grid[i] / truth[i] - 1.0).abs());
+                }
+            }
+            assert!(aware.iter().all(|&e| e < aware_max), "{link:?}: {aware:?}");
+            assert!(unaware[0] > unaware_min, "{link:?}: {unaware:?}");
         }
     }
 
