@@ -208,7 +208,112 @@ pub fn track(
         next(&mut frame, held.len(), 0..h)?;
         held.push(frame.clone());
     }
-    let (mut roi, follow) = match opts.roi {
+    let (mut roi, follow) = first_window(&held, w, h, level, opts, &mut warnings)?;
+    let first_roi = roi;
+    // The motion model bounds the POC search (a pixel of slack): no aliasing to an LED pitch,
+    // and the bounded search skips the inverse FFT.
+    let config = PocConfig {
+        max_shift_px: opts.poc.max_shift_px.or(Some(opts.max_flow_px + 1.0)),
+        ..opts.poc
+    };
+    let mut poc = Poc::new(roi.width_px, roi.height_px, config);
+    let check_lit = opts.blink.is_some();
+    let lit = |f: &[u16], r: Roi| -> bool {
+        (r.y_px..r.y_px + r.height_px).any(|y| {
+            f[y * w + r.x_px..y * w + r.x_px + r.width_px]
+                .iter()
+                .any(|&p| p >= level)
+        })
+    };
+    let mut flows = Flows {
+        du: Vec::with_capacity(info.frames - 1),
+        dv: Vec::with_capacity(info.frames - 1),
+    };
+    // Sub-pixel drift of the transmitter since the window was last placed.
+    let (mut drift_u, mut drift_v) = (0.0f64, 0.0f64);
+    let mut prev_on = true;
+    let mut bridger = Bridger::new(opts.blink.as_deref().map_or(0, longest_bridge_pairs));
+    // Only the band of rows the window can reach in this frame is decoded (seekable readers
+    // skip the rest): the window's rows plus the farthest one move can take it.
+    let reach = margin + config.max_shift_px.map_or(h, |b| b.ceil() as usize + 1);
+    for k in 0..info.frames {
+        let band = roi.y_px.saturating_sub(reach)..(roi.y_px + roi.height_px + reach).min(h);
+        if k < held.len() {
+            frame.clone_from(&held[k]);
+        } else {
+            next(&mut frame, k, band.clone())?;
+        }
+        let on = !check_lit || lit(&frame, roi);
+        let shift = if on {
+            poc.push_roi(&frame, w, roi.x_px, roi.y_px)
+        } else {
+            None
+        };
+        if k > 0 {
+            let (du, dv) = match (on && prev_on, shift) {
+                (true, Some(s)) => (s.du_px, s.dv_px),
+                _ => (f64::NAN, f64::NAN),
+            };
+            flows.du.push(du);
+            flows.dv.push(dv);
+            if du.is_finite() {
+                drift_u += du;
+                drift_v += dv;
+            }
+            if on && !prev_on {
+                if let Some((du_px, dv_px)) =
+                    bridger.relit(k, &frame, w, roi, config, &mut warnings)
+                {
+                    drift_u += du_px;
+                    drift_v += dv_px;
+                }
+            }
+        }
+        if !on {
+            poc.reset();
+        }
+        prev_on = on;
+        if follow && (drift_u.abs() > margin as f64 / 2.0 || drift_v.abs() > margin as f64 / 2.0) {
+            let moved = moved_window(roi, (drift_u, drift_v), &band, w, h);
+            drift_u -= moved.x_px as f64 - roi.x_px as f64;
+            drift_v -= moved.y_px as f64 - roi.y_px as f64;
+            roi = moved;
+            poc.reset();
+            if on {
+                poc.push_roi(&frame, w, roi.x_px, roi.y_px);
+            }
+        }
+        if on && check_lit {
+            bridger.lit(k, &frame, w, roi);
+        }
+        if k % 64 == 0 && !progress(k as f64 / info.frames as f64) {
+            return Err(input("frames", "cancelled".into()));
+        }
+    }
+    if flows.du.iter().all(|d| d.is_nan()) {
+        warnings.push("no frame pair gave an estimate (flat or unlit frames)".into());
+    }
+    Ok(TrackResult {
+        flows,
+        roi: first_roi,
+        warnings,
+        first_lit_frame: bridger.first_lit_frame,
+        last_lit_frame: bridger.last_lit.map(|(k, _)| k),
+        bridges: bridger.bridges,
+    })
+}
+
+/// The window of the first pair and whether it follows the transmitter: the given roi (fixed),
+/// else the detected transmitter's, else the whole frame (fixed, with a warning).
+fn first_window(
+    held: &[Vec<u16>],
+    w: usize,
+    h: usize,
+    level: u16,
+    opts: &TrackOptions,
+    warnings: &mut Vec<String>,
+) -> Result<(Roi, bool), TrackError> {
+    let (roi, follow) = match opts.roi {
         Some(r) => {
             if r.width_px < 4
                 || r.height_px < 4
@@ -225,7 +330,7 @@ pub fn track(
             }
             (r, false)
         }
-        None => match detect(&held, w, h, level, opts)? {
+        None => match detect(held, w, h, level, opts)? {
             Some(r) => (r, true),
             None => {
                 warnings.push(format!(
@@ -260,155 +365,123 @@ pub fn track(
             ),
         ));
     }
-    let first_roi = roi;
-    // The motion model bounds the POC search (a pixel of slack): no aliasing to an LED pitch,
-    // and the bounded search skips the inverse FFT.
-    let config = PocConfig {
-        max_shift_px: opts.poc.max_shift_px.or(Some(opts.max_flow_px + 1.0)),
-        ..opts.poc
+    Ok((roi, follow))
+}
+
+/// The window moved by the transmitter's drift in whole pixels, inside the frame and within
+/// the decoded band of rows (a move stays inside it unless the window was pinned at a frame
+/// edge while the drift grew; it then finishes on later frames).
+fn moved_window(
+    roi: Roi,
+    (drift_u, drift_v): (f64, f64),
+    band: &std::ops::Range<usize>,
+    w: usize,
+    h: usize,
+) -> Roi {
+    let move_by = |p: usize, d: f64, size: usize, n: usize| -> usize {
+        (p as f64 + d.round()).clamp(0.0, (n - size) as f64) as usize
     };
-    let mut poc = Poc::new(roi.width_px, roi.height_px, config);
-    let check_lit = opts.blink.is_some();
-    let lit = |f: &[u16], r: Roi| -> bool {
-        (r.y_px..r.y_px + r.height_px).any(|y| {
-            f[y * w + r.x_px..y * w + r.x_px + r.width_px]
-                .iter()
-                .any(|&p| p >= level)
-        })
-    };
-    let mut flows = Flows {
-        du: Vec::with_capacity(info.frames - 1),
-        dv: Vec::with_capacity(info.frames - 1),
-    };
-    // Sub-pixel drift of the transmitter since the window was last placed.
-    let (mut drift_u, mut drift_v) = (0.0f64, 0.0f64);
-    let mut prev_on = true;
-    // The last lit frame, its window and that window's pixels, for bridging the off frames
-    // after it; one correlator for every bridge, bounded for the longest run the code makes.
-    let mut last_lit: Option<(usize, Roi)> = None;
-    let mut first_lit_frame = None;
-    let mut lit_pixels: Vec<f32> = Vec::new();
-    let longest_pairs = opts.blink.as_deref().map_or(0, longest_bridge_pairs);
-    let mut bridge_poc: Option<Poc> = None;
-    let mut bridges = Vec::new();
-    // Only the band of rows the window can reach in this frame is decoded (seekable readers
-    // skip the rest): the window's rows plus the farthest one move can take it.
-    let reach = margin + config.max_shift_px.map_or(h, |b| b.ceil() as usize + 1);
-    for k in 0..info.frames {
-        let band = roi.y_px.saturating_sub(reach)..(roi.y_px + roi.height_px + reach).min(h);
-        if k < held.len() {
-            frame.clone_from(&held[k]);
-        } else {
-            next(&mut frame, k, band.clone())?;
+    Roi {
+        x_px: move_by(roi.x_px, drift_u, roi.width_px, w),
+        y_px: move_by(roi.y_px, drift_v, roi.height_px, h)
+            .clamp(band.start, band.end - roi.height_px),
+        ..roi
+    }
+}
+
+/// Under a blink sequence: the last lit frame, its window and that window's pixels, for bridging
+/// the dark frames after it; one correlator for every bridge, bounded for the longest run the
+/// code makes.
+struct Bridger {
+    longest_pairs: usize,
+    last_lit: Option<(usize, Roi)>,
+    first_lit_frame: Option<usize>,
+    lit_pixels: Vec<f32>,
+    poc: Option<Poc>,
+    bridges: Vec<Bridge>,
+}
+
+impl Bridger {
+    fn new(longest_pairs: usize) -> Self {
+        Self {
+            longest_pairs,
+            last_lit: None,
+            first_lit_frame: None,
+            lit_pixels: Vec::new(),
+            poc: None,
+            bridges: Vec::new(),
         }
-        let on = !check_lit || lit(&frame, roi);
-        let shift = if on {
-            poc.push_roi(&frame, w, roi.x_px, roi.y_px)
+    }
+
+    /// Frame `k` is lit, in `roi`.
+    fn lit(&mut self, k: usize, frame: &[u16], w: usize, roi: Roi) {
+        self.first_lit_frame.get_or_insert(k);
+        self.last_lit = Some((k, roi));
+        self.lit_pixels.clear();
+        self.lit_pixels.extend(window_pixels(frame, w, roi));
+    }
+
+    /// Frame `k` is lit again after dark frames: the displacement since the last lit frame,
+    /// recorded as a bridge over the pairs between them (None, with a warning, when the run is
+    /// longer than the code leaves or the two frames do not correlate).
+    fn relit(
+        &mut self,
+        k: usize,
+        frame: &[u16],
+        w: usize,
+        roi: Roi,
+        config: PocConfig,
+        warnings: &mut Vec<String>,
+    ) -> Option<(f64, f64)> {
+        let (j, then) = self.last_lit?;
+        let pairs = j..k;
+        let longest_pairs = self.longest_pairs;
+        let estimate = if pairs.len() <= longest_pairs {
+            let poc = self.poc.get_or_insert_with(|| {
+                let bound = config.max_shift_px.map(|b| b * longest_pairs as f64);
+                Poc::new(
+                    roi.width_px,
+                    roi.height_px,
+                    PocConfig {
+                        max_shift_px: bound,
+                        ..config
+                    },
+                )
+            });
+            poc.estimate(&self.lit_pixels, &window_pixels(frame, w, roi))
         } else {
             None
         };
-        if k > 0 {
-            let ok = on && prev_on;
-            let (du, dv) = match (ok, shift) {
-                (true, Some(s)) => (s.du_px, s.dv_px),
-                _ => (f64::NAN, f64::NAN),
-            };
-            flows.du.push(du);
-            flows.dv.push(dv);
-            if du.is_finite() {
-                drift_u += du;
-                drift_v += dv;
+        match estimate {
+            Some(s) => {
+                let (du_px, dv_px) = frame_displacement(s, then, roi);
+                self.bridges.push(Bridge {
+                    pairs,
+                    du_px,
+                    dv_px,
+                });
+                Some((du_px, dv_px))
             }
-            if let (true, false, Some((j, then))) = (on, prev_on, last_lit) {
-                let pairs = j..k;
-                let estimate = if pairs.len() <= longest_pairs {
-                    let poc = bridge_poc.get_or_insert_with(|| {
-                        let bound = config.max_shift_px.map(|b| b * longest_pairs as f64);
-                        Poc::new(
-                            roi.width_px,
-                            roi.height_px,
-                            PocConfig {
-                                max_shift_px: bound,
-                                ..config
-                            },
-                        )
-                    });
-                    poc.estimate(&lit_pixels, &window_pixels(&frame, w, roi))
-                } else {
-                    None
-                };
-                match estimate {
-                    Some(s) => {
-                        let (du_px, dv_px) = frame_displacement(s, then, roi);
-                        drift_u += du_px;
-                        drift_v += dv_px;
-                        bridges.push(Bridge {
-                            pairs,
-                            du_px,
-                            dv_px,
-                        });
-                    }
-                    None if pairs.len() > longest_pairs => warnings.push(format!(
-                        "unlit from frame {} to {}, longer than the blink sequence leaves it: \
-                         pairs {j} to {} not bridged",
-                        j + 1,
-                        k - 1,
-                        k - 1
-                    )),
-                    None => warnings.push(format!(
-                        "lit frames {j} and {k} could not be correlated: pairs {j} to {} not \
-                         bridged",
-                        k - 1
-                    )),
-                }
+            None if pairs.len() > longest_pairs => {
+                warnings.push(format!(
+                    "unlit from frame {} to {}, longer than the blink sequence leaves it: \
+                     pairs {j} to {} not bridged",
+                    j + 1,
+                    k - 1,
+                    k - 1
+                ));
+                None
             }
-        }
-        if !on {
-            poc.reset();
-        }
-        prev_on = on;
-        if follow && (drift_u.abs() > margin as f64 / 2.0 || drift_v.abs() > margin as f64 / 2.0) {
-            let move_by = |p: usize, d: f64, size: usize, n: usize| -> usize {
-                (p as f64 + d.round()).clamp(0.0, (n - size) as f64) as usize
-            };
-            // Within the decoded band (a move stays inside it unless the window was pinned
-            // at a frame edge while the drift grew; it then finishes on later frames).
-            let y_px = move_by(roi.y_px, drift_v, roi.height_px, h)
-                .clamp(band.start, band.end - roi.height_px);
-            let moved = Roi {
-                x_px: move_by(roi.x_px, drift_u, roi.width_px, w),
-                y_px,
-                ..roi
-            };
-            drift_u -= moved.x_px as f64 - roi.x_px as f64;
-            drift_v -= moved.y_px as f64 - roi.y_px as f64;
-            roi = moved;
-            poc.reset();
-            if on {
-                poc.push_roi(&frame, w, roi.x_px, roi.y_px);
+            None => {
+                warnings.push(format!(
+                    "lit frames {j} and {k} could not be correlated: pairs {j} to {} not \
+                     bridged",
+                    k - 1
+                ));
+                None
             }
-        }
-        if on && check_lit {
-            first_lit_frame.get_or_insert(k);
-            last_lit = Some((k, roi));
-            lit_pixels.clear();
-            lit_pixels.extend(window_pixels(&frame, w, roi));
-        }
-        if k % 64 == 0 && !progress(k as f64 / info.frames as f64) {
-            return Err(input("frames", "cancelled".into()));
         }
     }
-    if flows.du.iter().all(|d| d.is_nan()) {
-        warnings.push("no frame pair gave an estimate (flat or unlit frames)".into());
-    }
-    Ok(TrackResult {
-        flows,
-        roi: first_roi,
-        warnings,
-        bridges,
-        first_lit_frame,
-        last_lit_frame: last_lit.map(|(k, _)| k),
-    })
 }
 
 /// The transmitter's window in the first frames, or `None` when no pixel passes the threshold.
