@@ -233,44 +233,22 @@ impl Queue {
 
     /// One run of a claimed job: compute, heartbeat meanwhile, finish fenced by attempt.
     async fn run_claimed(&self, job: Claimed, mut phase: watch::Receiver<Phase>) {
-        // A big sweep's spec resolves tens of thousands of scenarios (a few hundred ms).
-        let text = job.spec.clone();
-        let parsed = self
-            .prepare(move || {
-                let value = serde_json::from_str::<Value>(&text)
-                    .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))?;
-                Ok::<_, SpecError>((parse_job(&value)?, dataset_ids(&value)))
-            })
-            .await;
-        let (spec, dataset_ids) = match parsed {
-            Ok(Ok(parsed)) => parsed,
-            Ok(Err(e)) => {
+        let (point_tx, mut point_rx) = tokio::sync::mpsc::unbounded_channel();
+        // The lease is renewed while the job is prepared: a big sweep's spec and its stored
+        // points take seconds on a loaded machine, longer than a short lease.
+        let Some(prepared) = self
+            .keeping_lease(&job, self.prepared(&job, point_tx))
+            .await
+        else {
+            return;
+        };
+        let (spec, sources, point_log) = match prepared {
+            Prepared::Ready(ready) => *ready,
+            Prepared::Invalid(e) => {
                 self.finish(&job, failed(&JobError::Invalid(e))).await;
                 return;
             }
-            Err(e) => {
-                warn!(error = %e, "the spec parser panicked; leaving the job to its lease");
-                return;
-            }
-        };
-        let sources = match self.server_sources(&dataset_ids).await {
-            Ok(s) => s,
-            Err(e) => {
-                warn!(error = %e, "cannot look up the job's datasets; leaving it to its lease");
-                return;
-            }
-        };
-        let (point_tx, mut point_rx) = tokio::sync::mpsc::unbounded_channel();
-        let point_log = match &spec {
-            JobSpec::Sweep(sweep) => match self.sweep_log(&job, sweep.points.len(), point_tx).await
-            {
-                Ok(log) => Some(log),
-                Err(e) => {
-                    warn!(error = %e, "cannot read the sweep's stored points; leaving it to its lease");
-                    return;
-                }
-            },
-            _ => None,
+            Prepared::LeftToLease => return,
         };
         info!(
             kind = spec.kind(),
@@ -340,7 +318,7 @@ impl Queue {
                         lost = true;
                         progress.cancel();
                     }
-                    match self.store.heartbeat(&job.id, job.attempt, progress.fraction(), lease_ms).await {
+                    match self.store.heartbeat(&job.id, job.attempt, Some(progress.fraction()), lease_ms).await {
                         Ok(Some(true)) => progress.cancel(),
                         Ok(Some(false)) => {}
                         Ok(None) => {
@@ -458,6 +436,79 @@ impl Queue {
             .await
             .map_err(|e| sqlx::Error::Protocol(format!("reading stored points: {e}")))?;
         Ok(ServerPointLog { finished, tx })
+    }
+
+    /// A claimed job's spec parsed, its datasets found and, for a sweep, its stored points read.
+    async fn prepared(
+        &self,
+        job: &Claimed,
+        point_tx: tokio::sync::mpsc::UnboundedSender<(usize, String)>,
+    ) -> Prepared {
+        // A big sweep's spec resolves tens of thousands of scenarios (a few hundred ms).
+        let text = job.spec.clone();
+        let parsed = self
+            .prepare(move || {
+                let value = serde_json::from_str::<Value>(&text)
+                    .map_err(|e| SpecError::new("", format!("stored spec is not JSON: {e}")))?;
+                Ok::<_, SpecError>((parse_job(&value)?, dataset_ids(&value)))
+            })
+            .await;
+        let (spec, dataset_ids) = match parsed {
+            Ok(Ok(parsed)) => parsed,
+            Ok(Err(e)) => return Prepared::Invalid(e),
+            Err(e) => {
+                warn!(error = %e, "the spec parser panicked; leaving the job to its lease");
+                return Prepared::LeftToLease;
+            }
+        };
+        let sources = match self.server_sources(&dataset_ids).await {
+            Ok(s) => s,
+            Err(e) => {
+                warn!(error = %e, "cannot look up the job's datasets; leaving it to its lease");
+                return Prepared::LeftToLease;
+            }
+        };
+        let point_log = match &spec {
+            JobSpec::Sweep(sweep) => {
+                match self.sweep_log(job, sweep.points.len(), point_tx).await {
+                    Ok(log) => Some(log),
+                    Err(e) => {
+                        warn!(error = %e, "cannot read the sweep's stored points; leaving it to its lease");
+                        return Prepared::LeftToLease;
+                    }
+                }
+            }
+            _ => None,
+        };
+        Prepared::Ready(Box::new((spec, sources, point_log)))
+    }
+
+    /// Awaits `work` renewing the job's lease meanwhile (its progress left as it is). None when
+    /// the run lost the job meanwhile (its lease expired all the same and it was re-queued).
+    async fn keeping_lease<T>(
+        &self,
+        job: &Claimed,
+        work: impl std::future::Future<Output = T>,
+    ) -> Option<T> {
+        let lease_ms = self.config.lease.as_millis() as i64;
+        let mut tick = tokio::time::interval(self.config.progress_interval);
+        tick.tick().await;
+        tokio::pin!(work);
+        loop {
+            tokio::select! {
+                out = &mut work => return Some(out),
+                _ = tick.tick() => {
+                    match self.store.heartbeat(&job.id, job.attempt, None, lease_ms).await {
+                        Ok(None) => {
+                            warn!("lost the job's lease while preparing it; stopping this run");
+                            return None;
+                        }
+                        Ok(Some(_)) => {}
+                        Err(e) => warn!(error = %e, "cannot renew the job's lease"),
+                    }
+                }
+            }
+        }
     }
 
     /// Runs `f`, a claimed job's CPU-heavy work before its model runs (parsing a big spec,
@@ -724,6 +775,15 @@ fn unknown_dataset(field: &str, id: &str) -> SpecError {
     )
 }
 
+/// What preparing a claimed job came to.
+enum Prepared {
+    Ready(Box<(JobSpec, ServerSources, Option<ServerPointLog>)>),
+    /// The stored spec does not parse: the job fails naming the field.
+    Invalid(SpecError),
+    /// The store or the parser failed: the job is left to its lease (and re-run).
+    LeftToLease,
+}
+
 /// A sweep's points as the service keeps them: those of earlier runs, read before the run
 /// starts, and new ones sent to the worker task, which stores them with its heartbeats.
 struct ServerPointLog {
@@ -827,6 +887,55 @@ pub fn cost_frames(spec: &JobSpec) -> (&'static str, u64) {
 mod tests {
     use super::*;
     use serde_json::json;
+
+    /// The preparation thread held up for 2.5 leases (as a big sweep's spec holds it on a
+    /// loaded machine): the job waiting behind it keeps its lease and runs once. It was re-queued
+    /// before, and after three expiries failed as `attempts_exhausted`.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_preparation_longer_than_the_lease_keeps_the_job() {
+        let dir = tempfile::tempdir().unwrap();
+        let args = crate::config::ServeArgs {
+            addr: "127.0.0.1:0".parse().unwrap(),
+            db: dir.path().join("q.db"),
+            data_dir: None,
+            workers: Some(1),
+            max_queued: 10,
+            max_attempts: 3,
+            lease_s: 1.0,
+            shutdown_grace_s: 1.0,
+            max_body_bytes: 64 * 1024,
+            max_upload_bytes: 1 << 20,
+            max_job_frames: 1_000_000,
+        };
+        let config = Arc::new(Config::from_args(args, None).unwrap());
+        let store = Store::open(&config.db).await.unwrap();
+        let queue = Queue::new(store, config).unwrap();
+        queue
+            .prepare
+            .spawn(|| std::thread::sleep(Duration::from_millis(2500)));
+        let (id, _) = queue.submit(json!({"kind": "illumination"})).await.unwrap();
+        let (phase_tx, phase_rx) = watch::channel(Phase::Running);
+        let workers = {
+            let queue = queue.clone();
+            tokio::spawn(async move { queue.run_workers(phase_rx).await })
+        };
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        let job = loop {
+            let job = queue.store.job(&id).await.unwrap().unwrap();
+            if job.status != "queued" && job.status != "running" {
+                break job;
+            }
+            assert!(std::time::Instant::now() < deadline, "{job:?}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        assert_eq!(
+            (job.status.as_str(), job.attempts),
+            ("succeeded", 1),
+            "{job:?}"
+        );
+        phase_tx.send_replace(Phase::Draining);
+        workers.await.unwrap();
+    }
 
     #[test]
     fn sources_are_found_with_their_paths() {

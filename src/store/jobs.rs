@@ -366,17 +366,17 @@ impl Store {
         .await
     }
 
-    /// Writes progress and extends the lease. `Some(cancel_requested)` while this run still
-    /// holds the job; `None` once it lost it (the worker should stop).
+    /// Writes progress (None: leaves it) and extends the lease. `Some(cancel_requested)` while
+    /// this run still holds the job; `None` once it lost it (the worker should stop).
     pub async fn heartbeat(
         &self,
         id: &str,
         attempt: i64,
-        progress: f64,
+        progress: Option<f64>,
         lease_ms: i64,
     ) -> sqlx::Result<Option<bool>> {
         sqlx::query_scalar(
-            "UPDATE jobs SET progress = ?3, lease_until = ?4 \
+            "UPDATE jobs SET progress = COALESCE(?3, progress), lease_until = ?4 \
              WHERE id = ?1 AND attempts = ?2 AND status = 'running' \
              RETURNING cancel_requested",
         )
