@@ -12,8 +12,8 @@ use crate::audit::{
     AuditError,
 };
 
+/// What the held-out refit needs of the assessment besides the candidates.
 pub(super) struct Assessment {
-    pub candidates: Vec<Candidate>,
     /// The geometry at a significant fitted offset (None: no offset stood out), where the
     /// roll's coupling is read.
     offset_geometry: Option<Geometry>,
@@ -26,15 +26,20 @@ impl Assessment {
     /// Where the image is, for the roll's coupling: at a significant fitted offset, else where
     /// the baseline puts it.
     pub fn image_at<'g>(&'g self, baseline_geometry: &'g Geometry) -> &'g Geometry {
-        self.offset_geometry.as_ref().unwrap_or(baseline_geometry)
+        image_at(&self.offset_geometry, baseline_geometry)
     }
 }
 
+fn image_at<'g>(offset_geometry: &'g Option<Geometry>, baseline: &'g Geometry) -> &'g Geometry {
+    offset_geometry.as_ref().unwrap_or(baseline)
+}
+
+/// The candidates, in the order of selection, and what the held-out refit needs besides.
 pub(super) fn assess(
     ctx: &Context,
     ev: &Evidence,
     baseline: &Model,
-) -> Result<Assessment, AuditError> {
+) -> Result<(Vec<Candidate>, Assessment), AuditError> {
     let n = ctx.n();
     let mut candidates: Vec<Candidate> = Vec::new();
     candidates.extend(transmitter_offset::assess(ev));
@@ -69,7 +74,7 @@ pub(super) fn assess(
         tails_tested_with_speed[axis as usize] = tested_with;
         candidates.extend(impulses.map(|c| unless_behind_gyro(ctx, c)));
     }
-    let image_at = offset_geometry.as_ref().unwrap_or(ev.geometry);
+    let image_at = image_at(&offset_geometry, ev.geometry);
     candidates.extend(
         camera_roll::assess(ev, (&image_at.u_rel_px, &image_at.v_rel_px))
             .map(|c| unless_behind_gyro(ctx, c)),
@@ -77,11 +82,13 @@ pub(super) fn assess(
     candidates.extend(mean_flow_signatures(ev));
     candidates.extend(tilts);
     candidates.extend(speeds);
-    Ok(Assessment {
+    Ok((
         candidates,
-        offset_geometry,
-        tails_tested_with_speed,
-    })
+        Assessment {
+            offset_geometry,
+            tails_tested_with_speed,
+        },
+    ))
 }
 
 /// Per axis the spectrum has two signatures that can stand for each other: a peak (a mode or a
@@ -106,12 +113,12 @@ fn peak_and_tilt(
     );
     let tilted_null = ctx.null_with(&tilt_effect, ev.geometry)?;
     let peak_given_tilt = vibration_mode::assess(
-        &ev.against("the calibrated model's with the tilt", &tilted_null),
+        &ev.retest_against("the calibrated model's with the tilt", &tilted_null),
         axis,
     );
     let peaked_null = ctx.null_with(&peak_effect, ev.geometry)?;
     let tilt_given_peak = road_waviness::assess(
-        &ev.against("the calibrated model's with the peak", &peaked_null),
+        &ev.retest_against("the calibrated model's with the peak", &peaked_null),
         axis,
         &ctx.model_with(vec![peak_effect], 0..n),
     )?;
@@ -171,7 +178,7 @@ fn impulses(
     match retest {
         Some((speed_effect, sped_null)) => (
             road_impulses::assess(
-                &ev.against("the calibrated model's with the speed exponent", &sped_null),
+                &ev.retest_against("the calibrated model's with the speed exponent", &sped_null),
                 axis,
             ),
             Some(speed_effect),

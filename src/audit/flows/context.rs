@@ -8,11 +8,11 @@ use rayon::prelude::*;
 
 use super::{cancelled, FlowAuditOptions};
 use crate::audit::model::{
-    calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis,
+    calibrate, detect_resolution_px, simulate, split_seed, Effect, ImageAxis, Measurement, Model,
 };
-use crate::audit::model::{Measurement, Model};
-use crate::audit::signatures::{band, segment_len, stats, variance_spread, variance_windows};
-use crate::audit::signatures::{Geometry, Stats};
+use crate::audit::signatures::{
+    band, segment_len, stats, variance_spread, variance_windows, Geometry, Stats,
+};
 use crate::audit::{in_order, AuditError, KL_SIMULATIONS};
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
@@ -60,16 +60,14 @@ impl<'a> Context<'a> {
         self.measured.du.len()
     }
 
-    /// The seeds of the baseline's null (and of its KL runs).
-    pub fn null_seed(&self) -> impl Fn(usize) -> u64 + Sync + Copy {
-        let seed = self.nominal.seed;
-        move |i| split_seed(seed, 1000 + i as u64)
+    /// The seed of the baseline's i-th null run (and KL run).
+    pub fn null_seed(&self, i: usize) -> u64 {
+        split_seed(self.nominal.seed, 1000 + i as u64)
     }
 
-    /// The seeds of the extended model's KL runs.
-    pub fn ext_seed(&self) -> impl Fn(usize) -> u64 + Sync + Copy {
-        let seed = self.nominal.seed;
-        move |i| split_seed(seed, 2000 + i as u64)
+    /// The seed of the extended model's i-th KL run.
+    pub fn ext_seed(&self, i: usize) -> u64 {
+        split_seed(self.nominal.seed, 2000 + i as u64)
     }
 
     /// One simulation of `s` as the data were measured; a cancelled job stops here, so a
@@ -136,7 +134,7 @@ impl<'a> Context<'a> {
     pub fn null_with(&self, e: &Effect, geometry: &Geometry) -> Result<Vec<Stats>, AuditError> {
         let n = self.n();
         let s = self.model_with(Vec::new(), 0..n)(e)?;
-        self.null_stats(&s, self.m_null, self.null_seed(), 0..n, geometry)
+        self.null_stats(&s, self.m_null, |i| self.null_seed(i), 0..n, geometry)
     }
 
     /// KL of the record over `range` against the model's flows over the same range, pooled over

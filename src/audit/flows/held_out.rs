@@ -32,9 +32,10 @@ struct FirstHalf<'c, 'a> {
     data: Stats,
     /// The first half's baseline null, for the refits by simulation (empty when none needs it).
     base_null: Vec<Stats>,
-    /// The whole record's effects and baseline null.
+    /// The whole record's claimed effects.
     effects: &'c [Effect],
-    null: &'c [Stats],
+    /// The whole record's baseline null.
+    whole_record_null: &'c [Stats],
     /// Per axis, the speed effect the whole record's impulses were tested against.
     tails_tested_with_speed: &'c [Option<Effect>; 2],
     /// Where the whole record's roll was read.
@@ -61,7 +62,7 @@ pub(super) fn held_out(
         data,
         base_null: Vec::new(),
         effects,
-        null,
+        whole_record_null: null,
         tails_tested_with_speed,
         image_at,
     };
@@ -75,7 +76,7 @@ pub(super) fn held_out(
         )
     };
     if effects.iter().any(simulated_refit) {
-        first.base_null = first.null(&[])?;
+        first.base_null = first.first_half_null(&[])?;
     }
     let mut held_effects: Vec<Effect> = Vec::new();
     let mut whole_record_effects: Vec<&'static str> = Vec::new();
@@ -100,18 +101,20 @@ pub(super) fn held_out(
             extended.clone()
         }
     };
-    let baseline = ctx.kl(&held_base, ctx.null_seed(), half..n, false)?;
+    let baseline = ctx.kl(&held_base, |i| ctx.null_seed(i), half..n, false)?;
     let extended = if effects.is_empty() {
         None
     } else {
-        Some(match ctx.kl(&held_ext, ctx.ext_seed(), half..n, false) {
-            Ok(scores) => scores,
-            Err(e) if ctx.progress.is_cancelled() => return Err(e),
-            Err(_) => {
-                fit = "whole_record";
-                ctx.kl(extended, ctx.ext_seed(), half..n, false)?
-            }
-        })
+        Some(
+            match ctx.kl(&held_ext, |i| ctx.ext_seed(i), half..n, false) {
+                Ok(scores) => scores,
+                Err(e) if ctx.progress.is_cancelled() => return Err(e),
+                Err(_) => {
+                    fit = "whole_record";
+                    ctx.kl(extended, |i| ctx.ext_seed(i), half..n, false)?
+                }
+            },
+        )
     };
     Ok(HeldOut {
         baseline,
@@ -124,13 +127,13 @@ pub(super) fn held_out(
 
 impl FirstHalf<'_, '_> {
     /// A null over the first half of the model calibrated there with `with`.
-    fn null(&self, with: &[Effect]) -> Result<Vec<Stats>, AuditError> {
+    fn first_half_null(&self, with: &[Effect]) -> Result<Vec<Stats>, AuditError> {
         let ctx = self.ctx;
         let s = ctx.calibrate(with, 0..self.half)?.scenario(ctx.nominal);
         ctx.null_stats(
             &s,
             ctx.m_null,
-            ctx.null_seed(),
+            |i| ctx.null_seed(i),
             0..self.half,
             &self.geometry,
         )
@@ -197,8 +200,8 @@ impl FirstHalf<'_, '_> {
                     null_moments(&counts, 0.0).0
                 };
                 let expected = match &self.tails_tested_with_speed[axis as usize] {
-                    Some(speed) => mean_tails(&self.null(std::slice::from_ref(speed))?),
-                    None => mean_tails(self.null) * half as f64 / n as f64,
+                    Some(speed) => mean_tails(&self.first_half_null(std::slice::from_ref(speed))?),
+                    None => mean_tails(self.whole_record_null) * half as f64 / n as f64,
                 };
                 road_impulses::fit(first, axis, expected, half as f64 / fps)
             }
@@ -208,7 +211,7 @@ impl FirstHalf<'_, '_> {
                 let tilted_null;
                 let null = if self.tilted(axis) {
                     let w = self.waviness(Vec::new(), &self.base_null, axis)?;
-                    tilted_null = self.null(&[w])?;
+                    tilted_null = self.first_half_null(&[w])?;
                     &tilted_null
                 } else {
                     &self.base_null
@@ -232,7 +235,7 @@ impl FirstHalf<'_, '_> {
                 let null = if with.is_empty() {
                     &self.base_null
                 } else {
-                    peaked_null = self.null(&with)?;
+                    peaked_null = self.first_half_null(&with)?;
                     &peaked_null
                 };
                 self.waviness(with, null, axis)?

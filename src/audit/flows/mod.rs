@@ -13,14 +13,13 @@ mod selection;
 use rayon::prelude::*;
 use serde_json::json;
 
-use super::model::{simulate, Measurement, Model};
+use super::model::{simulate, Effect, ImageAxis, Measurement, Model};
 use super::signatures::{peak, stats, Geometry, Peak, Stats};
 use super::{
     near_threshold_note, sort_findings, z_standard_error, z_threshold, AuditError, AuditReport,
     KlSummary, Marginals, ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS,
     Z_CLAIM,
 };
-use crate::audit::model::{Effect, ImageAxis};
 use crate::measure::sampling::Gyro;
 use crate::physics::motion::Flows;
 use crate::physics::scenario::Scenario;
@@ -134,7 +133,7 @@ impl<'a> Evidence<'a> {
     }
 
     /// The same record's evidence against another model's null (a re-test).
-    fn against<'b>(&'b self, against: &'static str, null: &'b [Stats]) -> Evidence<'b> {
+    fn retest_against<'b>(&'b self, against: &'static str, null: &'b [Stats]) -> Evidence<'b> {
         Evidence::new(
             self.measured,
             self.nominal,
@@ -234,7 +233,7 @@ pub fn audit_flows(
     let null_flows: Vec<Flows> = super::in_order(
         (0..ctx.m_null)
             .into_par_iter()
-            .map(|i| ctx.simulate(&base_scenario, ctx.null_seed()(i)))
+            .map(|i| ctx.simulate(&base_scenario, ctx.null_seed(i)))
             .collect(),
     )?;
     let null: Vec<Stats> = null_flows
@@ -254,8 +253,7 @@ pub fn audit_flows(
     );
 
     // 3. Candidates: each catalogued effect's signature, and the ones no effect explains.
-    let mut assessment = candidates::assess(&ctx, &ev, &baseline)?;
-    let mut candidates = std::mem::take(&mut assessment.candidates);
+    let (mut candidates, assessment) = candidates::assess(&ctx, &ev, &baseline)?;
 
     // 4. Selection, and the model with what it claims.
     let mut selection = selection::select(&candidates, &ev, ctx.m_null);
@@ -264,7 +262,7 @@ pub fn audit_flows(
     progress.checkpoint(0.7).map_err(cancelled)?;
 
     // 5. The gain, in-sample and held out (fit on the first half, score on the second).
-    let base = ctx.kl(&baseline, ctx.null_seed(), 0..n, true)?;
+    let base = ctx.kl(&baseline, |i| ctx.null_seed(i), 0..n, true)?;
     let ext = ext.as_ref().unwrap_or(&base);
     // Stationarity: tested against both models' KL runs, so an effect that makes the variance
     // wander (a band's slow beats, a burst of kicks) explains what it makes.
@@ -302,7 +300,7 @@ pub fn audit_flows(
     // Histograms for figures: the data and one simulation of each model (the first KL seed).
     let ext_flows = simulate(
         &extended.scenario(nominal),
-        ctx.ext_seed()(0),
+        ctx.ext_seed(0),
         ctx.measurement,
     )?;
     let hist = |f: &Flows| {

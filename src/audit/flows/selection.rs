@@ -109,7 +109,7 @@ pub(super) fn fit_extended(
             let scores = if effects.is_empty() {
                 None
             } else {
-                Some(ctx.kl(&model, ctx.ext_seed(), 0..n, true)?)
+                Some(ctx.kl(&model, |i| ctx.ext_seed(i), 0..n, true)?)
             };
             Ok((model, scores))
         });
