@@ -613,6 +613,14 @@ fn a_record_without_motion_and_an_unreachable_target_are_refused_naming_the_fiel
         e.message.contains("no vibration in the model's domain"),
         "{e}"
     );
+    // A variance below what the axes not fitted give alone (v2v: both cars' bodies move du).
+    let e = invalid(
+        json!({"kind": "calibrate", "scenario": {"link": "v2v", "frames": 600},
+        "target": {"du_variance_px2": 1e-9, "dv_variance_px2": 0.01},
+        "fit_axes": ["camera.pitch", "camera.yaw"]}),
+    );
+    assert_eq!(e.field, "target", "{e}");
+    assert!(e.message.contains("outside fit_axes already give"), "{e}");
 }
 
 /// The paper's V2I flows (0.023 px sd on du) rounded to its POC's 0.1 px grid are mostly 0: their
@@ -644,6 +652,37 @@ fn calibrating_to_flows_on_the_paper_grid_rounds_the_simulations_alike() {
         assert!((scale - 1.0).abs() < 0.01, "{axis}: scale {scale}");
         let error = r["fit"][format!("relative_error_{axis}")].as_f64().unwrap();
         assert!(error.abs() < 1e-3, "{axis}: {error}");
+    }
+    // Started from a hundredth of the calibration example's amplitudes, whose simulation rounds
+    // to 0 everywhere: the search still finds the default's road coefficients (the secant
+    // through two zero variances stood still at scale 1 once).
+    let mut spec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(format!(
+            "{}/examples/calibrate_v2i.json",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap(),
+    )
+    .unwrap();
+    for axis in ["x", "y"] {
+        let v = &mut spec["scenario"]["vibration"]["transmitter"][axis];
+        for m in v["modes"].as_array_mut().unwrap() {
+            m["amplitude_mm"] = json!(m["amplitude_mm"].as_f64().unwrap() * 0.01);
+        }
+        v["road_mm_per_sqrt_m"] = json!(0.01);
+    }
+    spec["scenario"]["seed"] = json!(5);
+    spec.as_object_mut().unwrap().remove("target");
+    spec["measured"] = json!({"file": flows});
+    let r = run_job(spec).unwrap();
+    for (axis, dof, want) in [("du", "x", 2.17525), ("dv", "y", 4.07696)] {
+        let road = r["vibration"]["transmitter"][dof]["road_mm_per_sqrt_m"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (road / want - 1.0).abs() < 0.01,
+            "{axis}: {road} for {want}"
+        );
     }
 }
 

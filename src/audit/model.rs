@@ -564,28 +564,41 @@ pub fn calibrate(
                 variance(x)
             }
         };
-        if measurement.resolution_px > 0.0 {
+        let target = spread(data);
+        let scale = if measurement.resolution_px > 0.0 {
             // Data on a grid are matched by simulations rounded to it: rounding adds about
             // grid^2 / 12 where the flows spread over many cells, and takes variance away where
             // they do not (a V2I flow of 0.023 px sd rounds mostly to 0).
-            solve_monotone(&parts, spread(data), |x| {
+            solve_monotone(&parts, target, |x| {
                 let mut x = x.to_vec();
                 measurement.round(&mut x);
                 spread(&x[range.clone()])
             })
         } else if kicked {
-            solve_monotone(&parts, spread(data), |x| spread(&x[range.clone()]))
+            solve_monotone(&parts, target, |x| spread(&x[range.clone()]))
         } else {
             let sliced: Vec<(&[f64], Vec<f64>)> = parts
                 .iter()
                 .map(|(x0, d)| (&x0[range.clone()], d[range.clone()].to_vec()))
                 .collect();
-            solve_variance(&sliced, spread(data))
-        }
+            Some(solve_variance(&sliced, target))
+        };
+        scale.ok_or_else(|| {
+            AuditError::new(
+                "measured",
+                format!(
+                    "no scale of the nominal vibration reaches the record's d{} spread of {} \
+                     px^2, even a million times the nominal amplitudes: give the scenario a \
+                     vibration on that axis",
+                    axis.name(),
+                    super::significant_digits(target, 3)
+                ),
+            )
+        })
     };
     Ok(Model {
-        scale_u: scale(ImageAxis::U),
-        scale_v: scale(ImageAxis::V),
+        scale_u: scale(ImageAxis::U)?,
+        scale_v: scale(ImageAxis::V)?,
         effects: effects.to_vec(),
     })
 }
@@ -611,13 +624,17 @@ fn solve_variance(parts: &[(&[f64], Vec<f64>)], target: f64) -> f64 {
 }
 
 /// The k >= 0 at which the mean over seeds of `spread(x0 + k d)` is `target`, for a spread
-/// that grows with k (a core variance, a variance after rounding), by bisection.
+/// that grows with k (a core variance, a variance after rounding), by bisection. None when no
+/// k up to 2^20 reaches it. As [`solve_variance`], 1 when nothing scales (d all zero).
 fn solve_monotone(
     parts: &[(&[f64], Vec<f64>)],
     target: f64,
     spread: impl Fn(&[f64]) -> f64,
-) -> f64 {
-    let core = |k: f64| {
+) -> Option<f64> {
+    if parts.iter().all(|(_, d)| d.iter().all(|&v| v == 0.0)) {
+        return Some(1.0);
+    }
+    let mean_spread = |k: f64| {
         parts
             .iter()
             .map(|(x0, d)| {
@@ -627,24 +644,30 @@ fn solve_monotone(
             .sum::<f64>()
             / parts.len() as f64
     };
-    if core(0.0) >= target {
-        return 0.0;
+    if mean_spread(0.0) >= target {
+        return Some(0.0);
     }
+    const K_MAX: f64 = 1048576.0;
     let mut hi = 2.0;
-    while core(hi) < target && hi < 64.0 {
+    while mean_spread(hi) < target {
+        if hi >= K_MAX {
+            return None;
+        }
         hi *= 2.0;
     }
     let mut lo = 0.0;
-    // 2^-24 of the bracket: far below the calibration's sampling error.
-    for _ in 0..24 {
+    // 2^-24 of the bracket (of 64, as for any root below it, else relative): far below the
+    // calibration's sampling error.
+    let halvings = 24 + (hi / 64.0).log2().max(0.0) as usize;
+    for _ in 0..halvings {
         let mid = (lo + hi) / 2.0;
-        if core(mid) < target {
+        if mean_spread(mid) < target {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    (lo + hi) / 2.0
+    Some((lo + hi) / 2.0)
 }
 
 #[cfg(test)]
@@ -715,6 +738,42 @@ mod tests {
             assert!(aware.iter().all(|&e| e < aware_max), "{link:?}: {aware:?}");
             assert!(unaware[0] > unaware_min, "{link:?}: {unaware:?}");
         }
+    }
+
+    #[test]
+    fn a_grid_calibration_reaches_scales_far_past_the_nominal() {
+        use crate::physics::scenario::Link;
+        use crate::physics::vibration::{Dof, Vehicle};
+        // A nominal vibration a hundredth of the record's: every simulation rounds to 0 at
+        // scale 1, and the scale is found a hundred times out (it stopped at 64 once).
+        let truth = crate::physics::defaults::scenario(Link::V2i);
+        let mut small = truth.clone();
+        for dof in [Dof::X, Dof::Y] {
+            small
+                .vibration
+                .vehicle_mut(Vehicle::Transmitter)
+                .scale(dof, 0.01);
+        }
+        let grid = Measurement {
+            resolution_px: 0.1,
+            ..Default::default()
+        };
+        let measured = simulate(&truth, 5, grid).unwrap();
+        let n = measured.du.len();
+        let seeds = [5];
+        let fitted = calibrate(&small, &[], &measured, 0..n, &seeds, grid).unwrap();
+        for k in [fitted.scale_u, fitted.scale_v] {
+            assert!((k / 100.0 - 1.0).abs() < 0.02, "{fitted:?}");
+        }
+        // An axis the nominal does not vibrate at all keeps its scale, on the grid as off it.
+        let mut still = truth.clone();
+        still
+            .vibration
+            .vehicle_mut(Vehicle::Transmitter)
+            .scale(Dof::Y, 0.0);
+        let on_grid = calibrate(&still, &[], &measured, 0..n, &seeds, grid).unwrap();
+        let off_grid = calibrate(&still, &[], &measured, 0..n, &seeds, Measurement::default());
+        assert_eq!(on_grid.scale_v, off_grid.unwrap().scale_v);
     }
 
     #[test]

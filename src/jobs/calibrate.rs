@@ -5,7 +5,9 @@
 //! move dv (y, pitch) one scale k_v; modes and road term of an axis scale together, so the
 //! spectral shape of the model is kept and only its size is fitted. The variance is close to
 //! a + b k^2 (a from the axes not fitted), so a secant iteration on k^2 converges in a few
-//! simulations; the seed is fixed, so the fit is exact for that seed.
+//! simulations; the seed is fixed, so the fit is exact for that seed. A measured record on a
+//! grid is matched by simulations rounded to it, whose variance moves in steps: the search
+//! brackets the target and stops at the step it falls in (`fit.relative_error_*` says how close).
 
 use serde::Serialize;
 
@@ -83,6 +85,9 @@ fn variances(s: &Scenario, resolution_px: f64) -> Result<(f64, f64), JobError> {
     ))
 }
 
+/// Largest relative error of a fitted variance: past it the calibration fails naming why.
+const MAX_RELATIVE_ERROR: f64 = 0.01;
+
 /// Solves var(k) = target for k >= 0 given var(0) = a and a secant in k^2.
 fn next_k2(a: f64, k2: f64, var_at_k2: f64, target: f64) -> f64 {
     let b = (var_at_k2 - a) / k2;
@@ -93,15 +98,16 @@ fn next_k2(a: f64, k2: f64, var_at_k2: f64, target: f64) -> f64 {
 }
 
 /// One axis's search for var(k^2) = target: the secant of [`next_k2`] until the trials bracket
-/// the target, then the secant between the bracket's ends, bisecting when the same end moved
-/// twice running (the Illinois cure for a one-sided approach). Continuous flows' variance is
-/// close to linear in k^2, and the first secant all but lands; flows rounded to a grid are not
-/// (a V2I du of 0.023 px sd rounds mostly to 0), and there the secant of `next_k2` alone can
-/// overshoot without end.
+/// the target (growing k^2 fourfold where the secant does not move it up), then the secant
+/// between the bracket's ends, bisecting instead when the same end moved twice running (so a
+/// one-sided approach cannot stall). Continuous flows' variance is close to linear in k^2, and
+/// the first secant all but lands; flows rounded to a grid are not (a V2I du of 0.023 px sd
+/// rounds mostly to 0: a small vibration gives a variance of 0, and a secant through it no
+/// slope), and there the secant alone can overshoot without end or stand still.
 struct Search {
     a: f64,
     target: f64,
-    /// The largest k^2 below the target and the smallest above it, with their variances.
+    /// The largest k^2 below the target and the smallest at or above it, with their variances.
     below: Option<(f64, f64)>,
     above: Option<(f64, f64)>,
     /// The trial closest to the target (relative error, k^2).
@@ -111,6 +117,10 @@ struct Search {
 }
 
 impl Search {
+    /// Where a search stops: the variance within this of the target, or the bracket this narrow
+    /// in k^2 (a rounded variance jumps there, and no k^2 between meets the target).
+    const TOLERANCE: f64 = 1e-6;
+
     fn new(a: f64, target: f64) -> Self {
         Self {
             a,
@@ -127,8 +137,8 @@ impl Search {
         (var / self.target - 1.0).abs()
     }
 
-    /// Records the trial (k2, var) and proposes the next k^2.
-    fn next(&mut self, k2: f64, var: f64) -> f64 {
+    /// Records a trial.
+    fn record(&mut self, k2: f64, var: f64) {
         let error = self.relative_error(var);
         if error < self.best.0 {
             self.best = (error, k2);
@@ -141,16 +151,41 @@ impl Search {
         } else if self.above.is_none_or(|b| k2 < b.0) {
             self.above = Some((k2, var));
         }
-        let same_end_again = self.last_below == Some(below);
         self.last_below = Some(below);
+    }
+
+    fn done(&self) -> bool {
+        let narrow = match (self.below, self.above) {
+            (Some(lo), Some(hi)) => hi.0 - lo.0 <= Self::TOLERANCE * hi.0,
+            // Nothing below the target: the fitted axes are off and still too much.
+            (None, Some(hi)) => hi.0 == 0.0,
+            _ => false,
+        };
+        self.best.0 < Self::TOLERANCE || narrow
+    }
+
+    /// The next k^2 to try after the trial (k2, var), recorded.
+    fn propose(&self, k2: f64, var: f64, same_end_again: bool) -> f64 {
         match (self.below, self.above) {
-            (Some(lo), Some(hi)) if same_end_again => (lo.0 + hi.0) / 2.0,
-            (Some(lo), Some(hi)) if hi.1 > lo.1 => {
-                lo.0 + (self.target - lo.1) * (hi.0 - lo.0) / (hi.1 - lo.1)
+            (Some(lo), Some(hi)) if same_end_again || hi.1 <= lo.1 => (lo.0 + hi.0) / 2.0,
+            (Some(lo), Some(hi)) => lo.0 + (self.target - lo.1) * (hi.0 - lo.0) / (hi.1 - lo.1),
+            (_, None) => {
+                let secant = next_k2(self.a, k2, var, self.target);
+                if secant > k2 {
+                    secant
+                } else {
+                    4.0 * k2
+                }
             }
-            (Some(lo), Some(hi)) => (lo.0 + hi.0) / 2.0,
-            _ => next_k2(self.a, k2, var, self.target),
+            (None, Some(_)) => next_k2(self.a, k2, var, self.target),
         }
+    }
+
+    /// Records the trial (k2, var) and proposes the next k^2.
+    fn next(&mut self, k2: f64, var: f64) -> f64 {
+        let same_end_again = self.last_below == Some(var < self.target);
+        self.record(k2, var);
+        self.propose(k2, var, same_end_again)
     }
 }
 
@@ -274,32 +309,55 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
         Search::new(a_u, target.du_variance_px2),
         Search::new(a_v, target.dv_variance_px2),
     ];
-    let (mut k2_u, mut k2_v) = (1.0, 1.0);
-    let mut sims = 1;
+    let mut k2 = [1.0, 1.0];
     let mut achieved = variances(&with(1.0, 1.0), resolution_px)?;
+    let mut sims = 2;
     const MAX_SIMULATIONS: usize = 24;
-    while sims < MAX_SIMULATIONS {
-        sims += 1;
-        if search[0].relative_error(achieved.0) < 1e-6
-            && search[1].relative_error(achieved.1) < 1e-6
-        {
+    loop {
+        let var = [achieved.0, achieved.1];
+        // An axis that is done keeps its k^2 (its trials go on being recorded, the other
+        // axis's scale moving its variance a little).
+        for i in 0..2 {
+            if search[i].done() {
+                search[i].record(k2[i], var[i]);
+            } else {
+                k2[i] = search[i].next(k2[i], var[i]);
+            }
+        }
+        if search.iter().all(Search::done) || sims >= MAX_SIMULATIONS {
             break;
         }
-        k2_u = search[0].next(k2_u, achieved.0);
-        k2_v = search[1].next(k2_v, achieved.1);
-        achieved = scaled_variances(k2_u.sqrt(), k2_v.sqrt())?;
+        achieved = scaled_variances(k2[0].sqrt(), k2[1].sqrt())?;
+        sims += 1;
         ctx.progress
             .checkpoint(sims as f64 / MAX_SIMULATIONS as f64)?;
     }
-    // Rounded variances move in steps, which a search may straddle without meeting the target:
-    // the closest trial is kept.
-    for (s, (k2, var)) in search
-        .iter_mut()
-        .zip([(k2_u, achieved.0), (k2_v, achieved.1)])
-    {
-        s.next(k2, var);
-    }
+    // The closest trial of each axis (on a grid the target may fall inside a step).
     let (k_u, k_v) = (search[0].best.1.sqrt(), search[1].best.1.sqrt());
+    for (axis, s) in ["du", "dv"].iter().zip(&search) {
+        if s.best.0 > MAX_RELATIVE_ERROR {
+            let a = s.a / s.target - 1.0;
+            let why = if a >= 0.0 {
+                format!(
+                    "the degrees of freedom outside fit_axes already give {} % more {axis} \
+                     variance than the target: fit them too, or lower them",
+                    crate::audit::significant_digits(100.0 * a, 3)
+                )
+            } else {
+                format!(
+                    "the closest fit misses it by {} % (simulations rounded to a {resolution_px} \
+                     px grid move in steps; a record that hardly leaves the grid's zero cannot \
+                     be matched)",
+                    crate::audit::significant_digits(100.0 * s.best.0, 3)
+                )
+            };
+            return Err(SpecError::new(
+                target_field,
+                format!("no scale of fit_axes reaches the {axis} variance: {why}"),
+            )
+            .into());
+        }
+    }
     let fitted = with(k_u, k_v);
     let mut flows = scenario_flows(&fitted, "scenario")?;
     round_to(&mut flows, resolution_px);
@@ -331,6 +389,7 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
             achieved: stats,
             relative_error_du: stats.du.variance_px2 / target.du_variance_px2 - 1.0,
             relative_error_dv: stats.dv.variance_px2 / target.dv_variance_px2 - 1.0,
+            // The trials and the fitted model's run.
             simulations: sims + 1,
             resolution_px,
         },
