@@ -114,17 +114,22 @@ struct Search {
     best: (f64, f64),
     /// Whether the last trial fell below the target.
     last_below: Option<bool>,
+    /// The bracket's relative width in k^2 at which the search stops.
+    bracket_tolerance: f64,
 }
 
 impl Search {
-    /// Where a search stops: the variance within this of the target, or the bracket this narrow
-    /// in k^2 (a rounded variance jumps there, and no k^2 between meets the target).
+    /// Where a search stops: the variance within this of the target.
     const TOLERANCE: f64 = 1e-6;
 
-    fn new(a: f64, target: f64) -> Self {
+    /// `on_grid`: the variances are of rounded flows, which move in steps; the search also stops
+    /// once the bracket is 1e-4 of k^2 wide (the target falls inside a step, and no k^2 between
+    /// meets it; the scale is then known to 5e-5, far inside the record's sampling error).
+    fn new(a: f64, target: f64, on_grid: bool) -> Self {
         Self {
             a,
             target,
+            bracket_tolerance: if on_grid { 1e-4 } else { 0.0 },
             // var(0): below the target, or the answer is k = 0.
             below: (a < target).then_some((0.0, a)),
             above: None,
@@ -156,7 +161,7 @@ impl Search {
 
     fn done(&self) -> bool {
         let narrow = match (self.below, self.above) {
-            (Some(lo), Some(hi)) => hi.0 - lo.0 <= Self::TOLERANCE * hi.0,
+            (Some(lo), Some(hi)) => hi.0 - lo.0 <= self.bracket_tolerance * hi.0,
             // Nothing below the target: the fitted axes are off and still too much.
             (None, Some(hi)) => hi.0 == 0.0,
             _ => false,
@@ -306,8 +311,8 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
     };
     let (a_u, a_v) = variances(&with(0.0, 0.0), resolution_px)?;
     let mut search = [
-        Search::new(a_u, target.du_variance_px2),
-        Search::new(a_v, target.dv_variance_px2),
+        Search::new(a_u, target.du_variance_px2, resolution_px > 0.0),
+        Search::new(a_v, target.dv_variance_px2, resolution_px > 0.0),
     ];
     let mut k2 = [1.0, 1.0];
     let mut achieved = variances(&with(1.0, 1.0), resolution_px)?;
@@ -416,7 +421,7 @@ mod tests {
             k2 = next_k2(0.0, k2, steep(k2), target);
         }
         assert!((k2 - 2.0).abs() > 0.5, "the plain secant settled at {k2}");
-        let mut search = Search::new(0.0, target);
+        let mut search = Search::new(0.0, target, false);
         let mut k2 = 1.0;
         for _ in 0..24 {
             k2 = search.next(k2, steep(k2));
