@@ -91,7 +91,7 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
         // A missing file names its field and where a relative path was looked for.
         (
             r#"{"kind":"audit","scenario":{"link":"i2v"},"measured":{"file":"no/such_flows.csv"}}"#,
-            "measured: no/such_flows.csv does not exist (a relative path is read from the current directory, /",
+            "measured: no/such_flows.csv: no such file or directory (a relative path is read from the current directory, /",
         ),
         (
             r#"{"kind":"simulate","scenario":{"link":"v2v","sped_kmh":3}}"#,

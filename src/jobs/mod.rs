@@ -61,7 +61,7 @@ impl DataSources for LocalFiles {
                 } else {
                     String::new()
                 };
-                Err(SpecError::new(field, format!("{} does not exist{from}", p.display())).into())
+                Err(SpecError::new(field, format!("{}: no such file or directory{from}", p.display())).into())
             }
             Source::File(p) => Ok(p.clone()),
             Source::Dataset(id) => Err(SpecError::new(
