@@ -137,14 +137,7 @@ async fn an_audit_of_a_dataset_counts_its_simulations_against_the_frame_limit() 
         .submit(&json!({"kind": "audit", "scenario": {"link": "i2v"},
                         "measured": {"frames": {"dataset": fid}}, "null_simulations": 4}))
         .await;
-    assert_eq!(
-        tracked.status,
-        StatusCode::UNPROCESSABLE_ENTITY,
-        "{}",
-        tracked.text
-    );
-    assert_eq!(tracked.field(), "measured.frames");
-    assert!(tracked.text.contains("164000 frames"), "{}", tracked.text);
+    tracked.assert_unprocessable("measured.frames", "164000 frames");
     // So does a calibration to a measured series: 5000 frames x 24 fits.
     let long = app.upload(&[("file", "long.csv", flows_csv(4999))]).await;
     let lid = long.body["id"].as_str().unwrap();
@@ -152,18 +145,7 @@ async fn an_audit_of_a_dataset_counts_its_simulations_against_the_frame_limit() 
         .submit(&json!({"kind": "calibrate", "scenario": {"link": "i2v"},
                         "measured": {"dataset": lid}}))
         .await;
-    assert_eq!(
-        calibrate.status,
-        StatusCode::UNPROCESSABLE_ENTITY,
-        "{}",
-        calibrate.text
-    );
-    assert_eq!(calibrate.field(), "measured");
-    assert!(
-        calibrate.text.contains("120000 frames"),
-        "{}",
-        calibrate.text
-    );
+    calibrate.assert_unprocessable("measured", "120000 frames");
 }
 
 /// What a job would refuse at run time for its dataset's size is refused at submit, naming
@@ -179,19 +161,9 @@ async fn a_dataset_too_small_for_its_job_is_refused_at_submit() {
             &json!({"kind": "audit", "scenario": {"link": "i2v"}, "measured": {"dataset": sid}}),
         )
         .await;
-    assert_eq!(
-        audit.status,
-        StatusCode::UNPROCESSABLE_ENTITY,
-        "{}",
-        audit.text
-    );
-    assert_eq!(audit.field(), "measured");
-    assert!(
-        audit
-            .text
-            .contains("holds 100 flow pairs; an audit needs at least 256"),
-        "{}",
-        audit.text
+    audit.assert_unprocessable(
+        "measured",
+        "holds 100 flow pairs; an audit needs at least 256",
     );
 
     let one = app.upload(&[("file", "one.npy", npy_u8(1, 32, 32))]).await;
@@ -199,18 +171,7 @@ async fn a_dataset_too_small_for_its_job_is_refused_at_submit() {
     let track = app
         .submit(&json!({"kind": "track", "frames": {"dataset": oid}}))
         .await;
-    assert_eq!(
-        track.status,
-        StatusCode::UNPROCESSABLE_ENTITY,
-        "{}",
-        track.text
-    );
-    assert_eq!(track.field(), "frames");
-    assert!(
-        track.text.contains("tracking needs at least two"),
-        "{}",
-        track.text
-    );
+    track.assert_unprocessable("frames", "tracking needs at least two");
 
     let frames = app.upload(&[("file", "f.npy", npy_u8(300, 32, 32))]).await;
     let fid = frames.body["id"].as_str().unwrap();
@@ -218,18 +179,7 @@ async fn a_dataset_too_small_for_its_job_is_refused_at_submit() {
     let outside = app
         .submit(&json!({"kind": "track", "frames": {"dataset": fid}, "roi": roi}))
         .await;
-    assert_eq!(
-        outside.status,
-        StatusCode::UNPROCESSABLE_ENTITY,
-        "{}",
-        outside.text
-    );
-    assert_eq!(outside.field(), "roi");
-    assert!(
-        outside.text.contains("frames are 32 x 32 px"),
-        "{}",
-        outside.text
-    );
+    outside.assert_unprocessable("roi", "frames are 32 x 32 px");
     let in_audit = app
         .submit(&json!({"kind": "audit", "scenario": {"link": "i2v"},
                         "measured": {"frames": {"dataset": fid}, "roi": roi}}))

@@ -42,6 +42,19 @@ pub struct Reply {
 }
 
 impl Reply {
+    /// Asserts a 422 whose error names `field` and whose text says `says`.
+    #[allow(dead_code)] // not every test binary that shares this module refuses a spec
+    pub fn assert_unprocessable(&self, field: &str, says: &str) {
+        assert_eq!(
+            self.status,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "{}",
+            self.text
+        );
+        assert_eq!(self.field(), field, "{}", self.text);
+        assert!(self.text.contains(says), "{}", self.text);
+    }
+
     /// The `error.field` of an error body.
     pub fn field(&self) -> &str {
         self.body["error"]["field"]
