@@ -140,7 +140,12 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
         // A sweep point whose geometry fails names the axis that set it, and the point.
         (
             r#"{"kind":"sweep","base":{"link":"i2v","distance_m":20,"speed_kmh":60,"frames":1000},"axes":{"led_offset_m":[[0,0],[0.001,0],[1,0]]}}"#,
-            "axes.led_offset_m: at point 2 ({\"led_offset_m\":[1,0]}): the transmitter leaves the image",
+            "axes.led_offset_m[2]: the transmitter leaves the image at frame 790",
+        ),
+        // ... and a base field that fails at a swept value names the point.
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v","led_offset_m":[3,0]},"axes":{"distance_m":[100,60]}}"#,
+            "base.led_offset_m: at point 1 ({\"distance_m\":60}): the transmitter leaves the image at frame",
         ),
         (
             r#"{"kind":"design","question":"focal_length","target_distance_m":0.5,"focal_length_range_mm":[1000,5000]}"#,

@@ -193,6 +193,26 @@ async fn a_dataset_too_small_for_its_job_is_refused_at_submit() {
     assert_eq!(in_audit.field(), "measured.roi");
 }
 
+/// A geometry that puts the light outside the image without any vibration is refused at
+/// submit, for a scenario and for a sweep's point, instead of queueing a job that must fail.
+#[tokio::test]
+async fn a_transmitter_outside_the_image_is_refused_at_submit() {
+    let app = TestApp::spawn().await;
+    let simulate = app
+        .submit(&json!({"kind": "simulate", "scenario": {"link": "i2v", "led_offset_m": [30, 0]}}))
+        .await;
+    simulate.assert_unprocessable("scenario.led_offset_m", "leaves the image at frame 0");
+    let sweep = app
+        .submit(
+            &json!({"kind": "sweep", "base": {"link": "i2v", "led_offset_m": [3, 0]},
+                        "axes": {"distance_m": [100, 60]}}),
+        )
+        .await;
+    sweep.assert_unprocessable("base.led_offset_m", "at point 1 (");
+    let listed = app.get("/v1/jobs").await;
+    assert_eq!(listed.body["items"], json!([]), "nothing was queued");
+}
+
 #[tokio::test]
 async fn measured_flows_come_from_an_uploaded_dataset() {
     let app = TestApp::spawn().await;

@@ -99,6 +99,32 @@ pub fn frame_reaching_transmitter(s: &Scenario) -> Option<usize> {
     Some((t_reach * s.fps).ceil().max(0.0) as usize)
 }
 
+/// First frame at which the nominal motion (no vibration) images the transmitter outside the
+/// sensor, with that image position, if any. Without vibration the image moves along a ray from
+/// the principal point (u - cx = f x / z, z only shrinking), so the record stays in the image
+/// when its first and last frames do, and only then is a scan needed.
+pub fn frame_leaving_image(s: &Scenario) -> Option<MotionError> {
+    let [x0, y0] = s.led_offset_m;
+    let outside = |z: f64| {
+        let (u_px, v_px) = s.camera.project(&Vector3::new(x0, y0, z))?;
+        (!s.camera.contains(u_px, v_px)).then_some((u_px, v_px))
+    };
+    let first_m = s.distance_m;
+    let last_m = nominal_depth_m(s, s.duration_s());
+    if first_m <= MIN_DEPTH_M || last_m <= MIN_DEPTH_M {
+        return None; // the depth check's to report
+    }
+    if outside(first_m).is_none() && outside(last_m).is_none() {
+        return None;
+    }
+    nominal_depths_m(s)
+        .into_iter()
+        .enumerate()
+        .find_map(|(frame, z)| {
+            outside(z).map(|(u_px, v_px)| MotionError::LeavesImage { frame, u_px, v_px })
+        })
+}
+
 /// The pose of every frame, vibration included.
 pub fn poses(s: &Scenario, vib: &VibrationSeries) -> Vec<Pose> {
     let [x0, y0] = s.led_offset_m;
@@ -227,5 +253,25 @@ mod tests {
         s.speed_profile_mps = Some(vec![s.distance_m * 2.0; 1000].into());
         let expected = (500.0 * (1.0 - MIN_DEPTH_M / s.distance_m)).ceil() as usize;
         assert_eq!(frame_reaching_transmitter(&s), Some(expected));
+    }
+
+    /// The check at submit finds the frame the projection itself fails at, and nothing for a
+    /// record that stays in the image.
+    #[test]
+    fn the_nominal_exit_frame_is_the_projections() {
+        let mut s = defaults::scenario(Link::I2v);
+        s.vibration = crate::physics::vibration::Vibration::default();
+        s.frames = 5000;
+        for (offset, exits) in [([0.5, 0.2], false), ([3.0, 0.0], true), ([0.0, -2.5], true)] {
+            s.led_offset_m = offset;
+            let projected = analytic_flows(&s).err();
+            assert_eq!(frame_leaving_image(&s), projected, "{offset:?}");
+            assert_eq!(projected.is_some(), exits, "{offset:?}: {projected:?}");
+        }
+        s.led_offset_m = [30.0, 0.0];
+        assert!(matches!(
+            frame_leaving_image(&s),
+            Some(MotionError::LeavesImage { frame: 0, .. })
+        ));
     }
 }

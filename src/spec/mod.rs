@@ -569,7 +569,16 @@ fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
                 Some(((name, _), &i)) => {
                     SpecError::new(format!("axes.{name}[{i}]"), e.message.clone())
                 }
-                None => e,
+                // A base field fails at this point through a swept one (an offset leaving
+                // the image at a swept distance): say which point.
+                None => SpecError::new(
+                    e.field.clone(),
+                    format!(
+                        "at point {index} ({}): {}",
+                        serde_json::Value::Object(values.clone()),
+                        e.message
+                    ),
+                ),
             }
         })?;
         points.push(SweepPoint {

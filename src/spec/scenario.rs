@@ -7,7 +7,9 @@ use serde_json::Value;
 use super::error::{from_value, join, Range, SpecError};
 use crate::physics::camera::Camera;
 use crate::physics::defaults;
-use crate::physics::motion::{distance_clear_of_m, frame_reaching_transmitter, MIN_DEPTH_M};
+use crate::physics::motion::{
+    distance_clear_of_m, frame_leaving_image, frame_reaching_transmitter, MIN_DEPTH_M,
+};
 use crate::physics::scenario::{Link, Scenario, Transmitter};
 use crate::physics::vibration::Vibration;
 
@@ -466,6 +468,17 @@ impl ScenarioDto {
                     s.frames,
                     s.speed_kmh,
                     distance_clear_of_m(travel_m)
+                ),
+            ));
+        }
+        // Caught here, not when the job runs: the service answers 422 instead of queueing a
+        // job that must fail. (Vibration carrying it out is found only by simulating.)
+        if let Some(leaves) = frame_leaving_image(&s) {
+            return Err(SpecError::new(
+                f("led_offset_m"),
+                format!(
+                    "{leaves} without vibration; move the transmitter nearer the axis, \
+                     shorten the record or use a wider image"
                 ),
             ));
         }
