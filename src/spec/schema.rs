@@ -6,10 +6,12 @@ use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
 use utoipa::openapi::RefOr;
 use utoipa::{PartialSchema, ToSchema};
 
+use super::audit::{AuditDto, IlluminationAuditDto};
+use super::calibrate::CalibrateDto;
 use super::design::DesignDto;
-use super::{
-    AuditDto, CalibrateDto, IlluminationAuditDto, IlluminationDto, SimulateDto, SweepDto, TrackDto,
-};
+use super::illumination::IlluminationDto;
+use super::simulate::{SimulateDto, SweepDto};
+use super::track::TrackDto;
 
 /// Every job kind with the name of its spec's schema.
 pub const KIND_SCHEMAS: [(&str, &str); 8] = [

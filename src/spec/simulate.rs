@@ -1,0 +1,291 @@
+//! `simulate` and `sweep`: one scenario, or scenario fields varied over a grid.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use super::error::{from_value, join, Range, SpecError};
+use super::scenario::ScenarioDto;
+use super::{parse_scenario, parse_source, Source, SourceDto};
+use crate::physics::scenario::Scenario;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Flows from the exact projection of the transmitter's reference point.
+    Analytic,
+    /// Render the frames (`measure::render`) and measure them with POC.
+    Image,
+}
+
+#[derive(Debug, Clone)]
+pub struct SimulateSpec {
+    pub scenario: Scenario,
+    /// How `method: image` renders frames (defaults when not given).
+    pub render: crate::measure::render::RenderOptions,
+    pub method: Method,
+    pub measured: Option<Source>,
+    pub include_flows: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct SweepPoint {
+    /// The axis values of this point, in axis order.
+    pub values: serde_json::Map<String, Value>,
+    pub scenario: Scenario,
+}
+
+#[derive(Debug, Clone)]
+pub struct SweepSpec {
+    pub axes: Vec<(String, Vec<Value>)>,
+    pub points: Vec<SweepPoint>,
+}
+
+/// `simulate`: flows of one scenario, their statistics and histograms; KL against measured
+/// flows when given.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(super) struct SimulateDto {
+    #[allow(dead_code)]
+    kind: String,
+    #[schema(value_type = ScenarioDto)]
+    scenario: Value,
+    /// `analytic` (default) or `image` (render frames and measure them with POC).
+    method: Option<Method>,
+    /// Measured flows (CSV `frame,du,dv`) to compare with.
+    #[schema(value_type = Option<SourceDto>)]
+    measured: Option<Value>,
+    include_flows: Option<bool>,
+    /// How `method: image` renders frames: `bit_depth`, `plateau_fraction`, `blur_sigma_px`,
+    /// `fill_factor`, `sky_fraction`, `sun`, `street_lights_px`, `shot_noise_dn_per_e`,
+    /// `read_noise_dn`, `blink`.
+    #[schema(value_type = Option<Object>)]
+    render: Option<Value>,
+}
+
+pub(super) fn parse_render(
+    value: &Value,
+    path: &str,
+) -> Result<crate::measure::render::RenderOptions, SpecError> {
+    let r: crate::measure::render::RenderOptions = from_value(value, path)?;
+    if !matches!(r.bit_depth, 8 | 12 | 16) {
+        return Err(SpecError::new(
+            join(path, "bit_depth"),
+            format!("unsupported bit depth {}: one of 8, 12, 16", r.bit_depth),
+        ));
+    }
+    Range::open_closed(0.0, 1.0).check(&join(path, "fill_factor"), r.fill_factor)?;
+    Range::closed(0.0, 10.0).check(&join(path, "plateau_fraction"), r.plateau_fraction)?;
+    Range::closed(0.0, 1.0).check(&join(path, "sky_fraction"), r.sky_fraction)?;
+    Range::closed(0.0, 20.0).check(&join(path, "blur_sigma_px"), r.blur_sigma_px)?;
+    Range::closed(0.0, 100.0).check(&join(path, "shot_noise_dn_per_e"), r.shot_noise_dn_per_e)?;
+    Range::closed(0.0, 1000.0).check(&join(path, "read_noise_dn"), r.read_noise_dn)?;
+    Ok(r)
+}
+
+pub(super) fn parse_simulate(value: &Value) -> Result<SimulateSpec, SpecError> {
+    let dto: SimulateDto = from_value(value, "")?;
+    let method = dto.method.unwrap_or(Method::Analytic);
+    let render = match (&dto.render, method) {
+        (Some(_), Method::Analytic) => {
+            return Err(SpecError::new(
+                "render",
+                "render options need method 'image'",
+            ))
+        }
+        (Some(r), Method::Image) => parse_render(r, "render")?,
+        (None, _) => Default::default(),
+    };
+    Ok(SimulateSpec {
+        render,
+        scenario: parse_scenario(&dto.scenario, "scenario")?,
+        method,
+        measured: dto
+            .measured
+            .as_ref()
+            .map(|m| parse_source(m, "measured"))
+            .transpose()?,
+        include_flows: dto.include_flows.unwrap_or(false),
+    })
+}
+
+/// Most points one sweep may have.
+pub const SWEEP_POINTS_MAX: usize = 100_000;
+/// Most bytes of spec (base plus axis values, as JSON) all the points of a sweep may copy.
+pub const SWEEP_POINT_BYTES_MAX: usize = 64_000_000;
+
+/// `sweep`: scenario fields varied over a grid, one point per combination.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(super) struct SweepDto {
+    #[allow(dead_code)]
+    kind: String,
+    /// A scenario; fields that are axes may be left out.
+    #[schema(value_type = Object)]
+    base: Value,
+    /// Field name (dotted for nested ones, e.g. `camera.focal_length_mm`) -> list of values.
+    #[schema(value_type = Object)]
+    axes: serde_json::Map<String, Value>,
+}
+
+/// Sets a dotted field path (`camera.focal_length_mm`) in a JSON object.
+fn set_path(target: &mut Value, path: &str, value: Value) {
+    let mut cur = target;
+    let parts: Vec<&str> = path.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        if !cur.is_object() {
+            *cur = Value::Object(Default::default());
+        }
+        let obj = cur.as_object_mut().expect("made an object above");
+        if i + 1 == parts.len() {
+            obj.insert(part.to_string(), value);
+            return;
+        }
+        cur = obj
+            .entry(part.to_string())
+            .or_insert_with(|| Value::Object(Default::default()));
+    }
+}
+
+pub(super) fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
+    let dto: SweepDto = from_value(value, "")?;
+    if !dto.base.is_object() {
+        return Err(SpecError::new("base", "must be a scenario object"));
+    }
+    if dto.axes.is_empty() {
+        return Err(SpecError::new(
+            "axes",
+            "needs at least one axis: field name -> list of values",
+        ));
+    }
+    let mut axes = Vec::new();
+    let mut total: usize = 1;
+    for (name, vals) in &dto.axes {
+        let field = format!("axes.{name}");
+        let list = vals
+            .as_array()
+            .ok_or_else(|| SpecError::new(&field, "must be a list of values"))?;
+        if list.is_empty() {
+            return Err(SpecError::new(&field, "must list at least one value"));
+        }
+        if name.is_empty() || name.split('.').any(|p| p.is_empty()) {
+            return Err(SpecError::new(&field, "is not a scenario field name"));
+        }
+        total = total.saturating_mul(list.len());
+        axes.push((name.clone(), list.clone()));
+    }
+    if total > SWEEP_POINTS_MAX {
+        // Past usize the product is only known as a power of ten.
+        let count = if total == usize::MAX {
+            let log10: f64 = axes.iter().map(|(_, l)| (l.len() as f64).log10()).sum();
+            format!("about 1e{} points", log10.floor())
+        } else {
+            format!("{total} points")
+        };
+        return Err(SpecError::new(
+            "axes",
+            format!("the axes make {count}; at most {SWEEP_POINTS_MAX}"),
+        ));
+    }
+    // Every point holds its own copy of the base and of its axis values: bound what that costs
+    // before building them (a few large vibration patches times many seeds would take gigabytes).
+    let point_bytes = total
+        .saturating_mul(dto.base.to_string().len())
+        .saturating_add(
+            axes.iter()
+                .map(|(_, list)| {
+                    let bytes: usize = list.iter().map(|v| v.to_string().len()).sum();
+                    bytes.saturating_mul(total / list.len())
+                })
+                .fold(0usize, usize::saturating_add),
+        );
+    if point_bytes > SWEEP_POINT_BYTES_MAX {
+        return Err(SpecError::new(
+            "axes",
+            format!(
+                "the {total} points, each a copy of base with its axis values, come to {} MB of \
+                 spec; at most {} MB: sweep fewer points, or smaller values (what does not change \
+                 belongs in base, once)",
+                point_bytes / 1_000_000,
+                SWEEP_POINT_BYTES_MAX / 1_000_000
+            ),
+        ));
+    }
+    let mut points = Vec::with_capacity(total);
+    for index in 0..total {
+        let mut scenario = dto.base.clone();
+        let mut values = serde_json::Map::new();
+        let mut rest = index;
+        // The last axis varies fastest.
+        let mut picks = vec![0; axes.len()];
+        for (a, (_, list)) in axes.iter().enumerate().rev() {
+            picks[a] = rest % list.len();
+            rest /= list.len();
+        }
+        for ((name, list), &i) in axes.iter().zip(&picks) {
+            set_path(&mut scenario, name, list[i].clone());
+            values.insert(name.clone(), list[i].clone());
+        }
+        let resolved = parse_scenario(&scenario, "base").map_err(|e| {
+            // Name the axis value when the failing field is a swept one.
+            let swept = axes.iter().zip(&picks).find(|((name, _), _)| {
+                e.field == format!("base.{name}")
+                    || e.field.starts_with(&format!("base.{name}."))
+                    || e.field.starts_with(&format!("base.{name}["))
+            });
+            match swept {
+                Some(((name, _), &i)) => {
+                    SpecError::new(format!("axes.{name}[{i}]"), e.message.clone())
+                }
+                // A base field fails at this point through a swept one (an offset leaving
+                // the image at a swept distance): say which point.
+                None => SpecError::new(
+                    e.field.clone(),
+                    format!(
+                        "at point {index} ({}): {}",
+                        serde_json::Value::Object(values.clone()),
+                        e.message
+                    ),
+                ),
+            }
+        })?;
+        points.push(SweepPoint {
+            values,
+            scenario: resolved,
+        });
+    }
+    Ok(SweepSpec { axes, points })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::parse_job;
+    use super::*;
+
+    #[test]
+    fn a_sweep_that_would_copy_too_much_spec_into_its_points_is_refused() {
+        let modes: Vec<Value> = (0..64)
+            .map(|i| serde_json::json!({"freq_hz": 1.0 + i as f64 * 0.37, "amplitude_mrad": 0.001}))
+            .collect();
+        let seeds: Vec<Value> = (0..30_000).map(Value::from).collect();
+        let spec = serde_json::json!({
+            "kind": "sweep",
+            "base": {"link": "i2v", "vibration": {"camera": {"pitch": {"modes": modes}}}},
+            "axes": {"seed": seeds},
+        });
+        let e = parse_job(&spec).unwrap_err();
+        assert_eq!(e.field, "axes", "{e}");
+        assert!(e.message.contains("30000 points"), "{e}");
+    }
+
+    #[test]
+    fn a_sweep_too_large_to_count_is_refused_with_its_order_of_magnitude() {
+        let ten: Vec<Value> = (0..10).map(Value::from).collect();
+        let axes: serde_json::Map<String, Value> = (0..24)
+            .map(|i| (format!("camera.axis{i}"), Value::from(ten.clone())))
+            .collect();
+        let spec = serde_json::json!({"kind": "sweep", "base": {"link": "i2v"}, "axes": axes});
+        let e = parse_job(&spec).unwrap_err();
+        assert_eq!(e.field, "axes", "{e}");
+        assert!(e.message.contains("about 1e24 points"), "{e}");
+    }
+}
