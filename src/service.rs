@@ -36,7 +36,12 @@ pub async fn serve(
         )
     })?;
     let store = Store::open(&config.db).await?;
-    let orphans = crate::http::datasets::remove_orphan_uploads(&store, &config.data_dir).await?;
+    let ours = crate::http::datasets::claim_data_dir(&store, &config.data_dir, &config.db).await?;
+    let orphans = if ours {
+        crate::http::datasets::remove_orphan_uploads(&store, &config.data_dir).await?
+    } else {
+        0
+    };
     if orphans > 0 {
         info!(
             orphans,

@@ -84,8 +84,9 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
             .send()
             .await
             .unwrap();
-        assert_eq!(resp.status(), 202);
+        let status = resp.status();
         let body: Value = resp.json().await.unwrap();
+        assert_eq!(status, 202, "{body}");
         ids.push(body["id"].as_str().unwrap().to_string());
     }
     let deadline = Instant::now() + Duration::from_secs(30);

@@ -696,6 +696,47 @@ async fn a_restart_removes_upload_directories_no_dataset_names() {
     assert_eq!(app.dataset(&kept_id).await.status, StatusCode::OK);
 }
 
+/// Two databases in one folder share the default data directory (`datasets/`): the second
+/// refuses to start, naming the directory, instead of taking the first one's uploads for its
+/// own left-overs; with its own `--data-dir` it starts, and the first's uploads are intact.
+#[tokio::test]
+async fn a_second_database_never_takes_the_first_ones_uploads() {
+    let app = TestApp::spawn().await;
+    let up = app.upload(&[("file", "flows.csv", flows_csv(300))]).await;
+    let id = up.body["id"].as_str().unwrap().to_string();
+    let dir = app.shutdown().await;
+    let serve_other = |data_dir: Option<std::path::PathBuf>| {
+        let mut args = common::test_args(dir.path());
+        args.db = dir.path().join("other.db");
+        args.data_dir = data_dir;
+        let config = occsim::config::Config::from_args(args, None).unwrap();
+        async move {
+            let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+            occsim::service::serve(listener, config, async {}).await
+        }
+    };
+    let refused = serve_other(None).await.unwrap_err().to_string();
+    assert!(
+        refused.contains("holds the uploads of another database")
+            && refused.contains("test.db")
+            && refused.contains("give")
+            && refused.contains("its own --data-dir"),
+        "{refused}"
+    );
+    serve_other(Some(dir.path().join("other-datasets")))
+        .await
+        .expect("its own data directory");
+
+    let app = TestApp::spawn_in(dir, |_| {}, None).await;
+    assert_eq!(app.dataset(&id).await.status, StatusCode::OK);
+    let job = app
+        .submit_ok(&json!({"kind": "calibrate", "scenario": {"link": "i2v"},
+                          "measured": {"dataset": id}}))
+        .await;
+    let done = app.wait_done(&job).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+}
+
 #[tokio::test]
 async fn metrics_count_jobs_by_status() {
     let app = TestApp::spawn().await;

@@ -368,6 +368,75 @@ pub async fn delete_dataset(
     }
 }
 
+/// The file in the data directory naming the database whose uploads it holds: its id
+/// ([`Store::instance_id`]) on the first line, the database path it was first served with on
+/// the second (for people).
+pub const OWNER_MARKER: &str = ".occsim-database";
+
+/// Marks `data_dir` as this database's, or refuses it when another database's uploads are
+/// there: the left-over sweep would take them for this one's interrupted uploads (two
+/// databases in one folder share the default `datasets/`). Servers of one database may share
+/// it. Returns whether the directory is this database's; a directory from before markers that
+/// holds uploads this database does not name stays unmarked, and is not swept.
+pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow::Result<bool> {
+    use anyhow::Context;
+    let id = store.instance_id().await?;
+    let marker = data_dir.join(OWNER_MARKER);
+    // Twice at most: a marker another server wrote between our read and our write is read.
+    for _ in 0..2 {
+        match tokio::fs::read_to_string(&marker).await {
+            Ok(text) => {
+                let mut lines = text.lines();
+                if lines.next().map(str::trim) == Some(id.as_str()) {
+                    return Ok(true);
+                }
+                anyhow::bail!(
+                    "the data directory {} holds the uploads of another database (first served \
+                     with {}, says {}): give {} its own --data-dir",
+                    data_dir.display(),
+                    lines.next().unwrap_or("?"),
+                    marker.display(),
+                    db.display()
+                );
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("cannot read {}", marker.display())),
+        }
+        let known = store.dataset_ids().await?;
+        let mut unknown = 0;
+        let mut entries = tokio::fs::read_dir(data_dir).await?;
+        while let Some(entry) = entries.next_entry().await? {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if id_time_ms(&name).is_some() && !known.contains(&name) {
+                unknown += 1;
+            }
+        }
+        if unknown > 0 {
+            tracing::warn!(
+                data_dir = %data_dir.display(), unknown,
+                "the data directory has no owner marker and holds uploads this database does not \
+                 name (another database's, or left-overs from before markers): they are left \
+                 alone; give each database its own --data-dir"
+            );
+            return Ok(false);
+        }
+        // Written whole under a private name, then linked into place: a reader never sees a
+        // partial marker, and of two databases starting at once only one links it.
+        let draft = data_dir.join(format!("{OWNER_MARKER}.{id}"));
+        tokio::fs::write(&draft, format!("{id}\n{}\n", db.display()))
+            .await
+            .with_context(|| format!("cannot write {}", draft.display()))?;
+        let linked = tokio::fs::hard_link(&draft, &marker).await;
+        let _ = tokio::fs::remove_file(&draft).await;
+        match linked {
+            Ok(()) => return Ok(true),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e).with_context(|| format!("cannot write {}", marker.display())),
+        }
+    }
+    anyhow::bail!("cannot settle which database owns {}", marker.display())
+}
+
 /// How long an upload directory without a dataset row must have been left alone to count as
 /// left over: an upload in flight (on this server or another sharing the data directory)
 /// writes to it.

@@ -812,11 +812,19 @@ pub struct ServerSources {
 impl DataSources for ServerSources {
     fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError> {
         match source {
-            Source::Dataset(id) => self
-                .datasets
-                .get(id)
-                .cloned()
-                .ok_or_else(|| unknown_dataset(field, id).into()),
+            Source::Dataset(id) => match self.datasets.get(id) {
+                None => Err(unknown_dataset(field, id).into()),
+                // Its row is there but its files are not (removed outside occsim): said
+                // without the server's path.
+                Some(path) if !path.exists() => Err(SpecError::new(
+                    field,
+                    format!(
+                        "dataset '{id}' is listed but its files are gone from the server's data                          directory; upload the data again"
+                    ),
+                )
+                .into()),
+                Some(path) => Ok(path.clone()),
+            },
             Source::File(_) => Err(SpecError::new(
                 field,
                 "the server never reads a client's file path; name a dataset",

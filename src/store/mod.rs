@@ -84,6 +84,16 @@ impl Store {
     }
 }
 
+impl Store {
+    /// This database's identity (migrations/0003_instance.sql), which its data directory
+    /// records.
+    pub async fn instance_id(&self) -> sqlx::Result<String> {
+        sqlx::query_scalar("SELECT id FROM instance LIMIT 1")
+            .fetch_one(&self.pool)
+            .await
+    }
+}
+
 /// The bulk database beside the jobs database `db`: `occsim.db` -> `occsim.bulk.db`.
 pub fn bulk_path(db: &Path) -> std::path::PathBuf {
     let stem = db.file_stem().unwrap_or_default().to_string_lossy();
