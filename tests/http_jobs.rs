@@ -510,6 +510,41 @@ async fn a_claimed_job_waiting_for_the_pool_is_cancelled_at_once() {
     assert_eq!(app.wait_done(&first).await["status"], "cancelled");
 }
 
+/// A running job is cancelled within a few progress intervals while another job runs on the
+/// same pool. Before, a pool thread of the cancelled sweep, waiting on its own points, had
+/// stolen a share of the other sweep's and the job stayed `running` until that sweep ended.
+#[tokio::test]
+async fn a_running_job_is_cancelled_at_once_beside_another() {
+    let app = TestApp::spawn_with(
+        |a| {
+            a.workers = Some(2);
+            a.max_job_frames = 100_000_000;
+        },
+        None,
+    )
+    .await;
+    let seeds: Vec<u64> = (1..=3000).collect();
+    let sweep = json!({"kind": "sweep", "base": {"link": "v2v", "frames": 20000},
+                       "axes": {"seed": seeds}});
+    let first = app.submit_ok(&sweep).await;
+    wait_status(&app, &first, "running").await;
+    let second = app.submit_ok(&sweep).await;
+    wait_status(&app, &second, "running").await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let asked = Instant::now();
+    let r = app.cancel(&first).await;
+    assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
+    assert_eq!(app.wait_done(&first).await["status"], "cancelled");
+    assert!(
+        asked.elapsed() < Duration::from_secs(3),
+        "cancel took {:?}",
+        asked.elapsed()
+    );
+    assert_eq!(app.job(&second).await.body["status"], "running");
+    app.cancel(&second).await;
+    assert_eq!(app.wait_done(&second).await["status"], "cancelled");
+}
+
 #[tokio::test]
 async fn concurrent_submissions_are_neither_lost_nor_duplicated() {
     let app = std::sync::Arc::new(TestApp::spawn().await);

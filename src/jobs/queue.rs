@@ -302,8 +302,12 @@ impl Queue {
         let mut points: Vec<(usize, String)> = Vec::new();
         let mut points_open = true;
         let waiting = || !taken_up.load(std::sync::atomic::Ordering::SeqCst);
+        // A client's cancel ends the run without waiting for the pool task: a pool thread
+        // waiting on this job's work may have stolen another job's and cannot return before
+        // that is done. The task sees the cancel at its next check and its outcome is dropped.
+        let mut cancel_asked = false;
         let outcome = loop {
-            if progress.is_cancelled() && waiting() {
+            if progress.is_cancelled() && (waiting() || cancel_asked) {
                 // The pool task, when it starts, sees the cancel and returns at once.
                 break Ok(Ok(Err(JobError::Cancelled)));
             }
@@ -319,7 +323,10 @@ impl Queue {
                         progress.cancel();
                     }
                     match self.store.heartbeat(&job.id, job.attempt, Some(progress.fraction()), lease_ms).await {
-                        Ok(Some(true)) => progress.cancel(),
+                        Ok(Some(true)) => {
+                            cancel_asked = true;
+                            progress.cancel();
+                        }
                         Ok(Some(false)) => {}
                         Ok(None) => {
                             warn!("lost the job's lease (it was re-queued); stopping this run");
