@@ -507,6 +507,17 @@ fn bad_flows_are_refused_by_name() {
         audit_flows(&s, &c.measured, opts, &p).unwrap_err().field,
         "measured.speed_kmh[40]"
     );
+    // A record a hundred times too large (mm for px, say): the model calibrated to it carries
+    // the light out of the image, and the record, not the scenario, is named.
+    let scaled = Flows {
+        du: c.measured.du.iter().map(|x| 100.0 * x).collect(),
+        dv: c.measured.dv.clone(),
+    };
+    let e = audit_flows(&c.nominal, &scaled, opts, &p).unwrap_err();
+    assert!(
+        e.field == "measured" && e.message.contains("check the record's units"),
+        "{e}"
+    );
 }
 
 /// An audit 60 m from the light of the flows in `csv`, refused naming `measured` and the

@@ -17,6 +17,9 @@ pub struct CsvError {
 /// Most rows one CSV may have.
 pub const ROWS_MAX: usize = 10_000_000;
 
+/// Largest flow a series may hold, px per frame: the largest image side a camera may have.
+pub const FLOW_MAX_PX: f64 = crate::spec::scenario::limits::SIDE_PX_MAX as f64;
+
 fn columns(header: &str, want: &[&str], optional: &[&str]) -> Result<Vec<Option<usize>>, String> {
     // One name more than the known ones is enough to find the unexpected or repeated one (and
     // a header of a million commas costs no more than a short one).
@@ -137,6 +140,7 @@ pub fn read_flow_series<R: BufRead>(
     let mut flows = Flows::default();
     let mut speeds = Vec::new();
     let mut first_frame: Option<f64> = None;
+    let mut last_t_s: Option<f64> = None;
     let n = parse_rows(
         reader,
         source_name,
@@ -158,8 +162,27 @@ pub fn read_flow_series<R: BufRead>(
             } else {
                 first_frame = Some(frame);
             }
-            flows.du.push(v[1].expect("required"));
-            flows.dv.push(v[2].expect("required"));
+            if let Some(t_s) = v[3] {
+                if let Some(before) = last_t_s.filter(|&b| t_s <= b) {
+                    return Err(format!(
+                        "t_s = {t_s} after {before}: times must increase row by row"
+                    ));
+                }
+                last_t_s = Some(t_s);
+            }
+            let (du, dv) = (v[1].expect("required"), v[2].expect("required"));
+            // A light moving further than the largest image side in one frame left the image:
+            // no tracker measured that (a unit or parsing slip upstream).
+            for (name, flow) in [("du", du), ("dv", dv)] {
+                if flow.abs() > FLOW_MAX_PX {
+                    return Err(format!(
+                        "{name} = {flow:e} px per frame is beyond any image occsim models \
+                         ({FLOW_MAX_PX} px a side): a flow is the light's motion between frames"
+                    ));
+                }
+            }
+            flows.du.push(du);
+            flows.dv.push(dv);
             Ok(())
         },
     )?;
@@ -193,6 +216,14 @@ pub fn read_peaks<R: BufRead>(reader: R, source_name: &str) -> Result<Vec<PeakSa
         }
         if p < 0.0 {
             return Err(format!("peak = {p} must not be negative"));
+        }
+        if let Some(before) = out.last().map(|s: &PeakSample| s.distance_m) {
+            if d < before {
+                return Err(format!(
+                    "distance_m = {d} after {before}: rows must be in increasing distance \
+                     (repeats allowed)"
+                ));
+            }
         }
         out.push(PeakSample {
             distance_m: d,
@@ -279,5 +310,29 @@ mod tests {
         .unwrap();
         assert_eq!(p.len(), 3);
         assert!(read_peaks("distance_m,peak\n-1,2\n".as_bytes(), "p.csv").is_err());
+        let e = read_peaks("distance_m,peak\n10,200\n\n20,50\n15,90\n".as_bytes(), "p.csv")
+            .unwrap_err();
+        assert_eq!(e.row, 5, "the blank line counts: {e}");
+        assert!(e.message.contains("distance_m = 15 after 20"), "{e}");
+    }
+
+    /// Flows no tracker measured (beyond the largest image side per frame) and times that do
+    /// not increase are refused with their row.
+    #[test]
+    fn refuses_flows_beyond_any_image_and_times_out_of_order() {
+        let e = read_flows("frame,du,dv\n0,0.1,0.2\n1,1e308,0.1\n".as_bytes(), "f.csv")
+            .unwrap_err();
+        assert_eq!(e.row, 3);
+        assert!(e.message.starts_with("du = 1e308 px per frame is beyond"), "{e}");
+        let e = read_flows("frame,du,dv\n0,0.1,-20000\n".as_bytes(), "f.csv").unwrap_err();
+        assert!(e.message.starts_with("dv = -2e4"), "{e}");
+        assert!(read_flows("frame,du,dv\n0,16384,-16384\n".as_bytes(), "f.csv").is_ok());
+        let e = read_flows(
+            "frame,du,dv,t_s\n0,0,0,0.002\n1,0,0,0.001\n".as_bytes(),
+            "f.csv",
+        )
+        .unwrap_err();
+        assert_eq!(e.row, 3);
+        assert!(e.message.contains("t_s = 0.001 after 0.002"), "{e}");
     }
 }

@@ -235,7 +235,8 @@ pub fn audit_flows(
             .into_par_iter()
             .map(|i| ctx.simulate(&base_scenario, ctx.null_seed(i)))
             .collect(),
-    )?;
+    )
+    .map_err(|e| record_too_large(e, &baseline))?;
     let null: Vec<Stats> = null_flows
         .par_iter()
         .map(|f| stats(f, 0..n, &geometry, nominal.fps))
@@ -361,6 +362,27 @@ fn check_speed_profile(nominal: &Scenario, n: usize) -> Result<(), AuditError> {
         ));
     }
     Ok(())
+}
+
+/// The nominal geometry ran (it was checked at submit): a calibrated baseline that leaves
+/// the model's domain does so because the record's variances need that much vibration, so the
+/// error names `measured`.
+fn record_too_large(e: AuditError, baseline: &Model) -> AuditError {
+    if e.field != "scenario" {
+        return e;
+    }
+    let detail = e.message.split("; check").next().unwrap_or(&e.message);
+    AuditError::new(
+        "measured",
+        format!(
+            "the record moves more than the scenario's light can and stay in the image: \
+             calibrated to its variances (the du amplitudes x{}, the dv amplitudes x{} of the \
+             nominal), {detail}; check the record's units (px per frame) and the scenario's \
+             camera and distance",
+            super::significant_digits(baseline.scale_u, 3),
+            super::significant_digits(baseline.scale_v, 3)
+        ),
+    )
 }
 
 fn cancelled(_: crate::progress::Cancelled) -> AuditError {
