@@ -147,6 +147,11 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             r#"{"kind":"sweep","base":{"link":"i2v","led_offset_m":[3,0]},"axes":{"distance_m":[100,60]}}"#,
             "base.led_offset_m: at point 1 ({\"distance_m\":60}): the transmitter leaves the image at frame",
         ),
+        // Frames an audit tracks run at the scenario's rate, stated once.
+        (
+            r#"{"kind":"audit","scenario":{"link":"i2v"},"measured":{"frames":{"file":"f.npy"},"fps":500}}"#,
+            "measured.fps: is 500 but scenario.fps is 1000",
+        ),
         (
             r#"{"kind":"design","question":"focal_length","target_distance_m":0.5,"focal_length_range_mm":[1000,5000]}"#,
             "target_distance_m: must exceed the shortest of focal_length_range_mm",

@@ -140,8 +140,20 @@ pub(super) fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     }
     let measured = if dto.measured.get("frames").is_some() {
         let mut track = parse_track_at(&dto.measured, "measured")?;
-        if track.fps.is_none() {
-            track.fps = Some(scenario.fps);
+        // The audit simulates the record at the scenario's rate: a second rate for the
+        // frames would compare flows per frame across frame rates.
+        match track.fps {
+            Some(fps) if (fps - scenario.fps).abs() > 1e-9 * scenario.fps => {
+                return Err(SpecError::new(
+                    "measured.fps",
+                    format!(
+                        "is {fps} but scenario.fps is {}: an audit simulates the record at the \
+                         scenario's frame rate; give the rate once, as scenario.fps",
+                        scenario.fps
+                    ),
+                ));
+            }
+            _ => track.fps = Some(scenario.fps),
         }
         AuditMeasured::Frames(Box::new(track))
     } else {
