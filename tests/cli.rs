@@ -220,6 +220,15 @@ fn driving_into_the_transmitter_is_rejected_with_the_frame() {
     assert!(err.starts_with("scenario.distance_m: "), "{err}");
     assert!(err.contains("at frame 2124"), "{err}");
     assert!(err.contains("greater than 139.9"), "{err}");
+    // Past the range's end, only what can change is suggested.
+    let (code, _, err) = run_spec(
+        r#"{"kind":"simulate","scenario":{"link":"i2v","speed_kmh":300,"frames":1000000}}"#,
+    );
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("lower speed_kmh or frames (distance_m is at most 10000)"),
+        "{err}"
+    );
 }
 
 #[test]

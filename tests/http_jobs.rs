@@ -202,6 +202,10 @@ async fn a_transmitter_outside_the_image_is_refused_at_submit() {
         .submit(&json!({"kind": "simulate", "scenario": {"link": "i2v", "led_offset_m": [30, 0]}}))
         .await;
     simulate.assert_unprocessable("scenario.led_offset_m", "leaves the image at frame 0");
+    // A client path under a field the kind does not have is refused as that unknown field.
+    app.submit(&json!({"kind": "illumination", "note": {"file": "/etc/passwd"}}))
+        .await
+        .assert_unprocessable("note", "unknown field `note`");
     let sweep = app
         .submit(
             &json!({"kind": "sweep", "base": {"link": "i2v", "led_offset_m": [3, 0]},
@@ -620,6 +624,23 @@ async fn a_token_guards_every_mutating_endpoint() {
         .await
         .unwrap();
     assert_eq!(read.status(), StatusCode::OK);
+    // The scheme's case does not matter (RFC 9110); the token's does.
+    for (header, status) in [
+        ("bearer s3cret", StatusCode::ACCEPTED),
+        ("BEARER s3cret", StatusCode::ACCEPTED),
+        ("Bearer S3CRET", StatusCode::UNAUTHORIZED),
+        ("Basic s3cret", StatusCode::UNAUTHORIZED),
+        ("s3cret", StatusCode::UNAUTHORIZED),
+    ] {
+        let resp = anonymous
+            .post(format!("{}/v1/jobs", app.base))
+            .header("authorization", header)
+            .json(&simulate_spec(1))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), status, "{header}");
+    }
 }
 
 #[tokio::test]

@@ -81,14 +81,6 @@ impl Queue {
 
     /// Validates and enqueues a job spec; returns its id.
     pub async fn submit(&self, spec: Value) -> Result<(String, &'static str), SubmitError> {
-        let sources = sources_in(&spec);
-        if let Some((field, _)) = sources.iter().find(|(_, s)| matches!(s, Source::File(_))) {
-            return Err(SubmitError::Invalid(SpecError::new(
-                field.clone(),
-                "the server never reads a client's file path; upload the data with \
-                 POST /v1/datasets and name it as {\"dataset\": \"<id>\"}",
-            )));
-        }
         // A sweep's spec resolves every point, a few hundred ms for a big one: not on an
         // async thread, where it would stall the other requests that thread serves.
         let (spec, parsed) = if spec.get("kind").and_then(Value::as_str) == Some("sweep") {
@@ -103,6 +95,16 @@ impl Queue {
             (spec, parsed)
         };
         let parsed = parsed.map_err(SubmitError::Invalid)?;
+        // After parsing, so that a `file` under a field the kind does not have is refused as
+        // the unknown field it is.
+        let sources = sources_in(&spec);
+        if let Some((field, _)) = sources.iter().find(|(_, s)| matches!(s, Source::File(_))) {
+            return Err(SubmitError::Invalid(SpecError::new(
+                field.clone(),
+                "the server never reads a client's file path; upload the data with \
+                 POST /v1/datasets and name it as {\"dataset\": \"<id>\"}",
+            )));
+        }
         let (field, frames) = cost_frames(&parsed);
         if frames > self.config.max_job_frames {
             return Err(SubmitError::Invalid(SpecError::new(

@@ -310,8 +310,11 @@ mod tests {
         .unwrap();
         assert_eq!(p.len(), 3);
         assert!(read_peaks("distance_m,peak\n-1,2\n".as_bytes(), "p.csv").is_err());
-        let e = read_peaks("distance_m,peak\n10,200\n\n20,50\n15,90\n".as_bytes(), "p.csv")
-            .unwrap_err();
+        let e = read_peaks(
+            "distance_m,peak\n10,200\n\n20,50\n15,90\n".as_bytes(),
+            "p.csv",
+        )
+        .unwrap_err();
         assert_eq!(e.row, 5, "the blank line counts: {e}");
         assert!(e.message.contains("distance_m = 15 after 20"), "{e}");
     }
@@ -320,10 +323,13 @@ mod tests {
     /// not increase are refused with their row.
     #[test]
     fn refuses_flows_beyond_any_image_and_times_out_of_order() {
-        let e = read_flows("frame,du,dv\n0,0.1,0.2\n1,1e308,0.1\n".as_bytes(), "f.csv")
-            .unwrap_err();
+        let e =
+            read_flows("frame,du,dv\n0,0.1,0.2\n1,1e308,0.1\n".as_bytes(), "f.csv").unwrap_err();
         assert_eq!(e.row, 3);
-        assert!(e.message.starts_with("du = 1e308 px per frame is beyond"), "{e}");
+        assert!(
+            e.message.starts_with("du = 1e308 px per frame is beyond"),
+            "{e}"
+        );
         let e = read_flows("frame,du,dv\n0,0.1,-20000\n".as_bytes(), "f.csv").unwrap_err();
         assert!(e.message.starts_with("dv = -2e4"), "{e}");
         assert!(read_flows("frame,du,dv\n0,16384,-16384\n".as_bytes(), "f.csv").is_ok());

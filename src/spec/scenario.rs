@@ -459,15 +459,24 @@ impl ScenarioDto {
         };
         if let Some(frame) = frame_reaching_transmitter(&s) {
             let travel_m = s.speed_mps() * s.duration_s();
+            let clear_m = distance_clear_of_m(travel_m);
+            // Only a distance the range allows is suggested.
+            let fix = if clear_m <= limits::DISTANCE_M.hi {
+                format!("make distance_m greater than {clear_m:.1}, or lower speed_kmh or frames")
+            } else {
+                format!(
+                    "lower speed_kmh or frames (distance_m is at most {})",
+                    limits::DISTANCE_M.hi
+                )
+            };
             return Err(SpecError::new(
                 f("distance_m"),
                 format!(
                     "the vehicle comes within {MIN_DEPTH_M} m of the transmitter at frame {frame} (t = {:.3} s): \
-                     {} frames at {} km/h cover {travel_m:.1} m; make distance_m greater than {:.1}, or lower speed_kmh or frames",
+                     {} frames at {} km/h cover {travel_m:.1} m; {fix}",
                     frame as f64 / fps,
                     s.frames,
                     s.speed_kmh,
-                    distance_clear_of_m(travel_m)
                 ),
             ));
         }
