@@ -264,6 +264,16 @@ fn measured_flows_from_a_file_give_kl() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["kl"]["kl_nats"].as_f64().unwrap() > 0.0);
     assert!(v["kl"]["kl_paper"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["warnings"], serde_json::json!([]), "the lengths match");
+    // A simulation of another length than the series is compared, with a warning.
+    let (code, out, err) = run_spec(&spec.replace(r#""frames":1000"#, r#""frames":200"#));
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let warning = v["warnings"][0].as_str().unwrap_or_default();
+    assert!(
+        warning.contains("999 pairs and the simulation 199") && warning.contains("to 1000"),
+        "{v}"
+    );
 
     std::fs::write(&path, "frame,du,dv\n0,0.1,0.1\n1,oops,0.1\n").unwrap();
     let (code, _, err) = run_spec(&spec);

@@ -83,6 +83,9 @@ pub struct SimulateResult {
     pub measured: Option<MeasuredSummary>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub kl: Option<Kl>,
+    /// What weakens the comparison with `measured` (a series of another length than the
+    /// simulation's); empty without one.
+    pub warnings: Vec<String>,
 }
 
 /// The scenario's analytic flows; a motion that leaves the model's domain is the spec's fault,
@@ -177,11 +180,23 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
     };
     ctx.progress.checkpoint(0.5)?;
     check_histogram_size(&flows)?;
+    let mut warnings = Vec::new();
     let (measured, kl) = match &spec.measured {
         Some(src) => {
             let m = load_flows(ctx, src, "measured")?;
             let (stats, p) = flow_stats(&m.du, &m.dv);
             let kl = kl_flows((&m.du, &m.dv), (&flows.du, &flows.dv));
+            if m.du.len() != flows.du.len() {
+                warnings.push(format!(
+                    "the measured series has {} pairs and the simulation {} (scenario.frames = \
+                     {}): the KL compares histograms of different sizes; set scenario.frames to \
+                     {} to match",
+                    m.du.len(),
+                    flows.du.len(),
+                    spec.scenario.frames,
+                    m.du.len() + 1
+                ));
+            }
             (
                 Some(MeasuredSummary {
                     pairs: m.du.len(),
@@ -204,5 +219,6 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
         }),
         measured,
         kl,
+        warnings,
     })
 }
