@@ -147,6 +147,11 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             r#"{"kind":"sweep","base":{"link":"i2v","led_offset_m":[3,0]},"axes":{"distance_m":[100,60]}}"#,
             "base.led_offset_m: at point 1 ({\"distance_m\":60}): the transmitter leaves the image at frame",
         ),
+        // The fields an audit's frames take, without the track job's own kind and scenario.
+        (
+            r#"{"kind":"audit","scenario":{"link":"i2v"},"measured":{"frames":{"file":"f.npy"},"bogus":1}}"#,
+            "measured.bogus: unknown field `bogus`, expected one of `frames`, `fps`, `roi`, `threshold`, `subpixel`, `blink`",
+        ),
         // Frames an audit tracks run at the scenario's rate, stated once.
         (
             r#"{"kind":"audit","scenario":{"link":"i2v"},"measured":{"frames":{"file":"f.npy"},"fps":500}}"#,

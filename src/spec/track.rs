@@ -83,7 +83,13 @@ pub(super) fn parse_track(value: &Value) -> Result<TrackSpec, SpecError> {
 
 /// A track spec at `path` (the top level, or an audit's `measured`).
 pub(super) fn parse_track_at(value: &Value, path: &str) -> Result<TrackSpec, SpecError> {
-    let dto: TrackDto = from_value(value, path)?;
+    let dto: TrackDto = from_value(value, path).map_err(|mut e| {
+        // Inside an audit the job's own `kind` and `scenario` are not offered (see below).
+        if !path.is_empty() {
+            e.message = e.message.replace("`kind`, ", "").replace("`scenario`, ", "");
+        }
+        e
+    })?;
     if !path.is_empty() {
         for (name, given) in [
             ("kind", dto.kind.is_some()),
