@@ -84,7 +84,19 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
     let shard: Option<Shard> = match shard {
         None => None,
         Some(arg) => match parse_shard(arg, std::env::var(INDEX_ENV).ok().as_deref()) {
-            Ok(s) if matches!(spec, JobSpec::Sweep(_)) => Some(s),
+            Ok(s) if matches!(spec, JobSpec::Sweep(_)) => {
+                // The environment's index wins (the I of a Kubernetes template is a
+                // placeholder); say so where a person wrote another one.
+                let written = arg.split_once('/').and_then(|(i, _)| i.trim().parse().ok());
+                if written.is_some_and(|i: usize| i != s.index) {
+                    eprintln!(
+                        "note: computing shard {}/{} ({INDEX_ENV} = {} sets the index, not the \
+                         I of --shard {arg})",
+                        s.index, s.count, s.index
+                    );
+                }
+                Some(s)
+            }
             Ok(_) => {
                 eprintln!(
                     "--shard applies to sweep specs only; this spec is a {}",

@@ -40,6 +40,13 @@ fn shards_from_the_cli_merge_to_the_unsharded_output() {
             &[("JOB_COMPLETION_INDEX", &i.to_string())],
         );
         assert!(out.status.success(), "{}", stderr(&out));
+        // Where the written I is not the index used, a note says so.
+        assert_eq!(
+            stderr(&out).contains("JOB_COMPLETION_INDEX = "),
+            i != 0,
+            "{}",
+            stderr(&out)
+        );
         files.push(write(
             dir.path(),
             &format!("shard-{i}.json"),
