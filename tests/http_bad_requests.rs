@@ -239,6 +239,15 @@ fn cases() -> Vec<Case> {
             413,
             "",
         ),
+        // A parameter given twice is refused, not read as its last value.
+        (
+            "GET",
+            "/v1/jobs?status=succeeded&status=failed".into(),
+            None,
+            Vec::new(),
+            400,
+            "status",
+        ),
         (
             "GET",
             "/v1/jobs/not-an-id".into(),

@@ -91,9 +91,21 @@ impl<S: Send + Sync> FromRequestParts<S> for QueryParams {
     type Rejection = Error;
 
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Error> {
-        let Query(map) = Query::<HashMap<String, String>>::from_request_parts(parts, state)
+        let Query(pairs) = Query::<Vec<(String, String)>>::from_request_parts(parts, state)
             .await
             .map_err(|e: QueryRejection| Error::bad_request("invalid_query", "", e.body_text()))?;
+        let mut map = HashMap::with_capacity(pairs.len());
+        for (name, value) in pairs {
+            // Not silently the last one: a list filters by one value of each parameter.
+            if map.contains_key(&name) {
+                return Err(Error::bad_request(
+                    "invalid_query",
+                    &name,
+                    format!("`{name}` is given more than once; give each parameter once"),
+                ));
+            }
+            map.insert(name, value);
+        }
         Ok(QueryParams(map))
     }
 }
