@@ -38,6 +38,16 @@ fn cases() -> Vec<Case> {
             400,
             "",
         ),
+        // A key given twice is refused, not read as its last value.
+        (
+            "POST",
+            jobs(),
+            json_ct,
+            br#"{"kind": "simulate", "scenario": {"link": "i2v", "speed_kmh": 30, "speed_kmh": 40}}"#
+                .to_vec(),
+            400,
+            "",
+        ),
         (
             "POST",
             jobs(),

@@ -43,17 +43,8 @@ impl FromRequest<AppState> for ApiJson {
                 Error::bad_request("unreadable_body", "", r.body_text())
             }
         })?;
-        let value = serde_json::from_slice(&bytes).map_err(|e| {
-            Error::bad_request(
-                "invalid_json",
-                "",
-                format!(
-                    "invalid JSON at line {} column {}: {e}",
-                    e.line(),
-                    e.column()
-                ),
-            )
-        })?;
+        let value = crate::spec::json::parse_strict(&bytes)
+            .map_err(|e| Error::bad_request("invalid_json", "", crate::spec::json::describe(&e)))?;
         Ok(ApiJson(value))
     }
 }

@@ -10,6 +10,7 @@ mod calibrate;
 pub mod design;
 pub mod error;
 mod illumination;
+pub mod json;
 pub mod scenario;
 pub mod schema;
 mod simulate;
@@ -106,16 +107,8 @@ impl JobSpec {
 
 /// Parses a job spec from JSON text.
 pub fn parse_job_str(text: &str) -> Result<JobSpec, SpecError> {
-    let value: Value = serde_json::from_str(text).map_err(|e| {
-        SpecError::new(
-            "",
-            format!(
-                "invalid JSON at line {} column {}: {e}",
-                e.line(),
-                e.column()
-            ),
-        )
-    })?;
+    let value: Value =
+        json::parse_strict(text.as_bytes()).map_err(|e| SpecError::new("", json::describe(&e)))?;
     parse_job(&value)
 }
 

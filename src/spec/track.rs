@@ -86,7 +86,10 @@ pub(super) fn parse_track_at(value: &Value, path: &str) -> Result<TrackSpec, Spe
     let dto: TrackDto = from_value(value, path).map_err(|mut e| {
         // Inside an audit the job's own `kind` and `scenario` are not offered (see below).
         if !path.is_empty() {
-            e.message = e.message.replace("`kind`, ", "").replace("`scenario`, ", "");
+            e.message = e
+                .message
+                .replace("`kind`, ", "")
+                .replace("`scenario`, ", "");
         }
         e
     })?;
