@@ -973,13 +973,27 @@ mod tests {
 
     #[test]
     fn server_sources_refuse_paths_and_unknown_ids() {
+        let dir = tempfile::tempdir().unwrap();
+        let stored = dir.path().join("a.csv");
+        std::fs::write(&stored, "frame,du,dv\n").unwrap();
         let s = ServerSources {
-            datasets: HashMap::from([("a".to_string(), PathBuf::from("/srv/a.csv"))]),
+            datasets: HashMap::from([
+                ("a".to_string(), stored.clone()),
+                ("gone".to_string(), dir.path().join("gone.csv")),
+            ]),
         };
         assert_eq!(
             s.resolve(&Source::Dataset("a".into()), "measured").unwrap(),
-            PathBuf::from("/srv/a.csv")
+            stored
         );
+        // A dataset whose files went missing is refused without the server's path.
+        match s.resolve(&Source::Dataset("gone".into()), "measured") {
+            Err(JobError::Invalid(e)) => {
+                assert!(e.message.contains("files are gone"), "{e}");
+                assert!(!e.message.contains(&*dir.path().to_string_lossy()), "{e}");
+            }
+            other => panic!("want an invalid-spec error, got {other:?}"),
+        }
         for source in [
             Source::Dataset("b".into()),
             Source::File("/etc/passwd".into()),
