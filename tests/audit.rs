@@ -749,6 +749,43 @@ fn run_job(spec: serde_json::Value) -> Result<serde_json::Value, JobError> {
     )
 }
 
+/// The record, not the scenario's default 5000 frames, sets how far the motion runs: an
+/// offset that stays in the image over a 1000-frame record is audited, and the same offset
+/// over a record long enough to carry it out is refused naming it. Calibrations alike.
+#[test]
+fn the_records_length_sets_the_geometry_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = flow_case(Hidden::Nothing, 2, false).unwrap();
+    let write = |pairs: usize| {
+        let path = dir.path().join(format!("flows-{pairs}.csv"));
+        let mut text = String::from("frame,du,dv\n");
+        for k in 0..pairs {
+            text += &format!("{k},{},{}\n", c.measured.du[k], c.measured.dv[k]);
+        }
+        std::fs::write(&path, text).unwrap();
+        path.display().to_string()
+    };
+    let (short, long) = (write(999), write(4999));
+    let scenario = json!({"link": "i2v", "led_offset_m": [0, -2]});
+    for kind in ["audit", "calibrate"] {
+        let spec = |file: &str| {
+            let mut spec = json!({"kind": kind, "scenario": scenario, "measured": {"file": file}});
+            if kind == "audit" {
+                spec["null_simulations"] = json!(8);
+            }
+            spec
+        };
+        run_job(spec(&short)).unwrap_or_else(|e| panic!("{kind}: {e}"));
+        match run_job(spec(&long)) {
+            Err(JobError::Invalid(e)) => {
+                assert_eq!(e.field, "scenario.led_offset_m", "{kind}: {e}");
+                assert!(e.message.contains("leaves the image"), "{kind}: {e}");
+            }
+            other => panic!("{kind}: {other:?}"),
+        }
+    }
+}
+
 #[test]
 fn jobs_read_files_and_name_the_offending_field() {
     let dir = tempfile::tempdir().unwrap();

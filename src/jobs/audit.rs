@@ -82,6 +82,16 @@ pub fn run_on(
         scenario.frames = measured.du.len() as u32 + 1;
     }
     stays_clear_of_the_light(&scenario, speed_kmh)?;
+    if let Some(leaves) = crate::physics::motion::frame_leaving_image(&scenario) {
+        return Err(JobError::Invalid(SpecError::new(
+            "scenario.led_offset_m",
+            format!(
+                "{leaves} without vibration, driving the record's {} frames; move the \
+                 transmitter nearer the axis, or audit a shorter part of the record",
+                scenario.frames
+            ),
+        )));
+    }
     let options = crate::audit::FlowAuditOptions {
         bridged,
         ..spec.options

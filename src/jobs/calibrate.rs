@@ -236,6 +236,8 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
                 .into());
             }
             scenario.frames = frames;
+            // The record's length sets the motion: its geometry is checked now.
+            crate::spec::scenario::check_geometry(&scenario, "scenario")?;
             let (stats, _) = flow_stats(&m.du, &m.dv);
             for (name, moments) in [("du", &stats.du), ("dv", &stats.dv)] {
                 if moments.variance_px2.is_nan() || moments.variance_px2 <= 0.0 {

@@ -9,7 +9,8 @@ use super::illumination::{parse_led, LedDto};
 use super::scenario::ScenarioDto;
 use super::track::{parse_track_at, TrackSpec};
 use super::{error, scenario};
-use super::{parse_scenario, parse_source, Source, SourceDto};
+use super::scenario::parse_scenario_fields;
+use super::{parse_source, Source, SourceDto};
 use crate::audit::FlowAuditOptions;
 use crate::measure::sampling::Gyro;
 use crate::physics::camera::Camera;
@@ -102,7 +103,9 @@ pub(super) fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
         }
         options.null_simulations = m;
     }
-    let scenario = parse_scenario(&dto.scenario, "scenario")?;
+    // The record sets the frames and the speed the motion runs for: the job checks its
+    // geometry then (`jobs::audit`).
+    let scenario = parse_scenario_fields(&dto.scenario, "scenario")?;
     if let Some(gyro) = &dto.gyro {
         let rate = gyro.sample_rate_hz;
         if !(GYRO_SAMPLE_RATE_MIN_HZ..=scenario.fps).contains(&rate) {

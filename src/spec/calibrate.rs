@@ -5,7 +5,8 @@ use serde_json::Value;
 
 use super::error::{from_value, Range, SpecError};
 use super::scenario::ScenarioDto;
-use super::{parse_scenario, parse_source, Source, SourceDto};
+use super::scenario::{check_geometry, parse_scenario_fields};
+use super::{parse_source, Source, SourceDto};
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::{Dof, Vehicle};
 
@@ -67,8 +68,13 @@ pub const CALIBRATE_MIN_FLOWS: usize = 10;
 
 pub(super) fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError> {
     let dto: CalibrateDto = from_value(value, "")?;
-    let scenario = parse_scenario(&dto.scenario, "scenario")?;
+    let scenario = parse_scenario_fields(&dto.scenario, "scenario")?;
     let frames_given = dto.scenario.get("frames").is_some();
+    // A measured series sets the frames when the spec does not: the job checks the geometry
+    // then.
+    if frames_given || dto.measured.is_none() {
+        check_geometry(&scenario, "scenario")?;
+    }
     let target = match (&dto.target, &dto.measured) {
         (Some(t), None) => {
             let t: VarianceTarget = from_value(t, "target")?;

@@ -405,8 +405,17 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
 }
 
 impl ScenarioDto {
-    /// Applies the link's defaults and checks every field; `path` prefixes field names.
+    /// Applies the link's defaults and checks every field and the motion's geometry
+    /// ([`check_geometry`]); `path` prefixes field names.
     pub fn resolve(&self, path: &str) -> Result<Scenario, SpecError> {
+        let s = self.resolve_fields(path)?;
+        check_geometry(&s, path)?;
+        Ok(s)
+    }
+
+    /// As [`Self::resolve`] without the geometry: for a job whose measured record sets the
+    /// frames (and speed) the motion runs for, which checks it then.
+    pub fn resolve_fields(&self, path: &str) -> Result<Scenario, SpecError> {
         let f = |name: &str| join(path, name);
         let link = self.link;
         let speed_kmh = limits::SPEED_KMH.check(
@@ -457,7 +466,16 @@ impl ScenarioDto {
             vibration,
             speed_profile_mps: None,
         };
-        if let Some(frame) = frame_reaching_transmitter(&s) {
+        Ok(s)
+    }
+}
+
+/// The motion without vibration stays more than [`MIN_DEPTH_M`] from the transmitter and keeps
+/// its image on the sensor; else an error naming `distance_m` or `led_offset_m` under `path`.
+pub fn check_geometry(s: &Scenario, path: &str) -> Result<(), SpecError> {
+    let f = |name: &str| join(path, name);
+    let fps = s.fps;
+        if let Some(frame) = frame_reaching_transmitter(s) {
             let travel_m = s.speed_mps() * s.duration_s();
             let clear_m = distance_clear_of_m(travel_m);
             // Only a distance the range allows is suggested.
@@ -482,7 +500,7 @@ impl ScenarioDto {
         }
         // Caught here, not when the job runs: the service answers 422 instead of queueing a
         // job that must fail. (Vibration carrying it out is found only by simulating.)
-        if let Some(leaves) = frame_leaving_image(&s) {
+        if let Some(leaves) = frame_leaving_image(s) {
             return Err(SpecError::new(
                 f("led_offset_m"),
                 format!(
@@ -491,11 +509,15 @@ impl ScenarioDto {
                 ),
             ));
         }
-        Ok(s)
-    }
+        Ok(())
 }
 
 /// Parses and resolves a scenario from JSON.
 pub fn parse_scenario(value: &Value, path: &str) -> Result<Scenario, SpecError> {
     from_value::<ScenarioDto>(value, path)?.resolve(path)
+}
+
+/// Parses and resolves a scenario from JSON without its geometry ([`ScenarioDto::resolve_fields`]).
+pub fn parse_scenario_fields(value: &Value, path: &str) -> Result<Scenario, SpecError> {
+    from_value::<ScenarioDto>(value, path)?.resolve_fields(path)
 }
