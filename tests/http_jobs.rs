@@ -783,7 +783,43 @@ async fn a_second_database_never_takes_the_first_ones_uploads() {
         .await
         .expect("its own data directory");
 
+    // A copy of the database has its id but another path: it starts, and removes nothing.
+    let datasets = dir.path().join("datasets");
+    let day_ago_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as u64
+        - 86_400_000;
+    let orphan = datasets.join(format!("{day_ago_ms:012x}{:020x}", 7));
+    std::fs::create_dir_all(&orphan).unwrap();
+    let a_day_ago = std::time::SystemTime::now() - Duration::from_secs(86_400);
+    let file = orphan.join("data.csv");
+    std::fs::write(&file, "frame,du,dv\n").unwrap();
+    for path in [&file, &orphan] {
+        std::fs::File::open(path)
+            .unwrap()
+            .set_modified(a_day_ago)
+            .unwrap();
+    }
+    for ext in ["", "-wal", "-shm"] {
+        let from = dir.path().join(format!("test.db{ext}"));
+        if from.exists() {
+            std::fs::copy(&from, dir.path().join(format!("copy.db{ext}"))).unwrap();
+        }
+    }
+    {
+        let mut args = common::test_args(dir.path());
+        args.db = dir.path().join("copy.db");
+        let config = occsim::config::Config::from_args(args, None).unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        occsim::service::serve(listener, config, async {})
+            .await
+            .expect("a copy starts");
+    }
+    assert!(orphan.exists(), "a copy of the database removes no upload");
+
     let app = TestApp::spawn_in(dir, |_| {}, None).await;
+    assert!(!orphan.exists(), "the database itself removes its left-over");
     assert_eq!(app.dataset(&id).await.status, StatusCode::OK);
     let job = app
         .submit_ok(&json!({"kind": "calibrate", "scenario": {"link": "i2v"},

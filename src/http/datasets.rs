@@ -369,35 +369,50 @@ pub async fn delete_dataset(
 }
 
 /// The file in the data directory naming the database whose uploads it holds: its id
-/// ([`Store::instance_id`]) on the first line, the database path it was first served with on
-/// the second (for people).
+/// ([`Store::instance_id`]) on the first line, the database's canonical path when it was
+/// first served on the second.
 pub const OWNER_MARKER: &str = ".occsim-database";
 
 /// Marks `data_dir` as this database's, or refuses it when another database's uploads are
 /// there: the left-over sweep would take them for this one's interrupted uploads (two
 /// databases in one folder share the default `datasets/`). Servers of one database may share
-/// it. Returns whether the directory is this database's; a directory from before markers that
-/// holds uploads this database does not name stays unmarked, and is not swept.
+/// it. Returns whether the left-over sweep may run: not in a directory from before markers
+/// that holds uploads this database does not name (it stays unmarked), nor for a database
+/// served from another path than the marker's (a copy of the database has its id).
 pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow::Result<bool> {
     use anyhow::Context;
     let id = store.instance_id().await?;
+    let db_path = tokio::fs::canonicalize(db)
+        .await
+        .unwrap_or_else(|_| db.to_path_buf())
+        .display()
+        .to_string();
     let marker = data_dir.join(OWNER_MARKER);
-    // Twice at most: a marker another server wrote between our read and our write is read.
+    // Twice at most: a marker another server links between our read and our link is read.
     for _ in 0..2 {
         match tokio::fs::read_to_string(&marker).await {
             Ok(text) => {
-                let mut lines = text.lines();
-                if lines.next().map(str::trim) == Some(id.as_str()) {
-                    return Ok(true);
+                let mut lines = text.lines().map(str::trim);
+                let (owner, first_path) = (lines.next(), lines.next().unwrap_or("?"));
+                if owner != Some(id.as_str()) {
+                    anyhow::bail!(
+                        "the data directory {} holds the uploads of another database (first \
+                         served from {first_path}, says {}): give {} its own --data-dir",
+                        data_dir.display(),
+                        marker.display(),
+                        db.display()
+                    );
                 }
-                anyhow::bail!(
-                    "the data directory {} holds the uploads of another database (first served \
-                     with {}, says {}): give {} its own --data-dir",
-                    data_dir.display(),
-                    lines.next().unwrap_or("?"),
-                    marker.display(),
-                    db.display()
-                );
+                if first_path != db_path {
+                    tracing::warn!(
+                        data_dir = %data_dir.display(), marker_path = first_path, db = %db_path,
+                        "this database (or a copy of it) is served from another path than the \
+                         one its data directory names: left-over uploads are not removed; if it \
+                         was moved, delete the marker to adopt the directory here"
+                    );
+                    return Ok(false);
+                }
+                return Ok(true);
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => return Err(e).with_context(|| format!("cannot read {}", marker.display())),
@@ -415,15 +430,20 @@ pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow
             tracing::warn!(
                 data_dir = %data_dir.display(), unknown,
                 "the data directory has no owner marker and holds uploads this database does not \
-                 name (another database's, or left-overs from before markers): they are left \
-                 alone; give each database its own --data-dir"
+                 name (another database's, or left-overs from before markers): it is not marked \
+                 and nothing is removed; give each database its own --data-dir, or remove those \
+                 directories to adopt it"
             );
             return Ok(false);
         }
-        // Written whole under a private name, then linked into place: a reader never sees a
-        // partial marker, and of two databases starting at once only one links it.
-        let draft = data_dir.join(format!("{OWNER_MARKER}.{id}"));
-        tokio::fs::write(&draft, format!("{id}\n{}\n", db.display()))
+        // Written whole under a name of this process's own, then linked into place: a reader
+        // never sees a partial marker, and of two databases starting at once only one links.
+        let draft = data_dir.join(format!(
+            "{OWNER_MARKER}.{}.{}",
+            std::process::id(),
+            new_id()
+        ));
+        tokio::fs::write(&draft, format!("{id}\n{db_path}\n"))
             .await
             .with_context(|| format!("cannot write {}", draft.display()))?;
         let linked = tokio::fs::hard_link(&draft, &marker).await;
@@ -431,7 +451,26 @@ pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow
         match linked {
             Ok(()) => return Ok(true),
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return Err(e).with_context(|| format!("cannot write {}", marker.display())),
+            // A filesystem without hard links: created in place, refusing an existing one.
+            Err(_) => {
+                use tokio::io::AsyncWriteExt;
+                match tokio::fs::OpenOptions::new()
+                    .write(true)
+                    .create_new(true)
+                    .open(&marker)
+                    .await
+                {
+                    Ok(mut f) => {
+                        f.write_all(format!("{id}\n{db_path}\n").as_bytes()).await?;
+                        f.sync_all().await?;
+                        return Ok(true);
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+                    Err(e) => {
+                        return Err(e).with_context(|| format!("cannot write {}", marker.display()))
+                    }
+                }
+            }
         }
     }
     anyhow::bail!("cannot settle which database owns {}", marker.display())

@@ -379,7 +379,8 @@ impl Queue {
                 figures,
                 sweep_points,
             },
-            Err(JobError::Cancelled) if released => {
+            // A client's cancel seen while shutting down is a cancel, not a release.
+            Err(JobError::Cancelled) if released && !cancel_asked => {
                 match self.store.release(&job.id, job.attempt).await {
                     Ok(_) => info!("shutting down: job put back in the queue"),
                     Err(e) => warn!(error = %e, "cannot release the job; its lease will expire"),
@@ -828,7 +829,7 @@ impl DataSources for ServerSources {
                 Some(path) if !path.exists() => Err(SpecError::new(
                     field,
                     format!(
-                        "dataset '{id}' is listed but its files are gone from the server's data                          directory; upload the data again"
+                        "dataset '{id}' is listed but its files are gone from the server's data directory; upload the data again"
                     ),
                 )
                 .into()),
@@ -989,7 +990,11 @@ mod tests {
         // A dataset whose files went missing is refused without the server's path.
         match s.resolve(&Source::Dataset("gone".into()), "measured") {
             Err(JobError::Invalid(e)) => {
-                assert!(e.message.contains("files are gone"), "{e}");
+                assert!(
+                    e.message
+                        .contains("files are gone from the server's data directory"),
+                    "{e}"
+                );
                 assert!(!e.message.contains(&*dir.path().to_string_lossy()), "{e}");
             }
             other => panic!("want an invalid-spec error, got {other:?}"),

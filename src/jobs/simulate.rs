@@ -187,14 +187,18 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
             let (stats, p) = flow_stats(&m.du, &m.dv);
             let kl = kl_flows((&m.du, &m.dv), (&flows.du, &flows.dv));
             if m.du.len() != flows.du.len() {
+                let frames = m.du.len() + 1;
+                let fix = if frames <= crate::spec::scenario::limits::FRAMES_MAX as usize {
+                    format!("set scenario.frames to {frames} to match")
+                } else {
+                    "compare a part of the series".to_string()
+                };
                 warnings.push(format!(
                     "the measured series has {} pairs and the simulation {} (scenario.frames = \
-                     {}): the KL compares histograms of different sizes; set scenario.frames to \
-                     {} to match",
+                     {}): the KL compares histograms of different sizes; {fix}",
                     m.du.len(),
                     flows.du.len(),
                     spec.scenario.frames,
-                    m.du.len() + 1
                 ));
             }
             (

@@ -6,10 +6,10 @@ use serde_json::Value;
 
 use super::error::{from_value, SpecError};
 use super::illumination::{parse_led, LedDto};
+use super::scenario::parse_scenario_fields;
 use super::scenario::ScenarioDto;
 use super::track::{parse_track_at, TrackSpec};
 use super::{error, scenario};
-use super::scenario::parse_scenario_fields;
 use super::{parse_source, Source, SourceDto};
 use crate::audit::FlowAuditOptions;
 use crate::measure::sampling::Gyro;

@@ -10,7 +10,7 @@ mod calibrate;
 pub mod design;
 pub mod error;
 mod illumination;
-pub mod json;
+pub(crate) mod json;
 pub mod scenario;
 pub mod schema;
 mod simulate;

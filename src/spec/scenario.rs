@@ -475,19 +475,19 @@ impl ScenarioDto {
 pub fn check_geometry(s: &Scenario, path: &str) -> Result<(), SpecError> {
     let f = |name: &str| join(path, name);
     let fps = s.fps;
-        if let Some(frame) = frame_reaching_transmitter(s) {
-            let travel_m = s.speed_mps() * s.duration_s();
-            let clear_m = distance_clear_of_m(travel_m);
-            // Only a distance the range allows is suggested.
-            let fix = if clear_m <= limits::DISTANCE_M.hi {
-                format!("make distance_m greater than {clear_m:.1}, or lower speed_kmh or frames")
-            } else {
-                format!(
-                    "lower speed_kmh or frames (distance_m is at most {})",
-                    limits::DISTANCE_M.hi
-                )
-            };
-            return Err(SpecError::new(
+    if let Some(frame) = frame_reaching_transmitter(s) {
+        let travel_m = s.speed_mps() * s.duration_s();
+        let clear_m = distance_clear_of_m(travel_m);
+        // Only a distance the range allows is suggested.
+        let fix = if clear_m <= limits::DISTANCE_M.hi {
+            format!("make distance_m greater than {clear_m:.1}, or lower speed_kmh or frames")
+        } else {
+            format!(
+                "lower speed_kmh or frames (distance_m is at most {})",
+                limits::DISTANCE_M.hi
+            )
+        };
+        return Err(SpecError::new(
                 f("distance_m"),
                 format!(
                     "the vehicle comes within {MIN_DEPTH_M} m of the transmitter at frame {frame} (t = {:.3} s): \
@@ -497,19 +497,19 @@ pub fn check_geometry(s: &Scenario, path: &str) -> Result<(), SpecError> {
                     s.speed_kmh,
                 ),
             ));
-        }
-        // Caught here, not when the job runs: the service answers 422 instead of queueing a
-        // job that must fail. (Vibration carrying it out is found only by simulating.)
-        if let Some(leaves) = frame_leaving_image(s) {
-            return Err(SpecError::new(
-                f("led_offset_m"),
-                format!(
-                    "{leaves} without vibration; move the transmitter nearer the axis, \
+    }
+    // Caught here, not when the job runs: the service answers 422 instead of queueing a
+    // job that must fail. (Vibration carrying it out is found only by simulating.)
+    if let Some(leaves) = frame_leaving_image(s) {
+        return Err(SpecError::new(
+            f("led_offset_m"),
+            format!(
+                "{leaves} without vibration; move the transmitter nearer the axis, \
                      shorten the record or use a wider image"
-                ),
-            ));
-        }
-        Ok(())
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Parses and resolves a scenario from JSON.
