@@ -819,7 +819,10 @@ async fn a_second_database_never_takes_the_first_ones_uploads() {
     assert!(orphan.exists(), "a copy of the database removes no upload");
 
     let app = TestApp::spawn_in(dir, |_| {}, None).await;
-    assert!(!orphan.exists(), "the database itself removes its left-over");
+    assert!(
+        !orphan.exists(),
+        "the database itself removes its left-over"
+    );
     assert_eq!(app.dataset(&id).await.status, StatusCode::OK);
     let job = app
         .submit_ok(&json!({"kind": "calibrate", "scenario": {"link": "i2v"},
