@@ -142,6 +142,11 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             r#"{"kind":"sweep","base":{"link":"i2v","distance_m":20,"speed_kmh":60,"frames":1000},"axes":{"led_offset_m":[[0,0],[0.001,0],[1,0]]}}"#,
             "axes.led_offset_m[2]: the transmitter leaves the image at frame 790",
         ),
+        // A swept value that fails when its point runs is named as at submit, with the point.
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v","frames":1000},"axes":{"vibration":[{},{"camera":{"pitch":{"modes":[{"freq_hz":100,"amplitude_mrad":10000}]}}}]}}"#,
+            "axes.vibration[1]: at point 1 (",
+        ),
         // ... and a base field that fails at a swept value names the point.
         (
             r#"{"kind":"sweep","base":{"link":"i2v","led_offset_m":[3,0]},"axes":{"distance_m":[100,60]}}"#,

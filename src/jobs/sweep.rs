@@ -70,10 +70,14 @@ pub fn with_points<'a>(head: &str, points: impl Iterator<Item = &'a str>) -> Str
     out
 }
 
-pub fn run_point(index: usize, point: &SweepPoint) -> Result<PointResult, JobError> {
+pub fn run_point(
+    index: usize,
+    point: &SweepPoint,
+    axes: &[(String, Vec<serde_json::Value>)],
+) -> Result<PointResult, JobError> {
     let flows = scenario_flows(&point.scenario, "base").map_err(|e| match e {
-        // Name what the user wrote: the axis that set the field, else the base field; and
-        // the point by its axis values.
+        // Name what the user wrote, as the checks at submit do: the axis value that set the
+        // field (`axes.k[i]`), else the base field; and the point by its axis values.
         JobError::Invalid(s) => {
             let rest = s.field.strip_prefix("base.").unwrap_or(&s.field);
             let axis = point.values.keys().find(|k| {
@@ -81,7 +85,18 @@ pub fn run_point(index: usize, point: &SweepPoint) -> Result<PointResult, JobErr
                     || rest.starts_with(&format!("{k}."))
                     || rest.starts_with(&format!("{k}["))
             });
-            let field = axis.map_or_else(|| s.field.clone(), |k| format!("axes.{k}"));
+            let field = axis.map_or_else(
+                || s.field.clone(),
+                |k| {
+                    let value = axes
+                        .iter()
+                        .find(|(name, _)| name == k)
+                        .and_then(|(_, list)| {
+                            list.iter().position(|v| Some(v) == point.values.get(k))
+                        });
+                    value.map_or_else(|| format!("axes.{k}"), |i| format!("axes.{k}[{i}]"))
+                },
+            );
             JobError::Invalid(SpecError::new(
                 field,
                 format!(
@@ -149,7 +164,7 @@ fn run_logged(
             if ctx.progress.is_cancelled() {
                 return Err(JobError::Cancelled);
             }
-            let r = run_point(i, &spec.points[i])?;
+            let r = run_point(i, &spec.points[i], &spec.axes)?;
             if let Some(log) = log {
                 log.record(&r);
             }
