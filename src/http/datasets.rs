@@ -388,6 +388,7 @@ pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow
         .display()
         .to_string();
     let marker = data_dir.join(OWNER_MARKER);
+    let content = format!("{id}\n{db_path}\n");
     // Twice at most: a marker another server links between our read and our link is read.
     for _ in 0..2 {
         match tokio::fs::read_to_string(&marker).await {
@@ -443,7 +444,7 @@ pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow
             std::process::id(),
             new_id()
         ));
-        tokio::fs::write(&draft, format!("{id}\n{db_path}\n"))
+        tokio::fs::write(&draft, &content)
             .await
             .with_context(|| format!("cannot write {}", draft.display()))?;
         let linked = tokio::fs::hard_link(&draft, &marker).await;
@@ -461,7 +462,7 @@ pub async fn claim_data_dir(store: &Store, data_dir: &Path, db: &Path) -> anyhow
                     .await
                 {
                     Ok(mut f) => {
-                        f.write_all(format!("{id}\n{db_path}\n").as_bytes()).await?;
+                        f.write_all(content.as_bytes()).await?;
                         f.sync_all().await?;
                         return Ok(true);
                     }
