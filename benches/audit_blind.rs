@@ -10,8 +10,8 @@
 use std::time::Instant;
 
 use occsim::audit::blind::{
-    damping_within, measured_case_on, params_within_tolerance, pixel_case, Hidden, HiddenPixel,
-    PIXEL_NOISE_DN,
+    damping_within, measured_case_on, params_within_tolerance, pixel_case, pixel_case_of, Hidden,
+    HiddenPixel, PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{
@@ -21,8 +21,10 @@ use occsim::audit::KL_SIMULATIONS;
 use occsim::audit::{audit_flows, audit_illumination, FlowAuditOptions, Verdict};
 use occsim::measure::sampling::Gyro;
 use occsim::physics::motion::Flows;
+use occsim::physics::pixel_aperture::PixelModel;
 use occsim::progress::Progress;
 use occsim::stats::kl_flows;
+use rand::{Rng, SeedableRng};
 
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
@@ -284,6 +286,39 @@ fn main() {
             gains.sort_by(f64::total_cmp);
             let median_gain = gains.get(gains.len() / 2).copied().unwrap_or(f64::NAN);
             println!("{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median {:>5.1} %)  consistent {:>5.1} %", hidden.name(), pct(named), pct(params), pct(gain_pass), 100.0 * median_gain, pct(consistent));
+        }
+        // Straddling with another effect: a small spot always straddles, whatever else the
+        // sensor does. Both must be named (in any order), the other's level within tolerance.
+        println!("== illumination, straddling combined");
+        for other in [HiddenPixel::Saturation, HiddenPixel::AmbientOffset] {
+            let (mut both, mut params, mut extra) = (0, 0, 0);
+            for c in 0..cases {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9000 + 100 * other as u64 + c);
+                let mut truth = PixelModel { random_position: true, ..PixelModel::PAPER };
+                match other {
+                    HiddenPixel::Saturation => truth.saturation_level = rng.gen_range(0.5..0.85),
+                    _ => truth.ambient_offset = rng.gen_range(0.05..0.3),
+                }
+                let plateau_dn = rng.gen_range(150.0..220.0);
+                let case = pixel_case_of(truth, plateau_dn, &mut rng);
+                let r = audit_illumination(&case.camera, &case.led, &case.samples, 255.0).expect("audit");
+                let named: Vec<&str> = r.findings.iter().map(|f| f.effect).collect();
+                let ok = named.contains(&"pixel_straddle") && named.contains(&other.name());
+                both += ok as u32;
+                let f = r.findings.iter().find(|f| f.effect == other.name());
+                let p = |k: &str| f.and_then(|f| f.params[k].as_f64()).unwrap_or(f64::NAN);
+                let ok_params = ok && match other {
+                    HiddenPixel::Saturation => (p("level") - truth.saturation_level).abs() <= 0.1,
+                    _ => (p("offset") - truth.ambient_offset).abs() <= 0.05,
+                };
+                params += ok_params as u32;
+                extra += (named.len() > 2) as u32;
+                if !ok_params || named.len() > 2 {
+                    println!("   case {c}: truth {truth:?} findings {}", serde_json::to_string(&r.findings.iter().map(|f| (f.effect, f.confidence, &f.params)).collect::<Vec<_>>()).unwrap());
+                }
+            }
+            let pct = |k: u32| 100.0 * k as f64 / cases as f64;
+            println!("pixel_straddle + {:<15} both named {:>5.1} %  params {:>5.1} %  an effect more {:>5.1} %", other.name(), pct(both), pct(params), pct(extra));
         }
     });
 }

@@ -2,8 +2,8 @@
 //! must be refused by name. The small CI version of `benches/audit_blind.rs` (same generator).
 
 use occsim::audit::blind::{
-    flow_case, measured_case, params_within_tolerance, pixel_case, FlowCase, Hidden, HiddenPixel,
-    PIXEL_NOISE_DN,
+    flow_case, measured_case, params_within_tolerance, pixel_case, pixel_case_of, FlowCase, Hidden,
+    HiddenPixel, PIXEL_NOISE_DN,
 };
 use occsim::audit::illumination::held_out_nll;
 use occsim::audit::model::{simulate, Effect, ImageAxis, Measurement};
@@ -14,6 +14,7 @@ use occsim::jobs::{execute, JobContext, JobError, LocalFiles};
 use occsim::measure::csv::PeakSample;
 use occsim::measure::sampling::Gyro;
 use occsim::physics::motion::Flows;
+use occsim::physics::pixel_aperture::PixelModel;
 use occsim::progress::Progress;
 use occsim::spec::parse_job;
 use serde_json::json;
@@ -461,6 +462,50 @@ fn hidden_pixel_effects_are_named_and_fitted() {
         let c = pixel_case(HiddenPixel::Nothing, 8000 + case);
         let r = audit_illumination(&c.camera, &c.led, &c.samples, 255.0).unwrap();
         assert_eq!(r.verdict, Verdict::Consistent, "{:?}", r.findings);
+    }
+}
+
+/// A small spot straddles whatever else the sensor does: clipping or a pedestal beside it are
+/// both named, with their levels (a greedy search read the first as a fill factor and a pedestal).
+#[test]
+fn straddling_beside_clipping_or_a_pedestal_names_both() {
+    use rand::SeedableRng;
+    let straddling = PixelModel {
+        random_position: true,
+        ..PixelModel::PAPER
+    };
+    let cases = [
+        (
+            PixelModel {
+                saturation_level: 0.7,
+                ..straddling
+            },
+            "saturation",
+        ),
+        (
+            PixelModel {
+                ambient_offset: 0.15,
+                ..straddling
+            },
+            "ambient_offset",
+        ),
+    ];
+    for (truth, other) in cases {
+        for seed in [2, 4] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let c = pixel_case_of(truth, 200.0, &mut rng);
+            let r = audit_illumination(&c.camera, &c.led, &c.samples, 255.0).unwrap();
+            let named: Vec<&str> = r.findings.iter().map(|f| f.effect).collect();
+            assert!(
+                named.contains(&"pixel_straddle") && named.contains(&other),
+                "{other}, seed {seed}: {named:?}"
+            );
+            let f = r.findings.iter().find(|f| f.effect == other).unwrap();
+            match other {
+                "saturation" => assert!((f.params["level"].as_f64().unwrap() - 0.7).abs() <= 0.1),
+                _ => assert!((f.params["offset"].as_f64().unwrap() - 0.15).abs() <= 0.05),
+            }
+        }
     }
 }
 

@@ -302,15 +302,11 @@ impl PixelCase {
 pub const PIXEL_NOISE_DN: f64 = 1.0;
 
 /// A blind illumination case: the paper's 5 mm LED and camera, distances 2-40 m in 0.5 m steps,
-/// 4 frames per distance, each at a random sub-pixel position when the model straddles, a
-/// plateau of 150-220 DN, read noise of 1 DN, values rounded to integers and clipped at 255.
+/// 4 frames per distance, each at a random sub-pixel position (uniform over the pixel, not the
+/// model's grid of positions) when the model straddles, a plateau of 150-220 DN, read noise of
+/// 1 DN, values rounded to integers and clipped at 255.
 pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
     let mut rng = ChaCha8Rng::seed_from_u64(case_seed);
-    let camera = Camera::default();
-    let led = Led {
-        diameter_mm: 5.0,
-        half_angle_deg: 26.0,
-    };
     let mut truth = PixelModel::PAPER;
     match hidden {
         HiddenPixel::Nothing => {}
@@ -324,14 +320,30 @@ pub fn pixel_case(hidden: HiddenPixel, case_seed: u64) -> PixelCase {
         HiddenPixel::AmbientOffset => truth.ambient_offset = rng.gen_range(0.05..0.3),
     }
     let plateau_dn = rng.gen_range(150.0..220.0);
+    pixel_case_of(truth, plateau_dn, &mut rng)
+}
+
+/// The curve of [`pixel_case`] for a given pixel model and plateau (effects combined, as a
+/// small spot always straddles whatever else the sensor does).
+pub fn pixel_case_of(truth: PixelModel, plateau_dn: f64, rng: &mut ChaCha8Rng) -> PixelCase {
+    let camera = Camera::default();
+    let led = Led {
+        diameter_mm: 5.0,
+        half_angle_deg: 26.0,
+    };
     let normal = rand_distr::Normal::new(0.0, PIXEL_NOISE_DN).expect("valid");
     let mut samples = Vec::new();
     for i in 0..77 {
         let d = 2.0 + 0.5 * i as f64;
         let area = pixel_illumination(&camera, &led, LinkAngles::default(), d).projected_area_px;
-        let peaks = truth.peaks(area, d);
         for _ in 0..4 {
-            let v = peaks[rng.gen_range(0..peaks.len())];
+            // A spot lands anywhere in the pixel, not on the model's grid of cells.
+            let v = if truth.random_position {
+                let (ox, oy) = (rng.gen_range(-0.5..0.5), rng.gen_range(-0.5..0.5));
+                truth.peak_at(area, d, ox, oy)
+            } else {
+                truth.peak_at(area, d, 0.0, 0.0)
+            };
             let noisy = plateau_dn * v + rng.sample::<f64, _>(normal);
             samples.push(PeakSample {
                 distance_m: d,

@@ -5,9 +5,9 @@
 //! Likelihood: each value is a mixture, over the modelled sub-pixel spot positions, of Gaussians
 //! around gain x (that position's value) with variance noise^2 + 1/12 (integer quantisation);
 //! the gain is the least-squares one on the position means, the noise the residual's excess
-//! over the position scatter. Selection is greedy forward on
-//! BIC = -2 ln L + k ln n (a position model with no parameter counts k = 1): an effect is added
-//! while it lowers BIC by more than [`BIC_MIN`]. Confidence of a kept effect: 1 / (1 +
+//! over the position scatter. Selection is over every subset of effects on
+//! BIC = -2 ln L + k ln n (a position model with no parameter counts k = 1) plus [`BIC_MIN`] per
+//! effect: an effect is in only if it lowers BIC by more than that. Confidence of a kept effect: 1 / (1 +
 //! exp(-dBIC / 2)) with dBIC the BIC rise when it alone is dropped, capped at n / (n + 1).
 //! The residual measure is the mean negative log-likelihood per sample (nats; `_paper` in
 //! bits); held out: fit on the samples at even positions in distance order, score the odd.
@@ -98,11 +98,11 @@ struct FitResult {
 }
 
 impl Data<'_> {
-    /// The modelled value at each spot position, per sample.
-    fn peaks(&self, model: &PixelModel) -> Vec<Vec<f64>> {
+    /// The modelled position cells (value, variance within the cell), per sample.
+    fn peaks(&self, model: &PixelModel) -> Vec<Vec<(f64, f64)>> {
         self.samples
             .iter()
-            .map(|(s, area)| model.peaks(*area, s.distance_m))
+            .map(|(s, area)| model.cells(*area, s.distance_m))
             .collect()
     }
 
@@ -114,8 +114,9 @@ impl Data<'_> {
             .iter()
             .zip(&peaks)
             .map(|((s, _), p)| {
-                let m = p.iter().sum::<f64>() / p.len() as f64;
-                let var = p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / p.len() as f64;
+                let n = p.len() as f64;
+                let m = p.iter().map(|c| c.0).sum::<f64>() / n;
+                let var = p.iter().map(|(v, w)| (v - m).powi(2) + w).sum::<f64>() / n;
                 (s.peak, m, var)
             })
             .collect();
@@ -154,22 +155,24 @@ impl Data<'_> {
         FitResult { log_l, gain, noise }
     }
 
-    /// Each value is a mixture over the modelled spot positions of Gaussians of sd
-    /// sqrt(noise^2 + 1/12) around gain x the position's value.
-    fn log_likelihood(&self, peaks: &[Vec<f64>], gain: f64, noise: f64) -> f64 {
-        let var = noise * noise + 1.0 / 12.0;
-        let norm = -0.5 * (2.0 * std::f64::consts::PI * var).ln();
+    /// Each value is a mixture over the modelled position cells of Gaussians around gain x the
+    /// cell's value, of variance noise^2 + 1/12 + gain^2 x the variance within the cell.
+    fn log_likelihood(&self, peaks: &[Vec<(f64, f64)>], gain: f64, noise: f64) -> f64 {
+        let var0 = noise * noise + 1.0 / 12.0;
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let mut terms: Vec<f64> = Vec::new();
         self.samples
             .iter()
             .zip(peaks)
             .map(|((s, _), p)| {
-                let terms: Vec<f64> = p
-                    .iter()
-                    .map(|v| -(s.peak - gain * v).powi(2) / (2.0 * var))
-                    .collect();
+                terms.clear();
+                terms.extend(p.iter().map(|&(v, within)| {
+                    let var = var0 + gain * gain * within;
+                    -0.5 * (two_pi * var).ln() - (s.peak - gain * v).powi(2) / (2.0 * var)
+                }));
                 let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
                 let sum: f64 = terms.iter().map(|t| (t - top).exp()).sum();
-                norm + top + (sum / p.len() as f64).ln()
+                top + (sum / p.len() as f64).ln()
             })
             .sum()
     }
@@ -226,45 +229,54 @@ fn bic(log_l: f64, k: usize, n: usize) -> f64 {
     -2.0 * log_l + k as f64 * (n as f64).ln()
 }
 
-/// Greedy forward selection; returns the model and its effects.
+/// Best-subset selection: every combination of effects is fitted (coordinate ascent, started
+/// from its best-fitting subset with one effect fewer) and the one of least BIC plus
+/// [`BIC_MIN`] per effect is kept. A greedy forward search took the single effect that mimics a
+/// pair best and could not get out: straddling with clipping read as a fill factor and a
+/// pedestal. A fill factor brings straddling with it, so the two never pair.
 fn select(data: &Data) -> (PixelModel, Vec<Kind>) {
     let n = data.samples.len();
-    let mut model = PixelModel::PAPER;
-    let mut chosen: Vec<Kind> = Vec::new();
-    // The baseline fits gain and noise.
-    let mut current = bic(data.evaluate(&model).log_l, n_params(&chosen), n);
-    loop {
-        let options = ALL.iter().filter(|k| !chosen.contains(k)).filter(|k| {
-            // Fill factor implies straddling; after it, straddling adds nothing.
-            !(**k == Kind::PixelStraddle && chosen.contains(&Kind::FillFactor))
-        });
-        let best = options
-            .map(|&k| {
-                let mut m = optimise(data, &model, k);
-                // Re-optimise what is already in, one coordinate pass.
-                for &c in &chosen {
-                    m = optimise(data, &m, c);
-                }
-                let mut with: Vec<Kind> = chosen.clone();
-                if k == Kind::FillFactor {
-                    with.retain(|c| *c != Kind::PixelStraddle);
-                }
-                with.push(k);
-                (k, m, bic(data.evaluate(&m).log_l, n_params(&with), n))
-            })
-            .min_by(|a, b| a.2.total_cmp(&b.2));
-        match best {
-            Some((k, m, b)) if current - b > BIC_MIN => {
-                if k == Kind::FillFactor {
-                    chosen.retain(|c| *c != Kind::PixelStraddle);
-                }
-                chosen.push(k);
-                model = m;
-                current = b;
-            }
-            _ => break,
+    let kinds_of = |mask: usize| -> Vec<Kind> {
+        (0..ALL.len())
+            .filter(|b| mask & (1 << b) != 0)
+            .map(|b| ALL[b])
+            .collect()
+    };
+    let valid = |mask: usize| {
+        let k = kinds_of(mask);
+        !(k.contains(&Kind::FillFactor) && k.contains(&Kind::PixelStraddle))
+    };
+    let mut masks: Vec<usize> = (0..1usize << ALL.len()).filter(|&m| valid(m)).collect();
+    masks.sort_by_key(|m| m.count_ones());
+    // Per subset: its fitted model and log-likelihood.
+    let mut fitted: Vec<Option<(PixelModel, f64)>> = vec![None; 1 << ALL.len()];
+    fitted[0] = Some((PixelModel::PAPER, data.evaluate(&PixelModel::PAPER).log_l));
+    let penalised =
+        |kinds: &[Kind], log_l: f64| bic(log_l, n_params(kinds), n) + BIC_MIN * kinds.len() as f64;
+    let mut best = (0usize, penalised(&[], fitted[0].expect("fitted").1));
+    for &mask in masks.iter().filter(|&&m| m != 0) {
+        let kinds = kinds_of(mask);
+        // The parent (this subset less one effect) that fits best, and the effect it lacks.
+        let (parent, added) = (0..ALL.len())
+            .filter(|b| mask & (1 << b) != 0)
+            .filter_map(|b| fitted[mask & !(1 << b)].map(|(m, l)| (m, l, ALL[b])))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(m, _, k)| (m, k))
+            .expect("a subset with one effect fewer is fitted first");
+        let mut m = optimise(data, &parent, added);
+        // Re-optimise what was already in, one coordinate pass.
+        for &c in kinds.iter().filter(|&&c| c != added) {
+            m = optimise(data, &m, c);
+        }
+        let log_l = data.evaluate(&m).log_l;
+        fitted[mask] = Some((m, log_l));
+        let score = penalised(&kinds, log_l);
+        if score < best.1 {
+            best = (mask, score);
         }
     }
+    let mut chosen = kinds_of(best.0);
+    let mut model = fitted[best.0].expect("fitted").0;
     if chosen.contains(&Kind::FillFactor) && model.fill_factor >= FILL_FACTOR_RESOLVED_BELOW {
         chosen.retain(|c| *c != Kind::FillFactor);
         chosen.push(Kind::PixelStraddle);

@@ -474,6 +474,10 @@ fn quantise_outside(x: &mut [f64], bridged: &[bool], resolution_px: f64) {
     }
 }
 
+/// What [`simulate`]'s error adds after the domain error; a caller that knows the cause better
+/// (`audit::flows`: a record too large for the scenario) takes it off.
+pub(crate) const DOMAIN_HINT: &str = "; check distance_m, led_offset_m and speed_kmh";
+
 /// One simulated flow series of `s` at `seed`, as `measurement` reports it.
 pub fn simulate(s: &Scenario, seed: u64, measurement: Measurement) -> Result<Flows, AuditError> {
     let mut s = s.clone();
@@ -481,9 +485,7 @@ pub fn simulate(s: &Scenario, seed: u64, measurement: Measurement) -> Result<Flo
     let (_, mut flows) = analytic_flows(&s).map_err(|e| {
         AuditError::new(
             "scenario",
-            format!(
-                "the model leaves its domain: {e}; check distance_m, led_offset_m and speed_kmh"
-            ),
+            format!("the model leaves its domain: {e}{DOMAIN_HINT}"),
         )
     })?;
     measurement.apply(&mut flows, s.fps);

@@ -73,10 +73,19 @@ pub struct Peak {
 pub struct Stats {
     /// Offset (m) the 1/z^2 drift regression adds to the model's; NaN if the distance is fixed.
     pub offset_m: [f64; 2],
+    /// The same regression with an intercept (the steady drift [`Stats::mean_px`] beside it):
+    /// the offset a record with a steady drift reads (`transmitter_offset`), noisier than
+    /// `offset_m` because 1 and 1/z^2 are alike over a record.
+    pub steady_offset_m: [f64; 2],
     /// Correlation of chunk means of the flow with the drift regressor (evidence only).
     pub drift_r: [f64; 2],
-    /// Mean of the residual flow after the drift fit, px per frame.
+    /// The steady mean flow beyond the model's geometry, px per frame: the intercept of the
+    /// regression on [1, drift] (without it, a steady 0.05 px read as 0.018 px and an offset).
     pub mean_px: [f64; 2],
+    /// The straight-line trend over the record beside the drift fit (px per frame, end minus
+    /// start; [`straight_line_regressor`]): an offset's 1/z^2 drift cannot make it. NaN if the
+    /// distance is fixed.
+    pub line_px: [f64; 2],
     /// Tail events (runs of flows beyond [`TAIL_SDS`]) per axis, their mean size (summed
     /// excursion of a run) and the robust sd, px.
     pub tail_count: [f64; 2],
@@ -169,9 +178,20 @@ pub fn segment_len(n: usize) -> usize {
 /// Computes every statistic of `flows[range]` against `geometry`.
 pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, fps: f64) -> Stats {
     let g = &geometry.drift_per_m[range.clone()];
+    let g_centred = centred(g);
+    let (gg, gg_centred) = (dot(g, g), dot(&g_centred, &g_centred));
+    let fits = geometry.closes && gg_centred > 0.0;
+    let line = if fits {
+        straight_line_regressor(g)
+    } else {
+        Vec::new()
+    };
+    let ll = dot(&line, &line);
     let mut offset_m = [f64::NAN; 2];
+    let mut steady_offset_m = [f64::NAN; 2];
     let mut drift_r = [f64::NAN; 2];
     let mut mean_px = [0.0; 2];
+    let mut line_px = [f64::NAN; 2];
     let mut residual = Flows::default();
     for (i, axis) in [ImageAxis::U, ImageAxis::V].into_iter().enumerate() {
         let mut r: Vec<f64> = axis.flows(flows)[range.clone()]
@@ -179,16 +199,24 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
             .zip(&axis.flows(&geometry.drift)[range.clone()])
             .map(|(x, d)| x - d)
             .collect();
-        let gg = dot(g, g);
-        if geometry.closes && gg > 0.0 {
+        let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+        if fits {
             let slope = dot(&r, g) / gg;
             offset_m[i] = slope;
+            // With an intercept, a steady drift (a curve, a relative speed) is the mean's.
+            let steady_slope = dot(&r, &g_centred) / gg_centred;
+            steady_offset_m[i] = steady_slope;
+            mean_px[i] = mean(&r) - steady_slope * mean(g);
             // The shape of what the model's own drift leaves: with a nominal offset the raw flows
             // follow 1/z^2 whatever the extra trend is.
             drift_r[i] = chunk_correlation(&r, g);
+            if ll > 0.0 {
+                line_px[i] = dot(&r, &line) / ll * r.len() as f64;
+            }
             r.iter_mut().zip(g).for_each(|(v, gk)| *v -= slope * gk);
+        } else {
+            mean_px[i] = mean(&r);
         }
-        mean_px[i] = r.iter().sum::<f64>() / r.len() as f64;
         match axis {
             ImageAxis::U => residual.du = r,
             ImageAxis::V => residual.dv = r,
@@ -215,8 +243,10 @@ pub fn stats(flows: &Flows, range: std::ops::Range<usize>, geometry: &Geometry, 
     ];
     Stats {
         offset_m,
+        steady_offset_m,
         drift_r,
         mean_px,
+        line_px,
         tail_count,
         tail_mean_abs_px,
         robust_sd_px,
@@ -338,6 +368,23 @@ pub fn log_window_variances(x: &[f64], windows: usize) -> Vec<f64> {
 }
 
 /// Correlation of ten chunk means of the flow with those of the drift regressor.
+/// `x` minus its mean.
+pub fn centred(x: &[f64]) -> Vec<f64> {
+    let m = x.iter().sum::<f64>() / x.len().max(1) as f64;
+    x.iter().map(|v| v - m).collect()
+}
+
+/// The frame index with its projection on [1, g] removed (g the 1/z^2 drift regressor), per
+/// frame of the record: the regression's coefficient on it is the straight-line trend of the
+/// mean flow that neither a steady drift nor an offset explains.
+pub fn straight_line_regressor(g: &[f64]) -> Vec<f64> {
+    let t = centred(&(0..g.len()).map(|k| k as f64).collect::<Vec<_>>());
+    let g = centred(g);
+    let gg = dot(&g, &g);
+    let along = if gg > 0.0 { dot(&t, &g) / gg } else { 0.0 };
+    t.iter().zip(&g).map(|(tk, gk)| tk - along * gk).collect()
+}
+
 fn chunk_correlation(x: &[f64], g: &[f64]) -> f64 {
     let chunks = 10.min(x.len());
     let size = x.len() / chunks;

@@ -11,11 +11,17 @@ use std::f64::consts::PI;
 use super::body_resonance;
 use super::flows::{Candidate, Evidence};
 use super::model::{Effect, ImageAxis, Measurement};
-use super::signatures::{null_moments, peak};
+use super::signatures::{null_moments, peak, segment_len};
 
 pub const SIGNATURES: [&str; 2] = ["spectral_peak_u", "spectral_peak_v"];
-/// Half-width of the fine frequency search around the Welch peak, Hz.
+/// Half-width of the fine frequency search around the Welch peak, Hz, and at least 1.5 of the
+/// Welch bins the peak was read on: a short record's segments are short, and its peak bin can
+/// lie more than 1.5 Hz from the line (7.8 Hz bins at 1000 samples).
 const SEARCH_HZ: f64 = 1.5;
+const SEARCH_BINS: f64 = 1.5;
+/// Half-width around the line left out of the noise floor, Hz, and at least two widths of the
+/// record's own DFT main lobe (fps / n), which is wider than 0.5 Hz below 4000 samples.
+const LINE_HZ: f64 = 0.5;
 const STEP_HZ: f64 = 0.005;
 
 fn dft_power(x: &[f64], freq_hz: f64, fps: f64) -> f64 {
@@ -48,9 +54,12 @@ pub fn fit(
     measurement: Measurement,
 ) -> Effect {
     let n = residual.len() as f64;
-    let steps = (2.0 * SEARCH_HZ / STEP_HZ) as usize;
+    let welch_bin_hz = fps / segment_len(residual.len()) as f64;
+    let search_hz = SEARCH_HZ.max(SEARCH_BINS * welch_bin_hz);
+    let line_hz = LINE_HZ.max(2.0 * fps / n);
+    let steps = (2.0 * search_hz / STEP_HZ) as usize;
     let grid: Vec<f64> = (0..=steps)
-        .map(|i| (near_hz - SEARCH_HZ + i as f64 * STEP_HZ).max(STEP_HZ))
+        .map(|i| (near_hz - search_hz + i as f64 * STEP_HZ).clamp(STEP_HZ, fps / 2.0))
         .collect();
     let power: Vec<f64> = grid.iter().map(|&f| dft_power(residual, f, fps)).collect();
     let (best, &p_max) = power
@@ -58,11 +67,11 @@ pub fn fit(
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(b.1))
         .expect("grid is not empty");
-    // Noise floor: the median power of the search window away from the line (+-0.5 Hz).
+    // Noise floor: the median power of the search window away from the line.
     let mut off: Vec<f64> = grid
         .iter()
         .zip(&power)
-        .filter(|(f, _)| (**f - grid[best]).abs() > 0.5)
+        .filter(|(f, _)| (**f - grid[best]).abs() > line_hz)
         .map(|(_, p)| *p)
         .collect();
     off.sort_by(f64::total_cmp);
@@ -125,4 +134,66 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
         z,
         evidence,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A 20 Hz mode of 0.3 px per frame in flow over white noise of 0.2 px.
+    fn mode_in_noise(n: usize, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|k| {
+                let noise: f64 = (0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0;
+                0.3 * (2.0 * PI * 20.0 * k as f64 / 1000.0 + 0.4).cos() + 0.2 * noise
+            })
+            .collect()
+    }
+
+    fn fitted(residual: &[f64], near_hz: f64) -> (f64, f64) {
+        match fit(
+            residual,
+            near_hz,
+            1000.0,
+            ImageAxis::U,
+            Measurement::default(),
+        ) {
+            Effect::VibrationMode {
+                freq_hz,
+                amplitude_px,
+                ..
+            } => (freq_hz, amplitude_px),
+            other => panic!("not a mode: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_short_records_mode_is_found_from_its_coarse_welch_bin() {
+        // 0.3 px per frame at 20 Hz is 0.3 / (2 sin(pi 20 / 1000)) = 2.39 px in position.
+        let amplitude_px = 0.3 / (2.0 * (PI * 0.02).sin());
+        for (n, welch_bin_hz) in [(300, 1000.0 / 64.0), (1000, 1000.0 / 128.0)] {
+            assert_eq!(1000.0 / segment_len(n) as f64, welch_bin_hz);
+            // The Welch peak can sit a whole bin from the line (23.44 Hz for 20 Hz was seen).
+            for near_hz in [20.0 - welch_bin_hz, 20.0 + welch_bin_hz] {
+                let (f, a) = fitted(&mode_in_noise(n, 3), near_hz);
+                assert!((f - 20.0).abs() < 0.2, "n = {n}, near {near_hz}: {f} Hz");
+                assert!(
+                    (a / amplitude_px - 1.0).abs() < 0.3,
+                    "n = {n}: {a} px for {amplitude_px}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_long_records_search_stays_within_one_and_a_half_hertz() {
+        // A 5000-frame record reads its peak on 0.98 Hz bins: a line 2 Hz away is not its.
+        let (f, _) = fitted(&mode_in_noise(5000, 4), 23.0);
+        assert!((f - 23.0).abs() <= SEARCH_HZ + 1e-9, "{f}");
+        let (f, _) = fitted(&mode_in_noise(5000, 4), 20.6);
+        assert!((f - 20.0).abs() < 0.05, "{f}");
+    }
 }

@@ -291,17 +291,21 @@ fn check_csv(path: &Path) -> std::result::Result<Value, String> {
                 // Report the error of the kind the header asks for.
                 let mut first = String::new();
                 std::io::BufRead::read_line(&mut open()?, &mut first).ok();
-                let error = if first
-                    .trim_start_matches('\u{feff}')
-                    .starts_with("distance_m")
-                {
-                    peak_error.to_string()
+                let header = first.trim_start_matches('\u{feff}').trim_start();
+                if header.starts_with("distance_m") {
+                    Err(format!(
+                        "not a valid peak curve (distance_m,peak): {peak_error}"
+                    ))
+                } else if header.starts_with("frame") {
+                    Err(format!(
+                        "not a valid flow series (frame,du,dv): {flow_error}"
+                    ))
                 } else {
-                    flow_error.to_string()
-                };
-                Err(format!(
-                    "not a flow series (frame,du,dv) nor a peak curve (distance_m,peak): {error}"
-                ))
+                    Err(format!(
+                        "not a flow series (frame,du,dv) nor a peak curve (distance_m,peak): \
+                         {flow_error}"
+                    ))
+                }
             }
         },
     }

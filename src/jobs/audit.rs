@@ -139,7 +139,7 @@ fn stays_clear_of_the_light(
 pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> {
     match &spec.measured {
         AuditMeasured::Flows(source) => {
-            let measured = load_flow_series(ctx, source, "measured")?;
+            let measured = load_flow_series(ctx, source, "measured", spec.scenario.fps)?;
             run_on(
                 spec,
                 &measured.flows,

@@ -199,7 +199,7 @@ pub fn run(spec: &CalibrateSpec, ctx: &JobContext) -> Result<CalibrateResult, Jo
     let (target, measured) = match &spec.target {
         CalibrationTarget::Variances(t) => (*t, None),
         CalibrationTarget::Measured(src) => {
-            let m = load_flows(ctx, src, "measured")?;
+            let m = load_flows(ctx, src, "measured", scenario.fps)?;
             let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
             if m.du.len() > max_pairs {
                 return Err(SpecError::new(

@@ -108,6 +108,15 @@ fn to_json<T: serde::Serialize>(t: &T) -> Value {
     serde_json::to_value(t).expect("results serialise")
 }
 
+/// How errors name a measured source: a local file by its path, a dataset by its id (never
+/// by the server's path).
+pub fn source_name(source: &Source) -> String {
+    match source {
+        Source::File(p) => p.display().to_string(),
+        Source::Dataset(id) => format!("dataset '{id}'"),
+    }
+}
+
 /// Opens a measured peak-vs-distance curve.
 pub fn load_peaks(
     ctx: &JobContext,
@@ -115,33 +124,38 @@ pub fn load_peaks(
     field: &str,
 ) -> Result<Vec<crate::measure::csv::PeakSample>, JobError> {
     let path = ctx.sources.resolve(source, field)?;
+    let name = source_name(source);
     let file = std::fs::File::open(&path)
-        .map_err(|e| SpecError::new(field, format!("cannot open {}: {e}", path.display())))?;
-    crate::measure::csv::read_peaks(std::io::BufReader::new(file), &path.display().to_string())
+        .map_err(|e| SpecError::new(field, format!("cannot open {name}: {e}")))?;
+    crate::measure::csv::read_peaks(std::io::BufReader::new(file), &name)
         .map_err(|e| SpecError::new(field, e.to_string()).into())
 }
 
-/// Opens a measured flow series.
+/// Opens a measured flow series recorded at `fps`.
 pub fn load_flows(
     ctx: &JobContext,
     source: &Source,
     field: &str,
+    fps: f64,
 ) -> Result<crate::physics::motion::Flows, JobError> {
-    load_flow_series(ctx, source, field).map(|m| m.flows)
+    load_flow_series(ctx, source, field, fps).map(|m| m.flows)
 }
 
-/// Opens a measured flow series with its speed column, if it has one.
+/// Opens a measured flow series recorded at `fps` with its speed column, if it has one; a
+/// `t_s` column that says another frame rate is refused.
 pub fn load_flow_series(
     ctx: &JobContext,
     source: &Source,
     field: &str,
+    fps: f64,
 ) -> Result<crate::measure::csv::MeasuredFlows, JobError> {
     let path = ctx.sources.resolve(source, field)?;
+    let name = source_name(source);
     let file = std::fs::File::open(&path)
-        .map_err(|e| SpecError::new(field, format!("cannot open {}: {e}", path.display())))?;
-    crate::measure::csv::read_flow_series(
-        std::io::BufReader::new(file),
-        &path.display().to_string(),
-    )
-    .map_err(|e| SpecError::new(field, e.to_string()).into())
+        .map_err(|e| SpecError::new(field, format!("cannot open {name}: {e}")))?;
+    let m = crate::measure::csv::read_flow_series(std::io::BufReader::new(file), &name)
+        .map_err(|e| SpecError::new(field, e.to_string()))?;
+    m.check_frame_rate(fps)
+        .map_err(|e| SpecError::new(field, format!("{name}: {e}")))?;
+    Ok(m)
 }

@@ -183,7 +183,7 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
     let mut warnings = Vec::new();
     let (measured, kl) = match &spec.measured {
         Some(src) => {
-            let m = load_flows(ctx, src, "measured")?;
+            let m = load_flows(ctx, src, "measured", spec.scenario.fps)?;
             let (stats, p) = flow_stats(&m.du, &m.dv);
             let kl = kl_flows((&m.du, &m.dv), (&flows.du, &flows.dv));
             if m.du.len() != flows.du.len() {

@@ -82,8 +82,8 @@ fn parse_rows<R: BufRead>(
         }
     };
     let idx = columns(&header, want, optional).map_err(|m| err(1, m))?;
-    // Cells past the last column read are ignored, and not split out.
-    let cells_read = idx.iter().flatten().max().map_or(0, |&p| p + 1);
+    // Every header name is a known column, so the header has as many cells as columns found.
+    let header_cells = idx.iter().flatten().count();
     let mut n = 0;
     for (i, line) in lines.enumerate() {
         let row = i + 2;
@@ -94,7 +94,22 @@ fn parse_rows<R: BufRead>(
         if n >= ROWS_MAX {
             return Err(err(row, format!("more than {ROWS_MAX} rows")));
         }
-        let cells: Vec<&str> = line.split(',').take(cells_read).map(str::trim).collect();
+        let cells: Vec<&str> = line.split(',').take(header_cells).map(str::trim).collect();
+        // A value past the header's columns is data the header does not name (a shifted or
+        // merged row); empty cells there (a trailing comma) are harmless.
+        if line
+            .split(',')
+            .skip(header_cells)
+            .any(|c| !c.trim().is_empty())
+        {
+            return Err(err(
+                row,
+                format!(
+                    "more values than the header's {header_cells} columns ({})",
+                    header.trim().trim_start_matches('\u{feff}')
+                ),
+            ));
+        }
         let mut vals = Vec::with_capacity(idx.len());
         for (w, pos) in want.iter().chain(optional).zip(&idx) {
             let Some(p) = *pos else {
@@ -130,6 +145,29 @@ pub fn read_flows<R: BufRead>(reader: R, source_name: &str) -> Result<Flows, Csv
 pub struct MeasuredFlows {
     pub flows: Flows,
     pub speed_kmh: Option<Vec<f64>>,
+    /// The record's mean time step from its `t_s` column (first to last row), s; None without
+    /// the column or with one row.
+    pub frame_interval_s: Option<f64>,
+}
+
+/// How far a record's `t_s` step may be from 1 / fps (a tenth of a per cent of jitter is a
+/// camera's clock; a record at another frame rate is off by tens of per cent).
+pub const FRAME_INTERVAL_TOLERANCE: f64 = 0.01;
+
+impl MeasuredFlows {
+    /// Refuses a record whose `t_s` says another frame rate than the scenario's `fps`: its
+    /// flows are per frame of that other rate, and a model at `fps` would be judged on them.
+    pub fn check_frame_rate(&self, fps: f64) -> Result<(), String> {
+        match self.frame_interval_s {
+            Some(dt) if (dt * fps - 1.0).abs() > FRAME_INTERVAL_TOLERANCE => Err(format!(
+                "its t_s column steps {} s a frame ({} fps) but scenario.fps is {fps}: set \
+                 scenario.fps to the record's rate",
+                (dt * 1e7).round() / 1e7,
+                (10.0 / dt).round() / 10.0
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// Reads a flow series with its optional `speed_kmh` column (each in (0, 300] km/h).
@@ -140,6 +178,7 @@ pub fn read_flow_series<R: BufRead>(
     let mut flows = Flows::default();
     let mut speeds = Vec::new();
     let mut first_frame: Option<f64> = None;
+    let mut first_t_s: Option<f64> = None;
     let mut last_t_s: Option<f64> = None;
     let n = parse_rows(
         reader,
@@ -168,6 +207,7 @@ pub fn read_flow_series<R: BufRead>(
                         "t_s = {t_s} after {before}: times must increase row by row"
                     ));
                 }
+                first_t_s.get_or_insert(t_s);
                 last_t_s = Some(t_s);
             }
             let (du, dv) = (v[1].expect("required"), v[2].expect("required"));
@@ -193,9 +233,14 @@ pub fn read_flow_series<R: BufRead>(
             message: "no data rows".into(),
         });
     }
+    let frame_interval_s = match (first_t_s, last_t_s) {
+        (Some(first), Some(last)) if n > 1 => Some((last - first) / (n - 1) as f64),
+        _ => None,
+    };
     Ok(MeasuredFlows {
         speed_kmh: (!speeds.is_empty()).then_some(speeds),
         flows,
+        frame_interval_s,
     })
 }
 
@@ -296,9 +341,45 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.message.starts_with("unexpected column ''"), "{e}");
-        // Cells past the last column are ignored, however many.
+        // Empty cells past the last column (trailing commas) are harmless, however many; a
+        // value there is refused with its row.
         let wide = format!("frame,du,dv\n0,0.1,0.2{}\n", ",".repeat(100_000));
         assert_eq!(read_flows(wide.as_bytes(), "f.csv").unwrap().du, vec![0.1]);
+        let e = read_flows(
+            "frame,du,dv\n0,0.1,0.2\n1,0.1,0.2,0.3\n".as_bytes(),
+            "f.csv",
+        )
+        .unwrap_err();
+        assert_eq!(e.row, 3);
+        assert_eq!(
+            e.message,
+            "more values than the header's 3 columns (frame,du,dv)"
+        );
+    }
+
+    /// A record's `t_s` gives its frame rate, which must be the scenario's.
+    #[test]
+    fn the_t_s_step_must_be_the_scenario_frame_interval() {
+        let csv = |dt: f64| {
+            let rows: String = (0..5)
+                .map(|k| format!("{k},0.1,0.2,{}\n", 10.0 + k as f64 * dt))
+                .collect();
+            read_flow_series(format!("frame,du,dv,t_s\n{rows}").as_bytes(), "f.csv").unwrap()
+        };
+        assert!(csv(0.001).check_frame_rate(1000.0).is_ok());
+        assert!(csv(0.001004).check_frame_rate(1000.0).is_ok());
+        let e = csv(0.002).check_frame_rate(1000.0).unwrap_err();
+        assert!(
+            e.starts_with(
+                "its t_s column steps 0.002 s a frame (500 fps) but scenario.fps is 1000"
+            ),
+            "{e}"
+        );
+        // Without t_s (or with one row) the rate is the scenario's word.
+        let plain = read_flow_series("frame,du,dv\n0,0.1,0.2\n1,0,0\n".as_bytes(), "f.csv");
+        assert_eq!(plain.unwrap().frame_interval_s, None);
+        let one = read_flow_series("frame,du,dv,t_s\n0,0.1,0.2,3\n".as_bytes(), "f.csv");
+        assert_eq!(one.unwrap().frame_interval_s, None);
     }
 
     #[test]

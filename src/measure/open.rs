@@ -52,6 +52,10 @@ pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource + Send>, FrameErro
                 })?;
             open_photron(&header)
         }
+        "" => Err(FrameError::new(
+            &shown(path),
+            "has no extension to tell its frame format: give a .npy, a Photron .cih/.cihx, or a directory of .png/.pgm frames",
+        )),
         e => Err(FrameError::new(
             &shown(path),
             format!("unknown frame format '.{e}': give a .npy, a Photron .cih/.cihx, or a directory of .png/.pgm frames"),
@@ -89,6 +93,17 @@ fn open_dir(dir: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
         .collect();
     if headers.len() == 1 {
         return open_photron(headers[0]);
+    }
+    if headers.len() > 1 {
+        let names: Vec<String> = headers.iter().map(|p| shown(p)).collect();
+        return Err(FrameError::new(
+            &shown(dir),
+            format!(
+                "holds {} Photron headers ({}): give the one recording's .cih or .cihx file",
+                headers.len(),
+                names.join(", ")
+            ),
+        ));
     }
     let images: Vec<PathBuf> = entries
         .iter()

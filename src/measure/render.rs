@@ -230,18 +230,26 @@ fn groups(s: &Scenario, pose: &Pose) -> Vec<Group> {
             spacing_m,
             diameter_mm,
             half_angle_deg,
-        } => [-0.5, 0.5]
-            .iter()
-            .map(|k| {
-                let (u, v, p) = project(Vector3::new(k * spacing_m, 0.0, 0.0));
-                Group {
-                    u_px: vec![u],
-                    v_px: vec![v],
-                    side_px: side(diameter_mm, p.z),
-                    gain: lambert(p, half_angle_deg),
-                }
-            })
-            .collect(),
+        } => {
+            // Spacing 0 is one lamp (docs/model.md), not two drawn on top of each other.
+            let lamps: &[f64] = if spacing_m == 0.0 {
+                &[0.0]
+            } else {
+                &[-0.5, 0.5]
+            };
+            lamps
+                .iter()
+                .map(|k| {
+                    let (u, v, p) = project(Vector3::new(k * spacing_m, 0.0, 0.0));
+                    Group {
+                        u_px: vec![u],
+                        v_px: vec![v],
+                        side_px: side(diameter_mm, p.z),
+                        gain: lambert(p, half_angle_deg),
+                    }
+                })
+                .collect()
+        }
     }
 }
 
@@ -494,6 +502,20 @@ mod tests {
         assert!(
             matches!(r, Err(ImageFlowsError::WindowTooLarge(w, h)) if w * h > MAX_RENDER_WINDOW_PX)
         );
+    }
+
+    #[test]
+    fn a_headlight_pair_of_spacing_zero_is_one_lamp() {
+        let mut s = crate::physics::defaults::scenario(crate::physics::scenario::Link::V2i);
+        let Transmitter::Headlight { spacing_m, .. } = &mut s.transmitter else {
+            panic!("v2i's transmitter is a headlight pair")
+        };
+        *spacing_m = 0.0;
+        let pose = Pose {
+            rotation: nalgebra::Rotation3::identity(),
+            relative_m: nalgebra::Vector3::new(0.0, 0.0, 30.0),
+        };
+        assert_eq!(groups(&s, &pose).len(), 1);
     }
 
     #[test]

@@ -52,7 +52,7 @@ pub struct PixelIllumination {
     pub distance_m: f64,
     /// S_I = f^2 S / (sigma^2 d^2) (eq. 24), pixels, with the paper's M ~ f/d.
     pub projected_area_px: f64,
-    /// H_t(0) = R0(phi) A_p cos(psi) / d^2 (eq. 22).
+    /// H_t(0) = R0(phi) A_p cos(psi) / d^2 (eq. 23; eq. 22 is the Lambertian order m).
     pub dc_gain_total: f64,
     /// H_p(0) = H_t / S_I where S_I > 1 (eq. 25), else H_t (eq. 26).
     pub dc_gain_pixel: f64,

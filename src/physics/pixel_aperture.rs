@@ -16,7 +16,7 @@
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
 /// Sub-pixel positions per direction averaged over for a random spot position (a stratified
-/// grid: K^2 positions).
+/// grid: K^2 cells, [`PixelModel::cells`]).
 pub const POSITIONS_PER_AXIS: usize = 8;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, utoipa::ToSchema)]
@@ -44,39 +44,68 @@ impl PixelModel {
         ambient_offset: 0.0,
     };
 
-    /// The brightest pixel's value (relative to the signal plateau) for each modelled position
-    /// of the spot, at distance `distance_m` where the spot covers `spot_area_px` pixels.
-    pub fn peaks(&self, spot_area_px: f64, distance_m: f64) -> Vec<f64> {
-        let w = spot_area_px.sqrt();
-        let a = self.fill_factor.sqrt();
+    /// The brightest pixel's value (relative to the signal plateau) with the spot's centre at
+    /// (`ox_px`, `oy_px`) from the pixel's centre (each in [-0.5, 0.5]), at distance
+    /// `distance_m` where the spot covers `spot_area_px` pixels.
+    pub fn peak_at(&self, spot_area_px: f64, distance_m: f64, ox_px: f64, oy_px: f64) -> f64 {
+        let e = |o: f64| self.window(o, spot_area_px, distance_m);
+        self.value(spot_area_px, e(ox_px), e(oy_px))
+    }
+
+    /// The fraction of the spot in the brightest pixel's sensitive window along one direction.
+    fn window(&self, o: f64, spot_area_px: f64, distance_m: f64) -> f64 {
         let sigma = self.blur_px_at_1m / distance_m;
-        let offsets: Vec<f64> = if self.random_position {
-            (0..POSITIONS_PER_AXIS)
-                .map(|i| (i as f64 + 0.5) / POSITIONS_PER_AXIS as f64 - 0.5)
-                .collect()
-        } else {
-            vec![0.0]
-        };
-        let e: Vec<f64> = offsets
-            .iter()
-            .map(|&o| window_fraction(o, a, w, sigma))
+        window_fraction(o, self.fill_factor.sqrt(), spot_area_px.sqrt(), sigma)
+    }
+
+    fn value(&self, spot_area_px: f64, ex: f64, ey: f64) -> f64 {
+        let signal = spot_area_px * ex * ey / self.fill_factor;
+        (signal + self.ambient_offset).min(self.saturation_level)
+    }
+
+    /// The modelled positions of the spot's centre: with a random position, the K x K cells of a
+    /// stratified grid over the pixel, each as (the value at its centre, the variance of the
+    /// value over the cell); else the centred spot, with no variance. A spot lands anywhere in
+    /// its cell, and across a cell of 1/8 px the value of a spot near a pixel's size moves by
+    /// tens of DN: a likelihood of the centres alone calls every value between them improbable
+    /// (blind curves drawn at continuous positions then read 85 % of straddles, and their
+    /// generating model scored worse than the paper's). The value is taken as linear across the
+    /// cell in each direction, so each direction adds (its change across the cell)^2 / 12.
+    pub fn cells(&self, spot_area_px: f64, distance_m: f64) -> Vec<(f64, f64)> {
+        if !self.random_position {
+            let e = self.window(0.0, spot_area_px, distance_m);
+            return vec![(self.value(spot_area_px, e, e), 0.0)];
+        }
+        let k = POSITIONS_PER_AXIS as f64;
+        let half_cell = 0.5 / k;
+        // Per direction: the window fraction at each cell's two edges and its centre.
+        let e: Vec<[f64; 3]> = (0..POSITIONS_PER_AXIS)
+            .map(|i| {
+                let c = (i as f64 + 0.5) / k - 0.5;
+                [c - half_cell, c, c + half_cell].map(|o| self.window(o, spot_area_px, distance_m))
+            })
             .collect();
+        let v = |x: f64, y: f64| self.value(spot_area_px, x, y);
         let mut out = Vec::with_capacity(e.len() * e.len());
         for ex in &e {
             for ey in &e {
-                let signal = spot_area_px * ex * ey / self.fill_factor;
-                out.push((signal + self.ambient_offset).min(self.saturation_level));
+                let across_x = v(ex[2], ey[1]) - v(ex[0], ey[1]);
+                let across_y = v(ex[1], ey[2]) - v(ex[1], ey[0]);
+                out.push((
+                    v(ex[1], ey[1]),
+                    (across_x * across_x + across_y * across_y) / 12.0,
+                ));
             }
         }
         out
     }
 
-    /// Mean and sd over positions.
+    /// Mean and sd over positions (the cells' spread and the spread within them).
     pub fn peak_moments(&self, spot_area_px: f64, distance_m: f64) -> (f64, f64) {
-        let p = self.peaks(spot_area_px, distance_m);
-        let n = p.len() as f64;
-        let m = p.iter().sum::<f64>() / n;
-        let var = p.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n;
+        let cells = self.cells(spot_area_px, distance_m);
+        let n = cells.len() as f64;
+        let m = cells.iter().map(|c| c.0).sum::<f64>() / n;
+        let var = cells.iter().map(|(v, w)| (v - m).powi(2) + w).sum::<f64>() / n;
         (m, var.sqrt())
     }
 }
@@ -145,6 +174,41 @@ mod tests {
         assert!(small < 0.5 * 0.8 && sd_small > 0.05, "{small} {sd_small}");
         let (large, sd_large) = model.peak_moments(25.0, 3.0);
         assert!((large - 1.0).abs() < 1e-6 && sd_large < 1e-6);
+    }
+
+    /// The grid's moments are those of a spot landing anywhere in the pixel (a 256 x 256 grid
+    /// of positions, as the blind generator draws them), within 1 % of the plateau.
+    #[test]
+    fn the_grids_moments_are_those_of_a_continuous_position() {
+        for model in [
+            PixelModel {
+                random_position: true,
+                ..PixelModel::PAPER
+            },
+            PixelModel {
+                random_position: true,
+                fill_factor: 0.5,
+                saturation_level: 0.7,
+                ..PixelModel::PAPER
+            },
+        ] {
+            for s_i in [0.3, 0.9, 1.3, 2.2] {
+                let fine = 256;
+                let values: Vec<f64> = (0..fine * fine)
+                    .map(|i| {
+                        let o = |j: usize| (j as f64 + 0.5) / fine as f64 - 0.5;
+                        model.peak_at(s_i, 20.0, o(i / fine), o(i % fine))
+                    })
+                    .collect();
+                let m = values.iter().sum::<f64>() / values.len() as f64;
+                let sd = (values.iter().map(|v| (v - m).powi(2)).sum::<f64>()
+                    / values.len() as f64)
+                    .sqrt();
+                let (cm, csd) = model.peak_moments(s_i, 20.0);
+                assert!((cm - m).abs() < 0.01, "S_I {s_i}: mean {cm} vs {m}");
+                assert!((csd - sd).abs() < 0.01, "S_I {s_i}: sd {csd} vs {sd}");
+            }
+        }
     }
 
     #[test]

@@ -115,11 +115,18 @@ pub(super) fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError>
             .iter()
             .enumerate()
             .map(|(i, n)| {
-                let parsed = parse_axis_name(n).filter(|(_, d)| d.image_axis().is_some());
+                // A transmitter's posture does not move its image (the scenario refuses it).
+                let parsed = parse_axis_name(n).filter(|(v, d)| {
+                    d.image_axis().is_some()
+                        && !(*v == Vehicle::Transmitter && matches!(d, Dof::Pitch | Dof::Yaw))
+                });
                 parsed.ok_or_else(|| {
                     SpecError::new(
                         format!("fit_axes[{i}]"),
-                        format!("'{n}' is not one of camera|transmitter . x|y|pitch|yaw"),
+                        format!(
+                            "'{n}' is not one of camera.x|y|pitch|yaw, transmitter.x|y (a \
+                             transmitter's posture does not move its image)"
+                        ),
                     )
                 })
             })

@@ -288,7 +288,7 @@ fn resolve_vibration(
             from_value::<Vibration>(&v, path)?
         }
     };
-    validate_vibration(path, &vib, fps).map_err(|e| {
+    validate_vibration(path, link, &vib, fps).map_err(|e| {
         // A default mode the user never wrote is above Nyquist: the frame rate is the cause.
         let given = patch.is_some_and(|p| {
             e.field
@@ -331,7 +331,7 @@ fn mentions(p: &Value, rest: &str) -> bool {
     true
 }
 
-fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecError> {
+fn validate_vibration(path: &str, link: Link, vib: &Vibration, fps: f64) -> Result<(), SpecError> {
     use crate::physics::vibration::{Dof, Vehicle};
     for vehicle in [Vehicle::Camera, Vehicle::Transmitter] {
         let vp = join(
@@ -398,6 +398,51 @@ fn validate_vibration(path: &str, vib: &Vibration, fps: f64) -> Result<(), SpecE
                 }
                 limits::DAMPING_RATIO.check(&join(&rp, "damping_ratio"), zeta)?;
                 limits::ROAD.check(&join(&rp, params.rms_field), rms)?;
+            }
+            // What the model cannot carry is refused, not silently dropped.
+            let road_driven = if road != 0.0 {
+                Some(road_name)
+            } else if params.impulses.is_some_and(|(r, a)| r > 0.0 && a != 0.0) {
+                Some("impulses")
+            } else if params.resonance.is_some_and(|r| r.2 != 0.0) {
+                Some("resonance")
+            } else {
+                None
+            };
+            let moving = if modes.iter().any(|m| m.1 != 0.0) {
+                Some("modes")
+            } else {
+                road_driven
+            };
+            let posture = !matches!(dof, Dof::X | Dof::Y);
+            if let Some(field) = moving.filter(|_| vehicle == Vehicle::Transmitter && posture) {
+                return Err(SpecError::new(
+                    join(&ap, field),
+                    "a transmitter's posture does not move its image: occsim takes the light as \
+                     a point at the vehicle's reference, which turning does not move; give the \
+                     transmitter's motion as x and y",
+                ));
+            }
+            // A roadside mount (the i2v traffic light, the v2i camera) is not driven over the
+            // road: a road term sampled at the vehicle's speed would move it with the car.
+            let fixed = matches!(
+                (link, vehicle),
+                (Link::I2v, Vehicle::Transmitter) | (Link::V2i, Vehicle::Camera)
+            );
+            if let Some(field) = road_driven.filter(|_| fixed) {
+                return Err(SpecError::new(
+                    join(&ap, field),
+                    format!(
+                        "the {} of the {} link stands by the road: a road term, driven at the \
+                         vehicle's speed, does not move it; give a mount's sway as modes",
+                        if vehicle == Vehicle::Camera {
+                            "camera"
+                        } else {
+                            "transmitter"
+                        },
+                        link.name()
+                    ),
+                ));
             }
         }
     }

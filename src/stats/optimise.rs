@@ -7,18 +7,31 @@
 /// golden-section refinement between its neighbours.
 pub fn maximise(f: impl Fn(f64) -> f64, (lo, hi): (f64, f64), grid: usize) -> f64 {
     let step = (hi - lo) / grid as f64;
+    // Each point evaluated once (the fits behind `f` are the audits' cost); on a tie the last.
     let best = (0..=grid)
-        .map(|i| lo + i as f64 * step)
-        .max_by(|a, b| f(*a).total_cmp(&f(*b)))
-        .expect("grid");
+        .map(|i| {
+            let x = lo + i as f64 * step;
+            (x, f(x))
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("grid")
+        .0;
     let (mut a, mut b) = ((best - step).max(lo), (best + step).min(hi));
     let g = 0.618_033_988_75;
+    // Golden sections: each step keeps one of its two inner points as the next step's.
+    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
     for _ in 0..30 {
-        let (c, d) = (b - g * (b - a), a + g * (b - a));
-        if f(c) > f(d) {
-            b = d
+        if fc > fd {
+            b = d;
+            (d, fd) = (c, fc);
+            c = b - g * (b - a);
+            fc = f(c);
         } else {
-            a = c
+            a = c;
+            (c, fc) = (d, fd);
+            d = a + g * (b - a);
+            fd = f(d);
         }
     }
     (a + b) / 2.0
@@ -87,6 +100,21 @@ mod tests {
             secant_match(10.0, 1.0, 1.3, (0.0, 5.0), 2, Monotone::Falling, cube),
             Ok(None)
         );
+    }
+
+    #[test]
+    fn evaluates_each_point_once() {
+        let calls = std::cell::Cell::new(0);
+        let x = maximise(
+            |x: f64| {
+                calls.set(calls.get() + 1);
+                -(x - 0.3).powi(2)
+            },
+            (-1.0, 1.0),
+            24,
+        );
+        assert!((x - 0.3).abs() < 1e-6, "{x}");
+        assert_eq!(calls.get(), 25 + 2 + 30);
     }
 
     #[test]

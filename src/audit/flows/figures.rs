@@ -4,6 +4,7 @@ use serde_json::json;
 
 use super::Evidence;
 use crate::audit::model::{Effect, ImageAxis};
+use crate::audit::transmitter_offset;
 
 /// Chunks the mean-flow-against-1/z^2 figure averages over.
 const TREND_CHUNKS: usize = 40;
@@ -38,7 +39,9 @@ pub(super) fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_j
             let axis = [ImageAxis::U, ImageAxis::V][i];
             let flows = axis.flows(ev.measured);
             let drift = axis.flows(&ev.geometry.drift);
-            let slope = ev.data.offset_m[i];
+            let steady = transmitter_offset::beside_steady_drift(ev);
+            let slope = transmitter_offset::estimate_m(ev.data, steady)[i];
+            let intercept = if steady { ev.data.mean_px[i] } else { 0.0 };
             let (mut x, mut y, mut model) = (Vec::new(), Vec::new(), Vec::new());
             for c in 0..chunks {
                 let r = c * size..(c + 1) * size;
@@ -50,7 +53,7 @@ pub(super) fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_j
                     .collect();
                 x.push(gx);
                 y.push(mean(&resid));
-                model.push(slope * gx);
+                model.push(intercept + slope * gx);
             }
             Some(json!({
                 "title": format!("Mean d{} against the 1/z² regressor: a transmitter offset", axis.name()),
@@ -59,7 +62,10 @@ pub(super) fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_j
                 "x": x,
                 "y": y,
                 "model": model,
-                "model_label": format!("fitted line: extra offset {slope:.2} m"),
+                "model_label": format!(
+                    "fitted line: extra offset {slope:.2} m, steady drift {} px/frame",
+                    crate::audit::significant_digits(intercept, 2)
+                ),
                 "log_y": false,
             }))
         }

@@ -40,6 +40,9 @@ struct FirstHalf<'c, 'a> {
     tails_tested_with_speed: &'c [Option<Effect>; 2],
     /// Where the whole record's roll was read.
     image_at: &'c Geometry,
+    /// The whole record drifts steadily: its offset is read with an intercept
+    /// (`transmitter_offset::estimate_m`).
+    steady_drift: bool,
 }
 
 pub(super) fn held_out(
@@ -49,6 +52,7 @@ pub(super) fn held_out(
     null: &[Stats],
     tails_tested_with_speed: &[Option<Effect>; 2],
     image_at: &Geometry,
+    steady_drift: bool,
 ) -> Result<HeldOut, AuditError> {
     let n = ctx.n();
     let half = n / 2;
@@ -65,6 +69,7 @@ pub(super) fn held_out(
         whole_record_null: null,
         tails_tested_with_speed,
         image_at,
+        steady_drift,
     };
     // Refits by simulation need the first part's own baseline null.
     let simulated_refit = |e: &Effect| {
@@ -171,9 +176,10 @@ impl FirstHalf<'_, '_> {
         let fps = ctx.nominal.fps;
         let first = &self.data;
         Ok(match *e {
-            Effect::TransmitterOffset { .. } => {
-                transmitter_offset::fit(ctx.nominal.led_offset_m, first.offset_m)
-            }
+            Effect::TransmitterOffset { .. } => transmitter_offset::fit(
+                ctx.nominal.led_offset_m,
+                transmitter_offset::estimate_m(first, self.steady_drift),
+            ),
             Effect::VibrationMode { freq_hz, axis, .. } => vibration_mode::fit(
                 axis.flows(&first.residual),
                 freq_hz,

@@ -295,6 +295,7 @@ pub fn audit_flows(
         &null,
         &assessment.tails_tested_with_speed,
         assessment.image_at(&geometry),
+        super::transmitter_offset::beside_steady_drift(&ev),
     )?;
     progress.checkpoint(0.95).map_err(cancelled)?;
 
@@ -371,7 +372,10 @@ fn record_too_large(e: AuditError, baseline: &Model) -> AuditError {
     if e.field != "scenario" {
         return e;
     }
-    let detail = e.message.split("; check").next().unwrap_or(&e.message);
+    let detail = e
+        .message
+        .strip_suffix(super::model::DOMAIN_HINT)
+        .unwrap_or(&e.message);
     AuditError::new(
         "measured",
         format!(
