@@ -181,6 +181,64 @@ fn a_hidden_road_waviness_is_named_fitted_and_not_taken_for_a_peak() {
     );
 }
 
+/// A steady drift is no offset: it is sized as itself (a regression without an intercept read
+/// 0.05 px as 0.018 px plus an offset), and a straight-line trend, which 1/z^2 cannot make, is
+/// not sized as an offset either (it was, at 1.7 m).
+#[test]
+fn a_steady_drift_and_a_straight_line_trend_are_not_taken_for_an_offset() {
+    let c = flow_case(Hidden::Nothing, 95, false).unwrap();
+    let n = c.measured.du.len();
+    let audit = |add: &dyn Fn(usize) -> f64| {
+        let mut measured = c.measured.clone();
+        measured
+            .du
+            .iter_mut()
+            .enumerate()
+            .for_each(|(k, v)| *v += add(k));
+        audit_flows(
+            &c.nominal,
+            &measured,
+            FlowAuditOptions::default(),
+            &Progress::new(),
+        )
+        .unwrap()
+    };
+    for (what, add) in [
+        ("steady", &(|_| 0.05) as &dyn Fn(usize) -> f64),
+        ("line", &|k| 0.1 * k as f64 / n as f64),
+    ] {
+        let r = audit(add);
+        assert!(
+            r.findings.iter().all(|f| f.effect != "transmitter_offset"),
+            "{what}: {:?}",
+            r.findings
+        );
+        let signature = if what == "steady" {
+            "mean_flow_u"
+        } else {
+            "mean_flow_trend"
+        };
+        let u = r
+            .unexplained
+            .iter()
+            .find(|u| u.signature == signature)
+            .unwrap_or_else(|| panic!("{what}: {:?}", r.unexplained));
+        // The size said: 0.05 px (the steady drift), 0.1 px from start to end (the line).
+        let (said, size) = if what == "steady" {
+            ("a steady mean du of ", 0.05)
+        } else {
+            ("along a straight line in time (", 0.1)
+        };
+        let at = u
+            .evidence
+            .find(said)
+            .unwrap_or_else(|| panic!("{what}: {}", u.evidence));
+        let rest = &u.evidence[at + said.len()..];
+        let value: f64 = rest[..rest.find(' ').unwrap()].parse().unwrap();
+        assert!((value / size - 1.0).abs() < 0.2, "{what}: {}", u.evidence);
+    }
+}
+
 #[test]
 fn clean_data_is_consistent_and_the_audit_is_deterministic() {
     for case in 0..3 {

@@ -261,6 +261,66 @@ mod tests {
     use super::super::parse_job;
     use super::*;
 
+    /// What the model cannot carry is refused by field, not dropped: a transmitter's posture
+    /// (the light is a point), and a road term on a roadside mount (it is not driven).
+    #[test]
+    fn motion_the_model_cannot_carry_is_refused_by_field() {
+        let refused = |link: &str, vibration: Value| {
+            let spec = serde_json::json!({"kind": "simulate", "scenario": {"link": link, "vibration": vibration}});
+            parse_job(&spec).unwrap_err()
+        };
+        let e = refused(
+            "v2i",
+            serde_json::json!({"transmitter": {"pitch": {"road_mrad_per_sqrt_m": 50}}}),
+        );
+        assert_eq!(
+            e.field,
+            "scenario.vibration.transmitter.pitch.road_mrad_per_sqrt_m"
+        );
+        assert!(
+            e.message
+                .starts_with("a transmitter's posture does not move its image"),
+            "{e}"
+        );
+        let e = refused(
+            "i2v",
+            serde_json::json!({"transmitter": {"yaw": {"modes": [{"freq_hz": 2, "amplitude_mrad": 1}]}}}),
+        );
+        assert_eq!(e.field, "scenario.vibration.transmitter.yaw.modes");
+        let e = refused(
+            "i2v",
+            serde_json::json!({"transmitter": {"x": {"road_mm_per_sqrt_m": 5}}}),
+        );
+        assert_eq!(
+            e.field,
+            "scenario.vibration.transmitter.x.road_mm_per_sqrt_m"
+        );
+        assert!(
+            e.message
+                .starts_with("the transmitter of the i2v link stands by the road"),
+            "{e}"
+        );
+        let e = refused(
+            "v2i",
+            serde_json::json!({"camera": {"y": {"impulses": {"rate_hz": 2, "amplitude_mm": 1}}}}),
+        );
+        assert_eq!(e.field, "scenario.vibration.camera.y.impulses");
+        // A mount's sway as modes, and the moving vehicle's road, are the model's.
+        for (link, vibration) in [
+            (
+                "i2v",
+                serde_json::json!({"transmitter": {"x": {"modes": [{"freq_hz": 1.5, "amplitude_mm": 2}]}}}),
+            ),
+            (
+                "v2i",
+                serde_json::json!({"transmitter": {"x": {"road_mm_per_sqrt_m": 5}}}),
+            ),
+        ] {
+            let spec = serde_json::json!({"kind": "simulate", "scenario": {"link": link, "vibration": vibration}});
+            assert!(parse_job(&spec).is_ok(), "{link} {vibration}");
+        }
+    }
+
     #[test]
     fn a_sweep_that_would_copy_too_much_spec_into_its_points_is_refused() {
         let modes: Vec<Value> = (0..64)
