@@ -121,12 +121,13 @@ pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     };
     let evidence = format!(
         "the d{} spectrum peaks at {freq_hz:.2} Hz; its Welch bin at {:.2} Hz is {:.1}x {} \
-         (z = {z:.1}): a body or mount mode of about {amplitude_px:.2} px amplitude the model \
-         lacks; add a {freq_hz:.2} Hz mode",
+         (z = {z:.1}): a body or mount mode the model lacks, of about {amplitude_px:.2} px \
+         amplitude in image position ({:.2} px per frame in flow); add a {freq_hz:.2} Hz mode",
         axis.name(),
         data.freq_hz,
         data.log_ratio.exp(),
         ev.against,
+        amplitude_px * 2.0 * (PI * freq_hz / ev.fps).sin(),
     );
     Some(Candidate {
         signature: SIGNATURES[i],
