@@ -80,7 +80,8 @@ pub async fn upload_dataset(
 ) -> Result<Response> {
     let multipart = multipart.map_err(|e| {
         Error::UnsupportedMediaType(format!(
-            "upload the files as multipart/form-data: {}",
+            "upload the files as multipart/form-data, one part per file (curl -F \
+             file=@flows.csv), not as a raw body; the request was refused as: {}",
             e.body_text()
         ))
     })?;
