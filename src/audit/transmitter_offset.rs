@@ -121,7 +121,7 @@ pub fn assess(ev: &Evidence) -> Option<Candidate> {
     // Without a steady drift the slope is read without an intercept, the steadier estimate (1
     // and 1/z^2 are alike over a record: with one, offsets of the blind tests fitted within 25 %
     // in 60 % instead of 100 %); with one, the intercept takes the drift.
-    let steady = beside_steady_drift(ev);
+    let steady = ev.steady_drift();
     let slope = |s: &Stats, i: usize| estimate_m(s, steady)[i];
     // z against the model's null, and against the record's own noise (the slope's sd if the
     // residual kept its spectrum but had random phases): the null knows only the model's slow

@@ -39,7 +39,7 @@ pub(super) fn signature_series(effect: &Effect, ev: &Evidence) -> Option<serde_j
             let axis = [ImageAxis::U, ImageAxis::V][i];
             let flows = axis.flows(ev.measured);
             let drift = axis.flows(&ev.geometry.drift);
-            let steady = transmitter_offset::beside_steady_drift(ev);
+            let steady = ev.steady_drift();
             let slope = transmitter_offset::estimate_m(ev.data, steady)[i];
             let intercept = if steady { ev.data.mean_px[i] } else { 0.0 };
             let (mut x, mut y, mut model) = (Vec::new(), Vec::new(), Vec::new());

@@ -80,9 +80,20 @@ pub struct Evidence<'a> {
     /// Each null series' peak against the mean of the others (leave one out).
     pub null_peaks: [Vec<Peak>; 2],
     pub fps: f64,
+    /// [`Evidence::steady_drift`], computed once.
+    steady_drift: std::cell::OnceCell<bool>,
 }
 
 impl<'a> Evidence<'a> {
+    /// Whether the record drifts steadily beside any offset
+    /// ([`super::transmitter_offset::beside_steady_drift`]); the offset's candidate, its figure
+    /// and its held-out refit all read it.
+    pub fn steady_drift(&self) -> bool {
+        *self
+            .steady_drift
+            .get_or_init(|| super::transmitter_offset::beside_steady_drift(self))
+    }
+
     /// `null`: the signatures of simulations of the model the signatures are tested against
     /// (the calibrated baseline, or it with one effect), from which the mean spectra and the
     /// null's own peaks follow.
@@ -128,6 +139,7 @@ impl<'a> Evidence<'a> {
             null,
             null_mean_psd: [mean_psd(0, None), mean_psd(1, None)],
             null_peaks,
+            steady_drift: std::cell::OnceCell::new(),
             fps,
         }
     }
@@ -295,7 +307,7 @@ pub fn audit_flows(
         &null,
         &assessment.tails_tested_with_speed,
         assessment.image_at(&geometry),
-        super::transmitter_offset::beside_steady_drift(&ev),
+        ev.steady_drift(),
     )?;
     progress.checkpoint(0.95).map_err(cancelled)?;
 
