@@ -373,6 +373,79 @@ fn npy_u8(t: usize, h: usize, w: usize) -> Vec<u8> {
 }
 
 #[tokio::test]
+async fn datasets_are_listed_newest_first_filtered_and_paged() {
+    let app = TestApp::spawn().await;
+    let mut csv_ids = Vec::new();
+    for rows in [300, 310, 320] {
+        let up = app.upload(&[("file", "flows.csv", flows_csv(rows))]).await;
+        assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
+        csv_ids.push(up.body["id"].as_str().unwrap().to_string());
+        // Ids order by their millisecond; a pause keeps the upload order the id order.
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+    let npy = app.upload(&[("file", "clip.npy", npy_u8(3, 8, 8))]).await;
+    assert_eq!(npy.status, StatusCode::CREATED, "{}", npy.text);
+    let npy_id = npy.body["id"].as_str().unwrap().to_string();
+    let ids = |page: &Value| -> Vec<String> {
+        page["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d["id"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let all = app.get("/v1/datasets").await;
+    assert_eq!(all.status, StatusCode::OK, "{}", all.text);
+    let newest_first = [
+        npy_id.clone(),
+        csv_ids[2].clone(),
+        csv_ids[1].clone(),
+        csv_ids[0].clone(),
+    ];
+    assert_eq!(ids(&all.body), newest_first);
+    assert!(all.body["next_cursor"].is_null());
+    // What the upload check read is listed, and never the server's path.
+    assert_eq!(all.body["items"][1]["details"]["rows"], 320);
+    assert!(
+        !all.text.contains(&app.dir.path().display().to_string()),
+        "{}",
+        all.text
+    );
+
+    let csv = app.get("/v1/datasets?format=csv").await;
+    assert_eq!(ids(&csv.body), newest_first[1..]);
+    let first = app.get("/v1/datasets?format=csv&limit=2").await;
+    assert_eq!(ids(&first.body), newest_first[1..3]);
+    let cursor = first.body["next_cursor"].as_str().unwrap().to_string();
+    let second = app
+        .get(&format!("/v1/datasets?format=csv&limit=2&cursor={cursor}"))
+        .await;
+    assert_eq!(ids(&second.body), newest_first[3..]);
+    assert!(second.body["next_cursor"].is_null());
+
+    // A deleted dataset leaves the list.
+    assert_eq!(
+        app.delete_dataset(&csv_ids[1]).await.status,
+        StatusCode::NO_CONTENT
+    );
+    let after = app.get("/v1/datasets?format=csv").await;
+    assert_eq!(ids(&after.body), [csv_ids[2].clone(), csv_ids[0].clone()]);
+
+    for (query, field) in [
+        ("format=mp4", "format"),
+        ("limit=0", "limit"),
+        ("limit=1001", "limit"),
+        ("cursor=nope", "cursor"),
+        ("status=queued", "status"),
+        ("format=csv&format=npy", "format"),
+    ] {
+        let r = app.get(&format!("/v1/datasets?{query}")).await;
+        assert_eq!(r.status, StatusCode::BAD_REQUEST, "{query}: {}", r.text);
+        assert_eq!(r.body["error"]["field"], field, "{query}: {}", r.text);
+    }
+}
+
+#[tokio::test]
 async fn lists_filter_sort_and_page() {
     let app = TestApp::spawn().await;
     let mut simulate_ids = HashSet::new();

@@ -14,14 +14,14 @@ use tokio::io::AsyncWriteExt;
 use utoipa_axum::{router::OpenApiRouter, routes};
 
 use super::error::{Error, ErrorBody, Result};
-use super::extract::ResourceId;
+use super::extract::{QueryParams, ResourceId};
 use super::AppState;
 use crate::store::datasets::{new_row, DatasetRow, DeleteOutcome};
 use crate::store::{id_time_ms, new_id, now_ms, rfc3339, Store};
 
 pub fn router(max_upload_bytes: usize) -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
-        .routes(routes!(upload_dataset))
+        .routes(routes!(upload_dataset, list_datasets))
         .routes(routes!(get_dataset, delete_dataset))
         .layer(DefaultBodyLimit::max(max_upload_bytes))
 }
@@ -51,6 +51,99 @@ impl From<DatasetRow> for Dataset {
             created_at: rfc3339(r.created_at),
         }
     }
+}
+
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct DatasetPage {
+    pub items: Vec<Dataset>,
+    /// Pass as `cursor` for the next page; absent on the last page.
+    pub next_cursor: Option<String>,
+}
+
+/// The formats an upload is stored as.
+const FORMATS: [&str; 3] = ["csv", "npy", "photron"];
+
+/// List uploaded datasets, newest first; filter by format; page with `cursor`.
+#[utoipa::path(get, path = "/v1/datasets", tag = "datasets",
+    params(
+        ("format" = Option<String>, Query, description = "csv | npy | photron"),
+        ("limit" = Option<i64>, Query, description = "1..=1000, default 100"),
+        ("cursor" = Option<String>, Query, description = "`next_cursor` of the previous page"),
+    ),
+    responses((status = 200, body = DatasetPage), (status = 400, body = ErrorBody)))]
+pub async fn list_datasets(
+    State(state): State<AppState>,
+    QueryParams(params): QueryParams,
+) -> Result<Json<DatasetPage>> {
+    let bad = |field: &str, message: String| Error::bad_request("invalid_query", field, message);
+    let (mut format, mut limit, mut cursor) = (None, 100_i64, None);
+    // Sorted, so the error for several bad parameters is always about the same one.
+    let mut names: Vec<&String> = params.keys().collect();
+    names.sort();
+    for name in names {
+        let value = params[name].as_str();
+        match name.as_str() {
+            "format" => {
+                if !FORMATS.contains(&value) {
+                    return Err(bad(
+                        "format",
+                        format!(
+                            "must be one of {}; got '{}'",
+                            FORMATS.join(", "),
+                            super::extract::truncate(value, 60)
+                        ),
+                    ));
+                }
+                format = Some(value);
+            }
+            "limit" => {
+                limit = value
+                    .parse::<i64>()
+                    .ok()
+                    .filter(|n| (1..=1000).contains(n))
+                    .ok_or_else(|| {
+                        bad(
+                            "limit",
+                            format!(
+                                "must be an integer in [1, 1000]; got '{}'",
+                                super::extract::truncate(value, 60)
+                            ),
+                        )
+                    })?;
+            }
+            "cursor" => {
+                if id_time_ms(value).is_none() {
+                    return Err(bad("cursor", "is not a cursor this list returned".into()));
+                }
+                cursor = Some(value);
+            }
+            other => {
+                return Err(bad(
+                    other,
+                    format!(
+                        "unknown query parameter '{}'; this list takes format, limit and cursor",
+                        super::extract::truncate(other, 60)
+                    ),
+                ))
+            }
+        }
+    }
+    // One row more than the page, to see whether another page follows.
+    let mut rows = state
+        .queue
+        .store
+        .list_datasets(format, cursor, limit + 1)
+        .await?;
+    let next_cursor = if rows.len() as i64 > limit {
+        rows.truncate(limit as usize);
+        rows.last().map(|r| r.id.clone())
+    } else {
+        None
+    };
+    Ok(Json(DatasetPage {
+        items: rows.into_iter().map(Dataset::from).collect(),
+        next_cursor,
+    }))
 }
 
 /// A multipart form part of the upload, as the client sent it.

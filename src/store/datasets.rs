@@ -50,6 +50,26 @@ impl Store {
         .await
     }
 
+    /// A page of datasets, newest first (ids are in time order), after the cursor id when
+    /// given; `format` filters. Asks for `limit` rows.
+    pub async fn list_datasets(
+        &self,
+        format: Option<&str>,
+        before_id: Option<&str>,
+        limit: i64,
+    ) -> sqlx::Result<Vec<DatasetRow>> {
+        sqlx::query_as(
+            "SELECT id, format, filename, bytes, path, details, created_at FROM datasets \
+             WHERE (?1 IS NULL OR format = ?1) AND (?2 IS NULL OR id < ?2) \
+             ORDER BY id DESC LIMIT ?3",
+        )
+        .bind(format)
+        .bind(before_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await
+    }
+
     /// Deletes a dataset no queued or running job reads, in one statement so a job submitted
     /// meanwhile cannot slip in between the check and the delete.
     pub async fn delete_dataset(&self, id: &str) -> sqlx::Result<DeleteOutcome> {
