@@ -54,7 +54,13 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             // Confident where z clears its threshold by two of its standard errors; nearer,
             // the confidence falls towards a half and the evidence says why.
             let threshold = z_threshold(truth.fitted_parameters(), c.measured.du.len());
-            assert!(top.confidence < 1.0);
+            // Never surer than M null simulations can make it: M / (M + 1).
+            let m = FlowAuditOptions::default().null_simulations as f64;
+            assert!(
+                top.confidence <= m / (m + 1.0) + 1e-12,
+                "{}",
+                top.confidence
+            );
             if top.z - threshold > 2.0 * top.z_sd {
                 assert!(
                     top.confidence > 0.9,

@@ -411,8 +411,12 @@ pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bo
         Effect::RoadImpulses {
             rate_hz,
             amplitude_px,
-            ..
-        } => rel(get("rate_hz"), rate_hz) <= 0.5 && rel(get("amplitude_px"), amplitude_px) <= 0.3,
+            axis,
+        } => {
+            rel(get("rate_hz"), rate_hz) <= 0.5
+                && rel(get("amplitude_px"), amplitude_px) <= 0.3
+                && params["axis"] == axis.name()
+        }
         Effect::BodyResonance {
             freq_hz,
             damping_ratio,
@@ -425,5 +429,39 @@ pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bo
                 && rel(get("rms_px"), rms_px) <= 0.3
                 && params["axis"] == axis.name()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn a_finding_on_the_other_axis_is_not_within_tolerance() {
+        let truth = Effect::RoadImpulses {
+            rate_hz: 6.0,
+            amplitude_px: 3.0,
+            axis: ImageAxis::V,
+        };
+        let right = json!({"rate_hz": 7.0, "amplitude_px": 3.2, "axis": "v"});
+        assert!(params_within_tolerance(&truth, &right));
+        let wrong_axis = json!({"rate_hz": 7.0, "amplitude_px": 3.2, "axis": "u"});
+        assert!(!params_within_tolerance(&truth, &wrong_axis));
+        let wrong_rate = json!({"rate_hz": 9.5, "amplitude_px": 3.2, "axis": "v"});
+        assert!(!params_within_tolerance(&truth, &wrong_rate));
+        let mode = Effect::VibrationMode {
+            freq_hz: 20.0,
+            amplitude_px: 0.3,
+            axis: ImageAxis::U,
+        };
+        assert!(params_within_tolerance(
+            &mode,
+            &json!({"freq_hz": 20.15, "amplitude_px": 0.35, "axis": "u"})
+        ));
+        assert!(!params_within_tolerance(
+            &mode,
+            &json!({"freq_hz": 20.25, "amplitude_px": 0.35, "axis": "u"})
+        ));
     }
 }

@@ -1037,7 +1037,8 @@ mod tests {
                 ((got * 10.0).round() - got * 10.0).abs() < 1e-9,
                 "{got} off the grid"
             );
-            assert!((got - want).abs() <= 0.15, "{got} vs {want}");
+            // The truth lies on the grid: the grid point found is the truth's, not a neighbour.
+            assert!((got - want).abs() < 1e-9, "{got} vs {want}");
         }
     }
 

@@ -147,7 +147,38 @@ mod tests {
 
     #[test]
     fn thin_lens_magnification_approaches_f_over_d() {
-        let m = magnification(0.035, 100.0);
-        assert!((m / (0.035 / 100.0) - 1.0).abs() < 1e-3);
+        // 1 / (1/0.035 - 1/1) = 0.035 / 0.965: 3.6 % beyond f at 1 m, 3.5e-4 at 100 m.
+        assert!((image_distance_m(0.035, 1.0) - 0.0362694).abs() < 1e-7);
+        assert!((magnification(0.035, 100.0) / (0.035 / 100.0) - 1.00035012).abs() < 1e-8);
+    }
+
+    #[test]
+    fn gains_at_10_m_by_hand() {
+        // m = 6.4961, R0 = (m + 1) / 2 pi = 1.19305 / sr, A_p = pi (35 mm / 32)^2 = 3.7583e-6
+        // m^2, S_I = 3500^2 pi 2.5e-3^2 / 10^2 = 2.40528 px.
+        let cam = Camera::default();
+        let at = |angles| pixel_illumination(&cam, &LED5, angles, 10.0);
+        let on_axis = at(LinkAngles::default());
+        assert!(
+            (on_axis.dc_gain_total / 4.48378e-8 - 1.0).abs() < 1e-5,
+            "{on_axis:?}"
+        );
+        assert!((on_axis.projected_area_px - 2.40528).abs() < 1e-5);
+        assert!(
+            (on_axis.dc_gain_pixel / 1.86414e-8 - 1.0).abs() < 1e-5,
+            "{on_axis:?}"
+        );
+        // At the half-value angle the LED sends half its on-axis intensity; the lens takes
+        // cos(psi) of the light arriving at psi.
+        let half = at(LinkAngles {
+            irradiance_deg: 26.0,
+            incidence_deg: 0.0,
+        });
+        assert!((half.dc_gain_total / on_axis.dc_gain_total - 0.5).abs() < 1e-12);
+        let tilted = at(LinkAngles {
+            irradiance_deg: 0.0,
+            incidence_deg: 60.0,
+        });
+        assert!((tilted.dc_gain_total / on_axis.dc_gain_total - 0.5).abs() < 1e-12);
     }
 }

@@ -294,7 +294,28 @@ mod tests {
     fn smoothing_keeps_disjoint_supports_finite() {
         let p = counts_1d(&[0.0, 0.0, 0.1]);
         let q = counts_1d(&[5.0, 5.0]);
+        // P = {2/3, 1/3} on bins 0 and 1; Q's two counts at bin 50, a pseudo-count of 0.5 on
+        // each of the 3 bins of the union: Q = 0.5 / 3.5 = 1/7 on both of P's bins.
         let d = kl_counts_nats(&p, &q);
-        assert!(d.is_finite() && d > 1.0);
+        let by_hand = 2.0 / 3.0 * (14.0_f64 / 3.0).ln() + 1.0 / 3.0 * (7.0_f64 / 3.0).ln();
+        assert!((d - by_hand).abs() < 1e-12, "{d} vs {by_hand}");
+        assert!((d - 1.30940).abs() < 1e-5);
+    }
+
+    #[test]
+    fn flow_kl_by_hand_joint_and_marginals_in_both_conventions() {
+        // Measured pairs (0, 0) and (0.1, 0); simulated (0, 0) three times. Joint: P = 1/2 on
+        // two bins; Q = (3 + 0.5) / 4 and 0.5 / 4 over the union's 2 bins. D(P || Q), not
+        // D(Q || P) (which would be 0.693 nats here).
+        let kl = kl_flows((&[0.0, 0.1], &[0.0, 0.0]), (&[0.0; 3], &[0.0; 3]));
+        let by_hand = 0.5 * (0.5_f64 / 0.875).ln() + 0.5 * (0.5_f64 / 0.125).ln();
+        assert!((kl.kl_nats - by_hand).abs() < 1e-12, "{kl:?}");
+        assert!((kl.kl_nats - 0.41334).abs() < 1e-5);
+        // The paper's convention: bits over the bin's area, 0.01 px^2 joint, 0.1 px marginal.
+        assert!((kl.kl_paper - 59.633).abs() < 1e-3, "{kl:?}");
+        assert!((kl.du.kl_nats - by_hand).abs() < 1e-12);
+        assert!((kl.du.kl_paper - 5.9633).abs() < 1e-4, "{kl:?}");
+        // dv: every value in the one bin on both sides.
+        assert_eq!(kl.dv.kl_nats, 0.0);
     }
 }
