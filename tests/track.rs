@@ -541,3 +541,22 @@ fn a_blinking_record_that_starts_unlit_on_a_v2v_link_keeps_its_spacing() {
         "pair 498, frames 498 and 499",
     );
 }
+
+/// What is measured does not depend on the scenario it is compared with: a still scenario
+/// neither narrows the search nor changes the flows, and the mismatch is said.
+#[test]
+fn the_scenario_compared_with_never_changes_the_tracked_flows() {
+    let frames = r#"{"file": "tests/data/photron/ball_12bit.cihx"}"#;
+    let alone = run(&format!(r#"{{"kind": "track", "frames": {frames}}}"#)).unwrap();
+    let still = run(&format!(
+        r#"{{"kind": "track", "frames": {frames},
+            "scenario": {{"link": "v2i", "fps": 30000, "frames": 15, "vibration": {{}}}}}}"#
+    ))
+    .unwrap();
+    assert_eq!(alone["roi"], still["roi"]);
+    assert_eq!(series(&alone, "du"), series(&still, "du"));
+    assert_eq!(series(&alone, "dv"), series(&still, "dv"));
+    let warnings = still["warnings"].to_string();
+    assert!(warnings.contains("the tracked flows reach 2.6"), "{warnings}");
+    assert!(warnings.contains("the scenario's at most 0.0"), "{warnings}");
+}

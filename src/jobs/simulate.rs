@@ -8,6 +8,7 @@ use crate::physics::motion::{analytic_flows, Flows, MotionError};
 use crate::physics::scenario::Scenario;
 use crate::spec::{join, Method, SimulateSpec, SpecError};
 use crate::stats::histogram::{joint_cells, JOINT_CELLS_MAX};
+use crate::stats::kl::small_sample_warning;
 use crate::stats::{flow_stats, kl_flows, FlowStats, Histogram1d, Histogram2d, Kl, BIN_PX};
 
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
@@ -186,6 +187,7 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
             let m = load_flows(ctx, src, "measured", spec.scenario.fps)?;
             let (stats, p) = flow_stats(&m.du, &m.dv);
             let kl = kl_flows((&m.du, &m.dv), (&flows.du, &flows.dv));
+            warnings.extend(small_sample_warning((&m.du, &m.dv), (&flows.du, &flows.dv)));
             if m.du.len() != flows.du.len() {
                 let frames = m.du.len() + 1;
                 let fix = if frames <= crate::spec::scenario::limits::FRAMES_MAX as usize {

@@ -10,6 +10,7 @@ use crate::measure::poc::{PocConfig, Subpixel};
 use crate::measure::render::Roi;
 use crate::measure::track::{track, TrackError, TrackOptions};
 use crate::spec::{join, SpecError, TrackSpec};
+use crate::stats::kl::small_sample_warning;
 use crate::stats::{flow_stats, kl_flows, Kl};
 
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
@@ -75,11 +76,15 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
         .as_ref()
         .map(|s| scenario_flows(s, "scenario"))
         .transpose()?;
-    // The motion model bounds the search: the largest simulated step plus a safety pixel.
-    let max_flow_px = simulated
+    // The search spans the default flow bound, or more where the scenario compared with
+    // moves farther (its largest step plus a pixel): a scenario never narrows what is measured,
+    // so the flows do not depend on the model they are compared with.
+    let simulated_max_px = simulated
         .as_ref()
-        .map(|f| f.du.iter().chain(&f.dv).fold(0.0f64, |m, x| m.max(x.abs())) + 1.0)
-        .unwrap_or(3.0);
+        .map(|f| f.du.iter().chain(&f.dv).fold(0.0f64, |m, x| m.max(x.abs())));
+    let max_flow_px = TrackOptions::default()
+        .max_flow_px
+        .max(simulated_max_px.unwrap_or(0.0) + 1.0);
     let opts = TrackOptions {
         roi: spec.roi,
         threshold: spec.threshold,
@@ -121,6 +126,20 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
         }
     }
     let flows = result.flows;
+    if let Some(model_px) = simulated_max_px {
+        let measured_px = flows
+            .du
+            .iter()
+            .chain(&flows.dv)
+            .filter(|x| x.is_finite())
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        if measured_px > model_px + 1.0 {
+            warnings.push(format!(
+                "the tracked flows reach {measured_px:.2} px per frame, the scenario's at most \
+                 {model_px:.2}: the record moves in a way the scenario compared with does not"
+            ));
+        }
+    }
     if let Some(s) = &spec.scenario {
         if (s.fps - fps).abs() > 1e-6 * fps {
             warnings.push(format!(
@@ -157,7 +176,10 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
                     stats,
                     p_exceed_1px: p,
                 }),
-                (!du.is_empty()).then(|| kl_flows((&du, &dv), (&sim.du, &sim.dv))),
+                (!du.is_empty()).then(|| {
+                    warnings.extend(small_sample_warning((&du, &dv), (&sim.du, &sim.dv)));
+                    kl_flows((&du, &dv), (&sim.du, &sim.dv))
+                }),
             )
         }
         None => (None, None),
