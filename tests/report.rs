@@ -131,6 +131,21 @@ fn illumination_figures_mark_the_crossover() {
         ],
     );
     has(&t[1].1, &["projected LED area S_I (px)", "one pixel"]);
+    assert!(!t[0].1.contains("extended"));
+    // With the extended pixel model the figure draws it and says its options.
+    let r = run(
+        json!({"kind": "illumination", "distances_m": [1, 5, 10, 15, 16, 20, 30],
+        "pixel_model": {"fill_factor": 0.5, "blur_px_at_1m": 2}}),
+    );
+    let t = texts("illumination", &r);
+    has(
+        &t[0].1,
+        &[
+            "extended pixel model: mean over spot positions",
+            "extended pixel model: mean ± sd",
+            "extended pixel model: spot at a random sub-pixel position, fill factor 0.5, blur (px at 1 m) 2",
+        ],
+    );
 }
 
 #[test]
@@ -395,8 +410,69 @@ fn design_specs_name_the_offending_field() {
         ),
         "probability"
     );
+    // The quantity solved for cannot be given as an input (it would be ignored).
+    for (question, given) in [
+        ("led_diameter", json!({"led": {"diameter_mm": 3}})),
+        ("focal_length", json!({"camera": {"focal_length_mm": 50}})),
+        ("pixel_pitch", json!({"camera": {"pixel_pitch_um": 5}})),
+    ] {
+        let mut spec = json!({"kind": "design", "question": question, "target_distance_m": 20});
+        spec.as_object_mut()
+            .unwrap()
+            .extend(given.as_object().unwrap().clone());
+        let e = parse_job(&spec).unwrap_err();
+        let field = given
+            .as_object()
+            .unwrap()
+            .iter()
+            .next()
+            .map(|(k, v)| format!("{k}.{}", v.as_object().unwrap().keys().next().unwrap()));
+        assert_eq!(Some(e.field.clone()), field, "{e}");
+        assert!(e.message.contains("solves for"), "{e}");
+    }
+    // A spot larger than the sensor (1024 x 512 px) is not a design target.
+    let e = parse_job(&json!({"kind": "design", "question": "led_diameter",
+        "target_distance_m": 5, "min_projected_area_px": 1e6}))
+    .unwrap_err();
+    assert_eq!(e.field, "min_projected_area_px", "{e}");
+    assert!(e.message.contains("524288"), "{e}");
     assert_eq!(
         err(json!({"kind": "design", "question": "size"})),
         "question"
     );
+}
+
+/// Inputs that would give empty or off-sensor illumination numbers are refused by field.
+#[test]
+fn illumination_specs_refuse_what_no_camera_images() {
+    let refused = |extra: Value| {
+        let mut spec = json!({"kind": "illumination", "distances_m": [10]});
+        spec.as_object_mut()
+            .unwrap()
+            .extend(extra.as_object().unwrap().clone());
+        parse_job(&spec).unwrap_err()
+    };
+    for (extra, field) in [
+        (
+            json!({"camera": {"pixel_pitch_um": 1e-300}}),
+            "camera.pixel_pitch_um",
+        ),
+        (
+            json!({"camera": {"focal_length_mm": 0.01}}),
+            "camera.focal_length_mm",
+        ),
+        (json!({"led": {"diameter_mm": 1e-300}}), "led.diameter_mm"),
+    ] {
+        let e = refused(extra);
+        assert_eq!(e.field, field, "{e}");
+    }
+    // The paper's camera sees at most 9.29 deg off its axis (its half-diagonal).
+    let e = refused(json!({"incidence_angle_deg": 30}));
+    assert_eq!(e.field, "incidence_angle_deg", "{e}");
+    assert!(e.message.contains("an incidence of 9.29 deg"), "{e}");
+    assert!(parse_job(&json!({"kind": "illumination", "incidence_angle_deg": 9.2})).is_ok());
+    // A pedestal below zero floors the pixel at zero, never below.
+    let r = run(json!({"kind": "illumination", "distances_m": [40],
+        "pixel_model": {"ambient_offset": -0.5}}));
+    assert_eq!(r["rows"][0]["extended_peak_mean"], 0.0, "{r}");
 }

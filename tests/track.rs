@@ -557,6 +557,12 @@ fn the_scenario_compared_with_never_changes_the_tracked_flows() {
     assert_eq!(series(&alone, "du"), series(&still, "du"));
     assert_eq!(series(&alone, "dv"), series(&still, "dv"));
     let warnings = still["warnings"].to_string();
-    assert!(warnings.contains("the tracked flows reach 2.6"), "{warnings}");
-    assert!(warnings.contains("the scenario's at most 0.0"), "{warnings}");
+    assert!(
+        warnings.contains("the tracked flows reach 2.6"),
+        "{warnings}"
+    );
+    assert!(
+        warnings.contains("the scenario's at most 0.0"),
+        "{warnings}"
+    );
 }

@@ -30,7 +30,8 @@ pub struct PixelModel {
     /// Clip level relative to the signal plateau; infinite for no clipping (null in JSON).
     #[schema(nullable)]
     pub saturation_level: f64,
-    /// Pedestal relative to the signal plateau.
+    /// Pedestal relative to the signal plateau; negative for a black level subtracted too
+    /// far (the value floors at zero).
     pub ambient_offset: f64,
 }
 
@@ -60,7 +61,11 @@ impl PixelModel {
 
     fn value(&self, spot_area_px: f64, ex: f64, ey: f64) -> f64 {
         let signal = spot_area_px * ex * ey / self.fill_factor;
-        (signal + self.ambient_offset).min(self.saturation_level)
+        // A negative pedestal (a black level subtracted too far) floors at zero, as a
+        // sensor's output does.
+        (signal + self.ambient_offset)
+            .max(0.0)
+            .min(self.saturation_level)
     }
 
     /// The modelled positions of the spot's centre: with a random position, the K x K cells of a

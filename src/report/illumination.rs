@@ -77,6 +77,25 @@ fn model_notes(result: &Value) -> Vec<String> {
     if !first.is_empty() {
         notes.push(first.join(" · "));
     }
+    if let Some(m) = result.get("pixel_model").filter(|m| m.is_object()) {
+        let mut parts = vec![if m["random_position"] == Value::Bool(false) {
+            "spot centred on a pixel".to_string()
+        } else {
+            "spot at a random sub-pixel position".to_string()
+        }];
+        // Only what differs from the paper's pixel (a clip level of null is none).
+        for (field, name, paper) in [
+            ("fill_factor", "fill factor", 1.0),
+            ("blur_px_at_1m", "blur (px at 1 m)", 0.0),
+            ("saturation_level", "clip level", f64::INFINITY),
+            ("ambient_offset", "pedestal", 0.0),
+        ] {
+            if let Some(x) = num(m, &[field]).filter(|&x| x != paper) {
+                parts.push(format!("{name} {}", tick(x)));
+            }
+        }
+        notes.push(format!("extended pixel model: {}", parts.join(", ")));
+    }
     if let Some(c) = crossover(result) {
         notes.push(format!("S_I = 1 px at {c:.2} m: nearer, the brightest pixel is flat; farther, it falls as 1/d²"));
     }
@@ -112,7 +131,24 @@ fn crossover_mark(result: &Value) -> Vec<(f64, String)> {
 pub fn brightest_pixel(result: &Value) -> Option<String> {
     let crossover = crossover(result);
     let model = curve(&rows(result, "rows"), "normalized_peak");
-    let extended = curve(&rows(result, "extended_rows"), "normalized_peak");
+    // An audit's fitted model, or an illumination job's `pixel_model`: its mean over spot
+    // positions, with a band of one sd either side.
+    let audit_extended = curve(&rows(result, "extended_rows"), "normalized_peak");
+    let job_rows = rows(result, "rows");
+    let (extended, spread) = if audit_extended.is_empty() {
+        let mean = curve(&job_rows, "extended_peak_mean");
+        let sd = curve(&job_rows, "extended_peak_sd");
+        let band = |sign: f64| -> Vec<(f64, f64)> {
+            mean.iter()
+                .zip(&sd)
+                .map(|(&(d, m), &(_, s))| (d, m + sign * s))
+                .collect()
+        };
+        let spread = (!sd.is_empty()).then(|| (band(1.0), band(-1.0)));
+        (mean, spread)
+    } else {
+        (audit_extended, None)
+    };
     let (points, scale_note) = measured(result, crossover);
     let mut series = Vec::new();
     if !model.is_empty() {
@@ -125,10 +161,22 @@ pub fn brightest_pixel(result: &Value) -> Option<String> {
     }
     if !extended.is_empty() {
         series.push(Series {
-            label: "extended model".to_string(),
+            label: if spread.is_some() {
+                "extended pixel model: mean over spot positions".to_string()
+            } else {
+                "extended model".to_string()
+            },
             points: extended,
             style: Style::Dashed,
             color: color(2),
+        });
+    }
+    if let Some((above, below)) = spread {
+        series.push(Series {
+            label: "extended pixel model: mean ± sd".to_string(),
+            points: above.into_iter().chain(below).collect(),
+            style: Style::Points,
+            color: color(3),
         });
     }
     if !points.is_empty() {

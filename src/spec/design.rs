@@ -179,11 +179,31 @@ pub fn parse_design(value: &Value) -> Result<DesignSpec, SpecError> {
                 }
                 _ => range_of(own, dto.pixel_pitch_range_um, limits::PIXEL_PITCH_UM)?,
             };
-            let camera = dto.camera.unwrap_or_default().resolve("camera")?;
+            let camera_dto = dto.camera.unwrap_or_default();
             let led_dto = dto.led.unwrap_or(LedDto {
                 diameter_mm: None,
                 half_angle_deg: None,
             });
+            // The quantity asked for is the answer, not an input: given, it would be ignored.
+            let (answer_field, given) = match q {
+                Question::LedDiameter => ("led.diameter_mm", led_dto.diameter_mm.is_some()),
+                Question::FocalLength => (
+                    "camera.focal_length_mm",
+                    camera_dto.focal_length_mm.is_some(),
+                ),
+                _ => ("camera.pixel_pitch_um", camera_dto.pixel_pitch_um.is_some()),
+            };
+            if given {
+                return Err(SpecError::new(
+                    answer_field,
+                    format!(
+                        "is what design question '{}' solves for, so it cannot be given; say \
+                         what is available with {own}",
+                        q.name()
+                    ),
+                ));
+            }
+            let camera = camera_dto.resolve("camera")?;
             let led = Led {
                 diameter_mm: limits::LENGTH_MM
                     .check("led.diameter_mm", led_dto.diameter_mm.unwrap_or(5.0))?,
@@ -212,7 +232,9 @@ pub fn parse_design(value: &Value) -> Result<DesignSpec, SpecError> {
                     format!("must exceed {which} ({focal_mm} mm) for a real image"),
                 ));
             }
-            let min_projected_area_px = Range::open_closed(0.0, 1e12).check(
+            // An LED image larger than the sensor is no longer a spot in the frame.
+            let sensor_px = f64::from(camera.width_px) * f64::from(camera.height_px);
+            let min_projected_area_px = Range::open_closed(0.0, sensor_px).check(
                 "min_projected_area_px",
                 dto.min_projected_area_px.unwrap_or(1.0),
             )?;

@@ -131,6 +131,21 @@ pub(super) fn parse_illumination(value: &Value) -> Result<IlluminationSpec, Spec
             dto.incidence_angle_deg.unwrap_or(0.0),
         )?,
     };
+    // Light arriving at psi images f tan(psi) from the principal point: it must land on the
+    // sensor, whose farthest pixel is its half-diagonal away.
+    let off_centre_px = camera.focal_px() * angles.incidence_deg.to_radians().tan();
+    let half_diagonal_px = 0.5 * f64::from(camera.width_px).hypot(f64::from(camera.height_px));
+    if off_centre_px > half_diagonal_px {
+        let widest_deg = (half_diagonal_px / camera.focal_px()).atan().to_degrees();
+        return Err(SpecError::new(
+            "incidence_angle_deg",
+            format!(
+                "images the LED {off_centre_px:.0} px from the principal point, off the sensor \
+                 ({}x{} px: at most {half_diagonal_px:.0} px, an incidence of {widest_deg:.2} deg)",
+                camera.width_px, camera.height_px
+            ),
+        ));
+    }
     Ok(IlluminationSpec {
         camera,
         led,

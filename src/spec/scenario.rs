@@ -22,13 +22,17 @@ pub mod limits {
     pub const FRAMES_MAX: u32 = 1_000_000;
     pub const DISTANCE_M: Range = Range::open_closed(1.0, 10_000.0);
     pub const OFFSET_M: Range = Range::closed(-1000.0, 1000.0);
-    pub const FOCAL_LENGTH_MM: Range = Range::open_closed(0.0, 5000.0);
-    pub const PIXEL_PITCH_UM: Range = Range::open_closed(0.0, 1000.0);
+    /// From a phone's 0.1 mm micro-lens up: near zero every image collapses to the principal
+    /// point and the illumination model's numbers underflow.
+    pub const FOCAL_LENGTH_MM: Range = Range::closed(0.1, 5000.0);
+    /// The smallest sensor pixels are about 0.5 um.
+    pub const PIXEL_PITCH_UM: Range = Range::closed(0.1, 1000.0);
     pub const SIDE_PX_MIN: u32 = 2;
     pub const SIDE_PX_MAX: u32 = 16_384;
     pub const F_NUMBER: Range = Range::closed(0.5, 128.0);
     pub const LEDS_MAX: u32 = 256;
-    pub const LENGTH_MM: Range = Range::open_closed(0.0, 10_000.0);
+    /// LED sizes and pitches, from a 1 um micro-LED up.
+    pub const LENGTH_MM: Range = Range::closed(0.001, 10_000.0);
     pub const SPACING_M: Range = Range::closed(0.0, 20.0);
     /// Below about 6e-7 deg cos rounds to 1 and the Lambertian order is infinite; no LED or
     /// laser diode is near 0.001 deg.

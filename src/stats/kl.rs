@@ -344,7 +344,10 @@ mod tests {
         let (model_u, model_v) = (draw(4999), draw(4999));
         let (short_u, short_v) = (draw(50), draw(50));
         let warning = small_sample_warning((&short_u, &short_v), (&model_u, &model_v)).unwrap();
-        assert!(warning.contains("the KL rests on 50 measured pair(s)"), "{warning}");
+        assert!(
+            warning.contains("the KL rests on 50 measured pair(s)"),
+            "{warning}"
+        );
         let (long_u, long_v) = (draw(4999), draw(4999));
         assert_eq!(
             small_sample_warning((&long_u, &long_v), (&model_u, &model_v)),
