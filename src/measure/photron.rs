@@ -190,11 +190,28 @@ impl<R: Read + Seek> FrameSource for MrawReader<R> {
                     0
                 };
                 let mask = ((1u32 << h.effective_bits) - 1) as u16;
-                out.extend(
-                    self.raw
-                        .chunks_exact(2)
-                        .map(|c| (u16::from_le_bytes([c[0], c[1]]) >> shift) & mask),
-                )
+                let words = self.raw.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]));
+                // Lower-side words must fit the effective depth: bits above it mean the header's
+                // depth or side is wrong, and masking them would corrupt the image unseen.
+                if !h.high_side {
+                    if let Some(i) = words.clone().position(|w| w > mask) {
+                        let w = h.width_px as usize;
+                        return Err(FrameError::new(
+                            &self.file,
+                            format!(
+                                "frame {}, pixel (x {}, y {}): value {} exceeds the header's \
+                                 {}-bit EffectiveBit Depth on the lower side (at most {mask}); \
+                                 the header's EffectiveBit Depth or Side does not match the data",
+                                self.next,
+                                i % w,
+                                i / w,
+                                words.clone().nth(i).unwrap_or(0),
+                                h.effective_bits
+                            ),
+                        ));
+                    }
+                }
+                out.extend(words.map(|word| (word >> shift) & mask))
             }
         }
         self.next += 1;
@@ -248,6 +265,49 @@ mod tests {
             e.message.contains("truncated") && e.message.contains("24 bytes"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn unpacks_16_and_8_bit_words_and_refuses_bits_above_the_effective_depth() {
+        let mut buf = Vec::new();
+        let sixteen = |side: &str| {
+            CIH.replace("Color Bit : 12", "Color Bit : 16")
+                .replace("Side : Lower", &format!("Side : {side}"))
+        };
+        let words = |ws: [u16; 8]| -> Vec<u8> {
+            ws.iter().flat_map(|w| w.to_le_bytes()).collect::<Vec<u8>>()
+        };
+        // Lower side: the word is the value.
+        let h = parse_header(sixteen("Lower").as_bytes(), "c.cih").unwrap();
+        let mut data = words([0, 1, 4095, 7, 0, 0, 0, 0]);
+        data.extend(words([0, 0, 0, 0, 0, 0, 0x1000, 0]));
+        let mut r = MrawReader::new(Cursor::new(data), h, "c.mraw").unwrap();
+        assert!(r.next_frame(&mut buf).unwrap());
+        assert_eq!(&buf[..4], &[0, 1, 4095, 7]);
+        let e = r.next_frame(&mut buf).unwrap_err();
+        assert!(
+            e.message
+                .starts_with("frame 1, pixel (x 2, y 1): value 4096 exceeds the header's 12-bit"),
+            "{e}"
+        );
+        // Higher side: the value sits in the top 12 bits.
+        let h = parse_header(sixteen("Higher").as_bytes(), "d.cih").unwrap();
+        let mut data = words([0xABC0, 0x0010, 0, 0, 0, 0, 0, 0]);
+        data.extend(words([0; 8]));
+        let mut r = MrawReader::new(Cursor::new(data), h, "d.mraw").unwrap();
+        assert!(r.next_frame(&mut buf).unwrap());
+        assert_eq!(&buf[..2], &[0xABC, 0x001]);
+        // 8 bit: one byte a pixel.
+        let eight = CIH
+            .replace("Color Bit : 12", "Color Bit : 8")
+            .replace("Depth : 12", "Depth : 8");
+        let h = parse_header(eight.as_bytes(), "e.cih").unwrap();
+        let data: Vec<u8> = (0..16).map(|i| i * 16).collect();
+        let mut r = MrawReader::new(Cursor::new(data), h, "e.mraw").unwrap();
+        assert!(r.next_frame(&mut buf).unwrap());
+        assert_eq!(buf, (0..8).map(|i| i * 16).collect::<Vec<u16>>());
+        assert!(r.next_frame(&mut buf).unwrap());
+        assert_eq!(buf[0], 128);
     }
 
     #[test]
