@@ -58,16 +58,23 @@ fn read_spec(path: &str) -> Result<String, String> {
             .map_err(|e| format!("cannot read the spec from stdin: {e}"))?;
         Ok(s)
     } else {
-        std::fs::read_to_string(path).map_err(|e| format!("cannot read the spec {path}: {e}"))
+        match std::fs::metadata(path) {
+            Ok(m) if !m.is_file() => Err(format!(
+                "cannot read the spec {path}: not a regular file (give a JSON file, or - for stdin)"
+            )),
+            _ => std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read the spec {path}: {e}")),
+        }
     }
 }
 
 fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode {
+    // An unreadable spec file is not an invalid spec: exit 1, as for any other failure.
     let text = match read_spec(spec_path) {
         Ok(t) => t,
         Err(e) => {
             eprintln!("{e}");
-            return ExitCode::from(2);
+            return ExitCode::from(1);
         }
     };
     let spec = match parse_job_str(&text) {

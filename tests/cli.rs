@@ -203,6 +203,11 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             "kind: unknown job kind 'teleport'",
         ),
         (r#"{"scenario":{}}"#, "kind"),
+        // A device never ends: refused before any reader waits on it.
+        (
+            r#"{"kind":"simulate","scenario":{"link":"i2v"},"measured":{"file":"/dev/zero"}}"#,
+            "measured: /dev/zero: not a regular file or a folder of frames",
+        ),
         (r#"{"kind":"simulate","#, "invalid JSON at line 1"),
     ];
     for (spec, want) in cases {
@@ -218,6 +223,27 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             1,
             "{spec}: one line, got {err:?}"
         );
+    }
+}
+
+/// A spec that cannot be read is not an invalid spec: exit 1 (CONVENTIONS.md), one line.
+#[test]
+fn an_unreadable_spec_file_exits_1() {
+    for (path, want) in [
+        (
+            "no/such/spec.json",
+            "cannot read the spec no/such/spec.json: No such file",
+        ),
+        (
+            "/dev/zero",
+            "cannot read the spec /dev/zero: not a regular file",
+        ),
+    ] {
+        let out = occsim_stdin(&["run", path], "");
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(1), "{path}: {err}");
+        assert!(err.starts_with(want), "{path}: {err}");
+        assert!(out.stdout.is_empty());
     }
 }
 

@@ -259,6 +259,13 @@ async fn a_report_of_an_unfinished_job_shows_its_status() {
             .await;
         assert_eq!(r.status, StatusCode::CONFLICT, "{}", r.text);
         assert_eq!(r.body["error"]["code"], "conflict");
+        // A sweep draws its points while it runs; another job once it succeeded.
+        let when = if *id == slow {
+            "once its first point is done"
+        } else {
+            "once it succeeded"
+        };
+        assert!(r.text.contains(when), "{}", r.text);
     }
     let r = app.get(&format!("/v1/jobs/{slow}/result.csv")).await;
     assert_eq!(r.status, StatusCode::CONFLICT, "{}", r.text);

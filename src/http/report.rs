@@ -95,8 +95,14 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> 
 }
 
 fn no_result(row: &JobRow, what: &str) -> Error {
+    // A sweep shows its finished points while it runs (or after it stopped): none are yet.
+    let when = if row.kind == "sweep" && matches!(row.status.as_str(), "queued" | "running") {
+        "once its first point is done (they are drawn while it runs)"
+    } else {
+        "once it succeeded"
+    };
     Error::Conflict(format!(
-        "job {} is {}; {what} exist once it succeeded",
+        "job {} is {}; {what} exist {when}",
         row.id, row.status
     ))
 }

@@ -63,6 +63,19 @@ impl DataSources for LocalFiles {
                 };
                 Err(SpecError::new(field, format!("{}: no such file or directory{from}", p.display())).into())
             }
+            // A device or a pipe never ends (/dev/zero) or ends unseen: only a file or a folder
+            // of frames is a record.
+            Source::File(p) if !p.metadata().is_ok_and(|m| m.is_file() || m.is_dir()) => {
+                Err(SpecError::new(
+                    field,
+                    format!(
+                        "{}: not a regular file or a folder of frames (a device or a pipe is \
+                         not read as a record)",
+                        p.display()
+                    ),
+                )
+                .into())
+            }
             Source::File(p) => Ok(p.clone()),
             Source::Dataset(id) => Err(SpecError::new(
                 field,

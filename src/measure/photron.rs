@@ -190,7 +190,10 @@ impl<R: Read + Seek> FrameSource for MrawReader<R> {
                     0
                 };
                 let mask = ((1u32 << h.effective_bits) - 1) as u16;
-                let words = self.raw.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]));
+                let words = self
+                    .raw
+                    .chunks_exact(2)
+                    .map(|c| u16::from_le_bytes([c[0], c[1]]));
                 // Lower-side words must fit the effective depth: bits above it mean the header's
                 // depth or side is wrong, and masking them would corrupt the image unseen.
                 if !h.high_side {
