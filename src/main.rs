@@ -106,8 +106,8 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
             }
             Ok(_) => {
                 eprintln!(
-                    "--shard applies to sweep specs only; this spec is a {}",
-                    spec.kind()
+                    "--shard applies to sweep specs only; this spec is {}",
+                    occsim::jobs::a_kind(spec.kind())
                 );
                 return ExitCode::from(2);
             }
@@ -200,11 +200,22 @@ fn write_figures(
     });
     let path = dir.join("report.html");
     std::fs::write(&path, page).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    let listed = if names.is_empty() {
+        // Say why, rather than an empty list.
+        let why = if kind == "sweep" {
+            "a sweep's figures plot against a numeric axis (speed_kmh when swept), and this one \
+             sweeps none"
+        } else {
+            "the result holds nothing its figures draw"
+        };
+        format!("no figure: {why} (docs/figures.md lists each kind's)")
+    } else {
+        names.join(", ")
+    };
     eprintln!(
-        "wrote {} figure(s) and report.html to {}: {}",
+        "wrote {} figure(s) and report.html to {}: {listed}",
         names.len(),
         dir.display(),
-        names.join(", ")
     );
     Ok(())
 }

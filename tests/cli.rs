@@ -203,6 +203,15 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             "kind: unknown job kind 'teleport'",
         ),
         (r#"{"scenario":{}}"#, "kind"),
+        // An axis that is no scenario field is named as the axis, its values as values.
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v"},"axes":{"speed":[30]}}"#,
+            "axes.speed: is not a scenario field: unknown field `speed`",
+        ),
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v"},"axes":{"vibration":[{},{"camera":{"wobble":{}}}]}}"#,
+            "axes.vibration[1]: unknown field `wobble`",
+        ),
         // A device never ends: refused before any reader waits on it.
         (
             r#"{"kind":"simulate","scenario":{"link":"i2v"},"measured":{"file":"/dev/zero"}}"#,

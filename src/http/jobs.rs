@@ -284,8 +284,8 @@ pub async fn get_points(
     if row.kind != "sweep" {
         return Err(Error::Missing {
             message: format!(
-                "points are for sweeps; job {id} is a {} job: read its result at /v1/jobs/{id}/result",
-                row.kind
+                "points are for sweeps; job {id} is {} job: read its result at /v1/jobs/{id}/result",
+                crate::jobs::a_kind(&row.kind)
             ),
             field: "id",
         });

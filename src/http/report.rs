@@ -155,13 +155,9 @@ pub async fn get_figure(
             let shown = super::extract::truncate(&file, 60);
             let message = match name {
                 Some(n) => format!(
-                    "no figure '{}' for a{} {kind} job; available: {available}",
+                    "no figure '{}' for {} job; available: {available}",
                     super::extract::truncate(&n, 60),
-                    if kind.starts_with(['a', 'e', 'i', 'o', 'u']) {
-                        "n"
-                    } else {
-                        ""
-                    }
+                    crate::jobs::a_kind(&kind)
                 ),
                 None => format!("figure URLs end in .svg, got '{shown}'; available: {available}"),
             };
@@ -251,8 +247,8 @@ pub async fn get_result_csv(
     if job.row.kind != "sweep" {
         return Err(Error::Missing {
             message: format!(
-                "result.csv is for sweeps; job {id} is a {} job: read its result JSON at /v1/jobs/{id}/result",
-                job.row.kind
+                "result.csv is for sweeps; job {id} is {} job: read its result JSON at /v1/jobs/{id}/result",
+                crate::jobs::a_kind(&job.row.kind)
             ),
             field: "id",
         });

@@ -213,7 +213,8 @@ fn tracking_window(s: &Scenario, p: f64) -> Result<DesignResult, JobError> {
     let mut assumptions = motion_assumptions(s);
     if p > 1.0 - 1.0 / pairs as f64 {
         assumptions.push(format!(
-            "With {pairs} pairs, probability {p} is the largest motion simulated: use more frames to resolve it."
+            "With {pairs} pair{}, probability {p} is the largest motion simulated: use more frames to resolve it.",
+            if pairs == 1 { "" } else { "s" }
         ));
     }
     Ok(DesignResult {

@@ -46,6 +46,16 @@ pub trait DataSources: Sync {
     fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError>;
 }
 
+/// A job kind with its article, for messages: "a sweep", "an illumination".
+pub fn a_kind(kind: &str) -> String {
+    let article = if kind.starts_with(['a', 'e', 'i', 'o', 'u']) {
+        "an"
+    } else {
+        "a"
+    };
+    format!("{article} {kind}")
+}
+
 /// `occsim run`: `{"file": path}` is a local file; datasets live on a server.
 pub struct LocalFiles;
 

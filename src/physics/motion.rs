@@ -38,9 +38,21 @@ pub enum MotionError {
     #[error("the transmitter comes within {MIN_DEPTH_M} m of the camera at frame {frame} (t = {time_s:.3} s)")]
     Reached { frame: usize, time_s: f64 },
     #[error(
-        "the transmitter leaves the image at frame {frame} (u = {u_px:.1} px, v = {v_px:.1} px)"
+        "the transmitter leaves the image at frame {frame} (u = {} px, v = {} px)",
+        image_px(*.u_px),
+        image_px(*.v_px)
     )]
     LeavesImage { frame: usize, u_px: f64, v_px: f64 },
+}
+
+/// An image coordinate for a message: a tenth of a pixel, or three digits and an exponent far
+/// off the sensor (a pinhole at a near-zero depth throws the image billions of pixels away).
+fn image_px(x: f64) -> String {
+    if x.abs() < 1e7 {
+        format!("{x:.1}")
+    } else {
+        format!("{x:.3e}")
+    }
 }
 
 /// Nominal distance along the axis at time t, without vibration.

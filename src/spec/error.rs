@@ -41,7 +41,7 @@ pub fn from_value<T: serde::de::DeserializeOwned>(
         } else {
             join(path, &inner)
         };
-        let message = e.inner().to_string();
+        let message = readable_expectation(&e.inner().to_string());
         // serde reports a missing field at its parent; name the field itself.
         if let Some(name) = message
             .strip_prefix("missing field `")
@@ -60,6 +60,22 @@ pub fn from_value<T: serde::de::DeserializeOwned>(
         }
         SpecError::new(field, message)
     })
+}
+
+/// serde names the Rust type it expected ("expected struct PixelModelDto", "expected enum
+/// SourceDto"): a user is told of a JSON object instead.
+fn readable_expectation(message: &str) -> String {
+    for (rust, json) in [
+        ("expected struct ", "expected a JSON object"),
+        ("expected enum ", "expected one of the documented forms"),
+    ] {
+        if let Some(at) = message.find(rust) {
+            let name = &message[at + rust.len()..];
+            let after = name.trim_start_matches(|c: char| c.is_alphanumeric() || c == '_');
+            return format!("{}{json}{after}", &message[..at]);
+        }
+    }
+    message.to_string()
 }
 
 /// Range checks with messages in interval notation: `must be in (0, 300], got -5`.
@@ -181,5 +197,18 @@ mod number_tests {
         assert_eq!(super::number(-5.0), "-5");
         assert_eq!(super::number(1e-300), "1e-300");
         assert_eq!(super::number(1e308), "1e308");
+    }
+
+    #[test]
+    fn a_type_error_names_json_not_rust_types() {
+        assert_eq!(
+            super::readable_expectation("invalid type: integer `5`, expected struct PixelModelDto"),
+            "invalid type: integer `5`, expected a JSON object"
+        );
+        assert_eq!(
+            super::readable_expectation("invalid type: map, expected struct Foo at line 1"),
+            "invalid type: map, expected a JSON object at line 1"
+        );
+        assert_eq!(super::readable_expectation("expected f64"), "expected f64");
     }
 }

@@ -114,8 +114,9 @@ pub(super) fn parse_illumination(value: &Value) -> Result<IlluminationSpec, Spec
             return Err(SpecError::new(
                 format!("distances_m[{i}]"),
                 format!(
-                    "must exceed the focal length ({} mm) for a real image, got {d} m",
-                    camera.focal_length_mm
+                    "must exceed the focal length ({} mm) for a real image, got {} m",
+                    camera.focal_length_mm,
+                    super::error::number(d)
                 ),
             ));
         }

@@ -233,6 +233,16 @@ pub(super) fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
                     || e.field.starts_with(&format!("base.{name}["))
             });
             match swept {
+                // An axis that is no scenario field is the axis's fault, not its value's.
+                Some(((name, _), _))
+                    if e.field == format!("base.{name}")
+                        && e.message.starts_with("unknown field") =>
+                {
+                    SpecError::new(
+                        format!("axes.{name}"),
+                        format!("is not a scenario field: {}", e.message),
+                    )
+                }
                 Some(((name, _), &i)) => {
                     SpecError::new(format!("axes.{name}[{i}]"), e.message.clone())
                 }
