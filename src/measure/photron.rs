@@ -198,7 +198,7 @@ impl<R: Read + Seek> FrameSource for MrawReader<R> {
                 // depth or side is wrong, and masking them would corrupt the image unseen.
                 if !h.high_side {
                     if let Some(i) = words.clone().position(|w| w > mask) {
-                        let w = h.width_px as usize;
+                        let w = h.width_px;
                         return Err(FrameError::new(
                             &self.file,
                             format!(
