@@ -425,6 +425,26 @@ fn a_blinking_transmitter_is_audited_across_its_off_frames() {
         worst < 0.2,
         "a bridge is {worst} px off the analytic displacement"
     );
+    // The pairs a bridge spans have no estimate of their own: JSON null, on both axes.
+    let (du, dv) = (series(&tracked, "du"), series(&tracked, "dv"));
+    for b in bridged {
+        let (first, n) = (
+            b["first_pair"].as_u64().unwrap() as usize,
+            b["pairs"].as_u64().unwrap() as usize,
+        );
+        assert!(
+            du[first..first + n].iter().all(Option::is_none)
+                && dv[first..first + n].iter().all(Option::is_none),
+            "pairs {first}..{} hold estimates",
+            first + n
+        );
+    }
+    let estimated = du.iter().filter(|x| x.is_some()).count();
+    assert!(
+        estimated > 0 && estimated < du.len(),
+        "{estimated} of {}",
+        du.len()
+    );
 
     // The audit takes the record's length from the frames (the last two pairs follow the last
     // lit frame, 1997, and are left out).
@@ -565,4 +585,29 @@ fn the_scenario_compared_with_never_changes_the_tracked_flows() {
         warnings.contains("the scenario's at most 0.0"),
         "{warnings}"
     );
+}
+
+/// A folder of frames is read in name order with numbers as numbers: frame_2 before frame_10
+/// (a plain text sort would put frame_10 second and turn the steady motion into jumps).
+#[test]
+fn a_folder_of_unpadded_frames_is_tracked_in_numeric_order() {
+    let dir = tempfile::tempdir().unwrap();
+    for k in 0..12 {
+        let img: Vec<u16> = spot_image(32, 32, 12.0 + 0.4 * k as f64, 15.0, 2.0, 1.2, 200.0)
+            .iter()
+            .map(|&p| (p + 10.0).round() as u16)
+            .collect();
+        let pgm = occsim::measure::images::encode_pgm(32, 32, 255, &img);
+        std::fs::write(dir.path().join(format!("frame_{}.pgm", k + 1)), pgm).unwrap();
+    }
+    let v = run(&format!(
+        r#"{{"kind":"track","frames":{{"file":"{}"}},"fps":1000}}"#,
+        dir.path().display()
+    ))
+    .unwrap();
+    let du = series(&v, "du");
+    assert_eq!(du.len(), 11);
+    for u in &du {
+        assert!((u.unwrap() - 0.4).abs() < 0.02, "{du:?}");
+    }
 }

@@ -105,11 +105,14 @@ fn open_dir(dir: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
             ),
         ));
     }
-    let images: Vec<PathBuf> = entries
+    let mut images: Vec<PathBuf> = entries
         .iter()
         .filter(|p| matches!(ext_lower(p).as_str(), "png" | "pgm"))
         .cloned()
         .collect();
+    // In name order with numbers read as numbers: frame_2 before frame_10, as a camera that
+    // does not pad its counters means them.
+    images.sort_by(|a, b| natural_order(&a.to_string_lossy(), &b.to_string_lossy()));
     if images.is_empty() {
         return Err(FrameError::new(
             &shown(dir),
@@ -117,6 +120,36 @@ fn open_dir(dir: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
         ));
     }
     ImageFolder::new(images).map(|f| Box::new(f) as Box<dyn FrameSource + Send>)
+}
+
+/// Compares names with each run of digits taken as a number ("f2" < "f10"); equal numbers
+/// written differently ("f02", "f2") fall back to the text.
+pub fn natural_order(a: &str, b: &str) -> std::cmp::Ordering {
+    fn chunks(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let bytes = s.as_bytes();
+        for i in 1..=bytes.len() {
+            if i == bytes.len() || bytes[i].is_ascii_digit() != bytes[start].is_ascii_digit() {
+                out.push((bytes[start].is_ascii_digit(), &s[start..i]));
+                start = i;
+            }
+        }
+        out
+    }
+    let (ca, cb) = (chunks(a), chunks(b));
+    for (&(da, x), &(db, y)) in ca.iter().zip(&cb) {
+        let order = if da && db {
+            let (x, y) = (x.trim_start_matches('0'), y.trim_start_matches('0'));
+            x.len().cmp(&y.len()).then_with(|| x.cmp(y))
+        } else {
+            x.cmp(y)
+        };
+        if order.is_ne() {
+            return order;
+        }
+    }
+    ca.len().cmp(&cb.len()).then_with(|| a.cmp(b))
 }
 
 /// A directory of single-image frames; the first frame fixes the size and bit depth.
