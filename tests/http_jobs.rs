@@ -374,7 +374,7 @@ fn npy_u8(t: usize, h: usize, w: usize) -> Vec<u8> {
 
 #[tokio::test]
 async fn datasets_are_listed_newest_first_filtered_and_paged() {
-    let app = TestApp::spawn().await;
+    let app = TestApp::spawn_with(|a| a.workers = Some(1), None).await;
     let mut csv_ids = Vec::new();
     for rows in [300, 310, 320] {
         let up = app.upload(&[("file", "flows.csv", flows_csv(rows))]).await;
@@ -430,6 +430,29 @@ async fn datasets_are_listed_newest_first_filtered_and_paged() {
     );
     let after = app.get("/v1/datasets?format=csv").await;
     assert_eq!(ids(&after.body), [csv_ids[2].clone(), csv_ids[0].clone()]);
+
+    // A dataset an unfinished job reads cannot be deleted: 409 with the count, until the job
+    // is done. One worker, busy with a slow sweep, keeps the reading job queued.
+    let reader = json!({"kind": "simulate", "scenario": {"link": "v2v", "frames": 300},
+                        "measured": {"dataset": csv_ids[0]}});
+    let slow = app.submit_ok(&slow_sweep()).await;
+    wait_status(&app, &slow, "running").await;
+    let queued = app.submit_ok(&reader).await;
+    let busy = app.delete_dataset(&csv_ids[0]).await;
+    assert_eq!(busy.status, StatusCode::CONFLICT, "{}", busy.text);
+    assert!(
+        busy.text.contains("is read by 1 queued or running job(s)"),
+        "{}",
+        busy.text
+    );
+    assert_eq!(app.dataset(&csv_ids[0]).await.status, StatusCode::OK);
+    app.cancel(&queued).await;
+    app.cancel(&slow).await;
+    wait_status(&app, &queued, "cancelled").await;
+    let freed = app.delete_dataset(&csv_ids[0]).await;
+    assert_eq!(freed.status, StatusCode::NO_CONTENT, "{}", freed.text);
+    let after = app.get("/v1/datasets?format=csv").await;
+    assert_eq!(ids(&after.body), [csv_ids[2].clone()]);
 
     for (query, field) in [
         ("format=mp4", "format"),
@@ -687,6 +710,13 @@ async fn a_token_guards_every_mutating_endpoint() {
     for req in wrong {
         let resp = req.send().await.unwrap();
         assert_eq!(resp.status(), StatusCode::UNAUTHORIZED);
+        // RFC 6750: a 401 says which scheme it wants.
+        assert_eq!(
+            resp.headers()
+                .get("www-authenticate")
+                .and_then(|v| v.to_str().ok()),
+            Some("Bearer")
+        );
         let body: Value = resp.json().await.unwrap();
         assert_eq!(body["error"]["code"], "unauthorized");
     }
