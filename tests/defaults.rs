@@ -22,8 +22,11 @@ fn run(spec: &str) -> Value {
     .unwrap()
 }
 
+/// At the calibration seed the defaults give the paper's variances to 0.1 % (they were
+/// calibrated there): dropping a mode (about a tenth of the variance) or a body translation
+/// (about 1 %) fails here; other seeds spread by the draw (next test).
 #[test]
-fn defaults_reproduce_the_papers_simulated_variances_within_20_percent() {
+fn defaults_reproduce_the_papers_simulated_variances_at_the_calibration_seed() {
     for link in Link::ALL {
         let (_, flows) = analytic_flows(&defaults::scenario(link)).unwrap();
         let (stats, _) = flow_stats(&flows.du, &flows.dv);
@@ -33,7 +36,7 @@ fn defaults_reproduce_the_papers_simulated_variances_within_20_percent() {
             (stats.dv.variance_px2, want_v, "dv"),
         ] {
             assert!(
-                (got / want - 1.0).abs() <= 0.20,
+                (got / want - 1.0).abs() <= 1e-3,
                 "{link:?} var {axis}: {got} vs paper {want}"
             );
         }
@@ -195,4 +198,8 @@ fn results_are_bit_identical_with_one_and_two_threads() {
     assert_eq!(on(1, spec), on(2, spec));
     let sim = r#"{"kind":"simulate","scenario":{"link":"i2v","seed":5},"include_flows":true}"#;
     assert_eq!(on(1, sim), on(2, sim));
+    // The image method renders and measures its pairs in parallel chunks.
+    let image = r#"{"kind":"simulate","method":"image","scenario":{"link":"i2v","seed":5,
+                    "frames":400,"distance_m":50},"include_flows":true}"#;
+    assert_eq!(on(1, image), on(2, image));
 }

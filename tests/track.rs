@@ -228,6 +228,32 @@ fn image_and_analytic_methods_agree() {
             (vi / va - 1.0).abs() <= 0.10,
             "{axis} variances {va} vs {vi}"
         );
+        // Pair by pair, not only in distribution: a mirrored axis or a shifted pair would keep
+        // the moments and fail here.
+        let flows = |r: &Value| -> Vec<f64> {
+            r["flows"][axis]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        };
+        let (fa, fi) = (flows(&a), flows(&i));
+        assert_eq!(fa.len(), fi.len());
+        let n = fa.len() as f64;
+        let rms = (fa
+            .iter()
+            .zip(&fi)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
+        let (mx, my) = (mean(&fa), mean(&fi));
+        let cov: f64 = fa.iter().zip(&fi).map(|(x, y)| (x - mx) * (y - my)).sum();
+        let corr = cov / (va * vi).sqrt() / n;
+        assert!(rms < 0.05, "{axis}: rms difference {rms} px");
+        assert!(corr > 0.95, "{axis}: correlation {corr}");
     }
 }
 

@@ -175,8 +175,14 @@ mod tests {
             random_position: true,
             ..PixelModel::PAPER
         };
+        // By hand for S_I = 0.5 (a square of side a = 0.7071 landing uniformly): along each
+        // axis the pixel holds all of it for |o| <= (1 - a) / 2 (a share 1 - a), else a
+        // fraction falling linearly from 1 to 1/2, so E = (1 - a) + a 3/4 = 0.8232 and
+        // E[e^2] = (1 - a) + a 7/12 = 0.7054; the peak is 0.5 ex ey, ex and ey independent:
+        // mean 0.5 0.8232^2 = 0.3388, sd sqrt(0.25 0.7054^2 - 0.3388^2) = 0.0981.
         let (small, sd_small) = model.peak_moments(0.5, 20.0);
-        assert!(small < 0.5 * 0.8 && sd_small > 0.05, "{small} {sd_small}");
+        assert!((small - 0.3388).abs() < 0.002, "{small}");
+        assert!((sd_small - 0.0981).abs() < 0.003, "{sd_small}");
         let (large, sd_large) = model.peak_moments(25.0, 3.0);
         assert!((large - 1.0).abs() < 1e-6 && sd_large < 1e-6);
     }
@@ -220,6 +226,12 @@ mod tests {
     fn blur_conserves_light_and_the_cdf_is_accurate() {
         let f = window_fraction(0.0, 1000.0, 1.0, 2.0);
         assert!((f - 1.0).abs() < 1e-6);
+        // A point blurred by sd 0.5 over a centred window 1 wide: Phi(1) - Phi(-1).
+        let f = window_fraction(0.0, 1.0, 1e-6, 0.5);
+        assert!((f - 0.682_689_49).abs() < 1e-6, "{f}");
+        // Off centre by 0.5: Phi(2) - Phi(0).
+        let f = window_fraction(0.5, 1.0, 1e-6, 0.5);
+        assert!((f - 0.477_249_87).abs() < 1e-6, "{f}");
         assert!((normal_cdf(1.0) - 0.841_344_746).abs() < 1e-6);
         assert!((normal_cdf(-2.0) - 0.022_750_132).abs() < 1e-6);
     }
