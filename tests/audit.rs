@@ -693,10 +693,12 @@ fn bad_curves_are_refused_by_row() {
         distance_m: -1.0,
         peak: 10.0,
     };
-    assert!(audit_illumination(&c.camera, &c.led, &negative, 255.0)
-        .unwrap_err()
-        .message
-        .starts_with("row 2:"));
+    let e = audit_illumination(&c.camera, &c.led, &negative, 255.0).unwrap_err();
+    assert!(
+        e.message
+            .starts_with("row 2: distance_m = -1 must be positive"),
+        "{e}"
+    );
     let e = audit_illumination(&c.camera, &c.led, &c.samples, 127.0).unwrap_err();
     assert!(e.message.contains("bit depth"), "{e}");
 }
