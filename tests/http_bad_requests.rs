@@ -436,8 +436,30 @@ async fn a_table_of_bad_requests_gets_4xx_naming_the_field() {
     let r = app
         .upload(&[("flows", "flows.txt", b"frame,du,dv\n".to_vec())])
         .await;
-    if r.status != StatusCode::BAD_REQUEST || r.field() != "flows" {
+    if r.status != StatusCode::UNPROCESSABLE_ENTITY || r.field() != "flows" {
         failures.push(format!("upload .txt: got {} {}", r.status, r.text));
+    }
+    // So does a second file of one kind, as every upload that is no dataset occsim reads: 422.
+    let r = app
+        .upload(&[
+            (
+                "a",
+                "a.csv",
+                b"frame,du,dv
+"
+                .to_vec(),
+            ),
+            (
+                "b",
+                "b.csv",
+                b"frame,du,dv
+"
+                .to_vec(),
+            ),
+        ])
+        .await;
+    if r.status != StatusCode::UNPROCESSABLE_ENTITY || r.field() != "b" {
+        failures.push(format!("upload two .csv: got {} {}", r.status, r.text));
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -245,21 +245,20 @@ async fn receive(mut multipart: Multipart, dir: &Path, limit: usize) -> Result<V
             .into_iter()
             .find(|e| lower.ends_with(&format!(".{e}")))
             .ok_or_else(|| {
-                Error::bad_request(
-                    "unsupported_file",
+                // Like every other upload that is not a dataset occsim reads: 422, naming the part.
+                Error::Invalid(crate::spec::SpecError::new(
                     &name,
                     format!(
                         "a part needs a file name ending in .csv, .npy, .cih, .cihx or .mraw; got '{}'",
                         super::extract::truncate(&filename, 80)
                     ),
-                )
+                ))
             })?;
         if parts.iter().any(|p| p.ext == ext) {
-            return Err(Error::bad_request(
-                "unsupported_file",
+            return Err(Error::Invalid(crate::spec::SpecError::new(
                 &name,
                 format!("more than one .{ext} file in one upload"),
-            ));
+            )));
         }
         let path = dir.join(format!("data.{ext}"));
         let mut file = tokio::fs::File::create(&path)
