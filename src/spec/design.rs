@@ -75,17 +75,29 @@ pub(super) struct DesignDto {
     #[allow(dead_code)]
     kind: String,
     question: Question,
+    /// Area questions: the camera (the paper's by default); the quantity asked for is not given.
     camera: Option<CameraDto>,
+    /// Area questions: the LED (5 mm, 26 deg by default); for `led_diameter` no diameter.
     led: Option<LedDto>,
+    /// Area questions (required): the distance, m, at which the LED must cover the area.
     target_distance_m: Option<f64>,
+    /// Area questions: the projected area S_I to reach, px (default 1; at most the sensor's).
     min_projected_area_px: Option<f64>,
+    /// `led_diameter`: the diameters available, mm, [low, high].
     diameter_range_mm: Option<[f64; 2]>,
+    /// `focal_length`: the focal lengths available, mm, [low, high].
     focal_length_range_mm: Option<[f64; 2]>,
+    /// `pixel_pitch`: the pixel pitches available, um, [low, high].
     pixel_pitch_range_um: Option<[f64; 2]>,
+    /// Motion questions (required): the link to size for.
     #[schema(value_type = Option<super::ScenarioDto>)]
     scenario: Option<Value>,
+    /// Motion questions: the share of frame pairs whose motion must fit, (0, 1], default 0.99.
     probability: Option<f64>,
+    /// `frame_rate` (required): the per-frame motion bound, px.
     max_motion_px: Option<f64>,
+    /// `frame_rate`: the rates to search, Hz, [low, high]; by default from 2.5 times the
+    /// highest vibration mode to 100000.
     fps_range_hz: Option<[f64; 2]>,
 }
 

@@ -36,9 +36,15 @@ pub(super) struct IlluminationDto {
     kind: String,
     camera: Option<scenario::CameraDto>,
     led: Option<LedDto>,
+    /// Distances, m (default 1 to 30 in 0.5 m steps), each beyond the focal length.
     distances_m: Option<Vec<f64>>,
+    /// The angle phi at the LED between its axis and the camera, deg, [0, 89.9], default 0:
+    /// scales H_t by cos^m phi.
     irradiance_angle_deg: Option<f64>,
+    /// The angle psi at the lens between its axis and the LED, deg, default 0: scales H_t by
+    /// cos psi; must image the LED on the sensor.
     incidence_angle_deg: Option<f64>,
+    /// The extended pixel model: adds `extended_peak_mean` and `extended_peak_sd` to each row.
     pixel_model: Option<PixelModelDto>,
 }
 
@@ -48,10 +54,15 @@ pub(super) struct IlluminationDto {
 #[schema(as = PixelModel)]
 #[serde(deny_unknown_fields)]
 pub(super) struct PixelModelDto {
+    /// The spot lands anywhere in the pixel (default true); false: centred, as the paper's.
     random_position: Option<bool>,
+    /// The sensitive share of a pixel, (0, 1], default 1.
     fill_factor: Option<f64>,
+    /// Gaussian PSF sd in px times the distance in m, [0, 10000], default 0.
     blur_px_at_1m: Option<f64>,
+    /// Clip level relative to the signal plateau, (0, 1e6]; absent: no clipping.
     saturation_level: Option<f64>,
+    /// A pedestal relative to the plateau, [-1, 1e6], default 0 (the value floors at zero).
     ambient_offset: Option<f64>,
 }
 
