@@ -31,6 +31,10 @@ enum Command {
         /// Also write the job's figures as SVG files into this folder.
         #[arg(long, value_name = "DIR")]
         figures: Option<PathBuf>,
+        /// Also write the result's table as CSV into this file (sweeps: a row per point;
+        /// illumination: a row per distance).
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
         /// Compute only shard I (0-based) of N of a sweep; JOB_COMPLETION_INDEX, when set, gives I.
         #[arg(long, value_name = "I/N")]
         shard: Option<String>,
@@ -43,6 +47,9 @@ enum Command {
         /// Also write the merged sweep's figures as SVG files into this folder.
         #[arg(long, value_name = "DIR")]
         figures: Option<PathBuf>,
+        /// Also write the merged sweep's points as CSV into this file.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
     },
     /// Serve the HTTP API and its worker pool (see docs/service.md).
     Serve(occsim::config::ServeArgs),
@@ -68,7 +75,36 @@ fn read_spec(path: &str) -> Result<String, String> {
     }
 }
 
-fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode {
+/// What a run writes besides its result JSON.
+#[derive(Clone, Copy)]
+struct Outputs<'a> {
+    figures: Option<&'a Path>,
+    csv: Option<&'a Path>,
+}
+
+impl Outputs<'_> {
+    /// Writes the figures and the CSV asked for.
+    fn write(
+        &self,
+        kind: &str,
+        spec: &serde_json::Value,
+        result: &serde_json::Value,
+    ) -> Result<(), String> {
+        if let Some(dir) = self.figures {
+            write_figures(dir, kind, spec, result)?;
+        }
+        if let Some(path) = self.csv {
+            let csv = occsim::report::result_csv(kind, result)
+                .ok_or_else(|| format!("{kind} results have no CSV form"))?;
+            std::fs::write(path, csv)
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            eprintln!("wrote {}", path.display());
+        }
+        Ok(())
+    }
+}
+
+fn run(spec_path: &str, outputs: Outputs, shard: Option<&str>) -> ExitCode {
     // An unreadable spec file is not an invalid spec: exit 1, as for any other failure.
     let text = match read_spec(spec_path) {
         Ok(t) => t,
@@ -88,6 +124,26 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
             return ExitCode::from(2);
         }
     };
+    // Refused before the work, not after it.
+    if outputs.csv.is_some() {
+        let why = if shard.is_some() {
+            Some(
+                "a shard's CSV would hold part of the sweep: give --csv to `occsim merge`"
+                    .to_string(),
+            )
+        } else if !occsim::report::CSV_KINDS.contains(&spec.kind()) {
+            Some(format!(
+                "--csv applies to sweep and illumination specs; this spec is {}",
+                occsim::jobs::a_kind(spec.kind())
+            ))
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            eprintln!("{why}");
+            return ExitCode::from(2);
+        }
+    }
     let shard: Option<Shard> = match shard {
         None => None,
         Some(arg) => match parse_shard(arg, std::env::var(INDEX_ENV).ok().as_deref()) {
@@ -145,12 +201,10 @@ fn run(spec_path: &str, figures: Option<&Path>, shard: Option<&str>) -> ExitCode
     bar.finish_and_clear();
     match result {
         Ok(Ok(value)) => {
-            if let Some(dir) = figures {
-                let spec_json = serde_json::from_str(&text).unwrap_or(serde_json::Value::Null);
-                if let Err(e) = write_figures(dir, spec.kind(), &spec_json, &value) {
-                    eprintln!("occsim: {e}");
-                    return ExitCode::from(1);
-                }
+            let spec_json = serde_json::from_str(&text).unwrap_or(serde_json::Value::Null);
+            if let Err(e) = outputs.write(spec.kind(), &spec_json, &value) {
+                eprintln!("occsim: {e}");
+                return ExitCode::from(1);
             }
             print_stdout(&serde_json::to_string_pretty(&value).expect("JSON values serialise"))
         }
@@ -220,7 +274,7 @@ fn write_figures(
     Ok(())
 }
 
-fn merge_files(paths: &[PathBuf], figures: Option<&Path>) -> ExitCode {
+fn merge_files(paths: &[PathBuf], outputs: Outputs) -> ExitCode {
     let mut results = Vec::with_capacity(paths.len());
     for p in paths {
         let parsed = std::fs::read_to_string(p)
@@ -239,11 +293,9 @@ fn merge_files(paths: &[PathBuf], figures: Option<&Path>) -> ExitCode {
     }
     match merge(&results) {
         Ok(v) => {
-            if let Some(dir) = figures {
-                if let Err(e) = write_figures(dir, "sweep", &serde_json::Value::Null, &v) {
-                    eprintln!("occsim: {e}");
-                    return ExitCode::from(1);
-                }
+            if let Err(e) = outputs.write("sweep", &serde_json::Value::Null, &v) {
+                eprintln!("occsim: {e}");
+                return ExitCode::from(1);
             }
             print_stdout(&serde_json::to_string_pretty(&v).expect("JSON values serialise"))
         }
@@ -295,9 +347,27 @@ fn main() -> ExitCode {
         Command::Run {
             spec,
             figures,
+            csv,
             shard,
-        } => run(&spec, figures.as_deref(), shard.as_deref()),
-        Command::Merge { results, figures } => merge_files(&results, figures.as_deref()),
+        } => run(
+            &spec,
+            Outputs {
+                figures: figures.as_deref(),
+                csv: csv.as_deref(),
+            },
+            shard.as_deref(),
+        ),
+        Command::Merge {
+            results,
+            figures,
+            csv,
+        } => merge_files(
+            &results,
+            Outputs {
+                figures: figures.as_deref(),
+                csv: csv.as_deref(),
+            },
+        ),
         Command::Serve(args) => serve(args),
         Command::Openapi => {
             let mut doc = occsim::http::openapi::document_json();

@@ -203,6 +203,10 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
             "kind: unknown job kind 'teleport'",
         ),
         (r#"{"scenario":{}}"#, "kind"),
+        (
+            r#"{"kind":"sweep","base":{"link":"i2v"},"axes":{"transmitter.type":["array","led"]}}"#,
+            "axes.transmitter.type: a sweep runs the analytic model",
+        ),
         // An axis that is no scenario field is named as the axis, its values as values.
         (
             r#"{"kind":"sweep","base":{"link":"i2v"},"axes":{"speed":[30]}}"#,
@@ -327,4 +331,106 @@ fn measured_flows_from_a_file_give_kl() {
         err.starts_with("measured: ") && err.contains("row 3") && err.contains("du"),
         "{err}"
     );
+}
+
+/// `--csv` writes the result's table: an illumination job's rows, a merged sweep's points; a
+/// kind without one, or a shard, is refused before the work.
+#[test]
+fn csv_files_hold_the_rows_of_the_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("rows.csv");
+    let csv_arg = csv.to_str().unwrap();
+    let spec =
+        r#"{"kind":"illumination","distances_m":[5,15.5,20],"pixel_model":{"fill_factor":0.5}}"#;
+    let out = occsim_stdin(&["run", "-", "--csv", csv_arg], spec);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        lines[0],
+        "distance_m,projected_area_px,dc_gain_total,dc_gain_pixel,normalized_peak,magnification,extended_peak_mean,extended_peak_sd"
+    );
+    assert_eq!(lines.len(), 4);
+    // The row equals the JSON's (numbers as JSON prints them).
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let first: Vec<String> = ["distance_m", "projected_area_px", "dc_gain_total"]
+        .iter()
+        .map(|k| json["rows"][0][k].to_string())
+        .collect();
+    assert!(
+        lines[1].starts_with(&first.join(",")),
+        "{} vs {first:?}",
+        lines[1]
+    );
+
+    let sweep =
+        r#"{"kind":"sweep","base":{"link":"i2v","frames":300},"axes":{"speed_kmh":[20,40,60]}}"#;
+    let spec_file = dir.path().join("sweep.json");
+    std::fs::write(&spec_file, sweep).unwrap();
+    let mut shards = Vec::new();
+    for i in 0..2 {
+        let out = occsim_stdin(
+            &[
+                "run",
+                spec_file.to_str().unwrap(),
+                "--shard",
+                &format!("{i}/2"),
+            ],
+            "",
+        );
+        assert_eq!(out.status.code(), Some(0));
+        let path = dir.path().join(format!("shard{i}.json"));
+        std::fs::write(&path, out.stdout).unwrap();
+        shards.push(path.to_str().unwrap().to_string());
+    }
+    let merged_csv = dir.path().join("points.csv");
+    let out = occsim_stdin(
+        &[
+            "merge",
+            &shards[0],
+            &shards[1],
+            "--csv",
+            merged_csv.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&merged_csv).unwrap();
+    assert!(text.starts_with("index,speed_kmh,pairs,"), "{text}");
+    assert_eq!(text.lines().count(), 4);
+
+    for (args, want) in [(
+        vec!["run", "-", "--csv", csv_arg],
+        "--csv applies to sweep and illumination specs; this spec is a simulate",
+    )] {
+        let out = occsim_stdin(&args, r#"{"kind":"simulate","scenario":{"link":"i2v"}}"#);
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.starts_with(want), "{err}");
+    }
+    let out = occsim_stdin(
+        &[
+            "run",
+            spec_file.to_str().unwrap(),
+            "--shard",
+            "0/2",
+            "--csv",
+            csv_arg,
+        ],
+        "",
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8(out.stderr)
+        .unwrap()
+        .contains("give --csv to `occsim merge`"));
 }

@@ -179,6 +179,27 @@ async fn a_sweep_result_csv_has_a_header_and_one_row_per_point() {
     assert!(page.text.contains("href=\"result.csv\""), "{}", page.text);
     assert!(page.text.contains("href=\"figures/"), "{}", page.text);
     assert_no_external_host(&page.text);
+
+    // An illumination job's rows, one per distance, as `occsim run --csv` writes them.
+    let spec = json!({"kind": "illumination", "distances_m": [2, 10, 20]});
+    let id = app.submit_ok(&spec).await;
+    assert_eq!(app.wait_done(&id).await["status"], "succeeded");
+    let r = app.get(&format!("/v1/jobs/{id}/result.csv")).await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    let result = app.result(&id).await.body;
+    assert_eq!(
+        r.text,
+        occsim::report::illumination_csv(&result),
+        "the CSV is the result's rows"
+    );
+    assert!(
+        r.text.starts_with("distance_m,projected_area_px,"),
+        "{}",
+        r.text
+    );
+    assert_eq!(r.text.lines().count(), 4);
+    let page = app.get(&format!("/v1/jobs/{id}/report")).await;
+    assert!(page.text.contains("href=\"result.csv\""), "{}", page.text);
 }
 
 #[tokio::test]

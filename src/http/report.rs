@@ -200,7 +200,7 @@ pub async fn get_report(
         ];
         if result.is_some() {
             links.push(link("result JSON", "result".into()));
-            if row.kind == "sweep" {
+            if report::CSV_KINDS.contains(&row.kind.as_str()) {
                 links.push(link("result CSV", "result.csv".into()));
             }
         }
@@ -230,33 +230,42 @@ pub async fn get_report(
 
 /// A sweep's points as CSV, one row per point after a header: `index`, one column per axis,
 /// `pairs`, `du_`/`dv_` mean, variance, std and max |.|, `p_exceed_1px`. While the sweep runs
-/// (or after it was cancelled or failed) the rows are the points finished so far. Only sweeps
-/// have one: another kind answers 404 (its result is a single point; read `result`).
+/// (or after it was cancelled or failed) the rows are the points finished so far. An
+/// illumination job's: one row per distance (`distance_m`, `projected_area_px`,
+/// `dc_gain_total`, `dc_gain_pixel`, `normalized_peak`, `magnification`, and the extended
+/// pixel model's `extended_peak_mean`, `extended_peak_sd` when asked for). Another kind
+/// answers 404 (its result is not a table; read `result`).
 #[utoipa::path(get, path = "/v1/jobs/{id}/result.csv", tag = "reports",
     params(("id" = String, Path, description = "Job id")),
     responses(
-        (status = 200, description = "The sweep's points", content_type = "text/csv", body = String),
+        (status = 200, description = "The sweep's points or the illumination job's rows", content_type = "text/csv", body = String),
         (status = 400, description = "Malformed id", body = ErrorBody),
-        (status = 404, description = "No such job, or the job is not a sweep", body = ErrorBody),
+        (status = 404, description = "No such job, or the job is neither a sweep nor an illumination job", body = ErrorBody),
         (status = 409, description = "The sweep has no finished point yet", body = ErrorBody)))]
 pub async fn get_result_csv(
     State(state): State<AppState>,
     ResourceId(id): ResourceId,
 ) -> Result<Response> {
     let job = load(&state, &id).await?;
-    if job.row.kind != "sweep" {
+    if !report::CSV_KINDS.contains(&job.row.kind.as_str()) {
         return Err(Error::Missing {
             message: format!(
-                "result.csv is for sweeps; job {id} is {} job: read its result JSON at /v1/jobs/{id}/result",
+                "result.csv is for sweeps and illumination jobs; job {id} is {} job: read its result JSON at /v1/jobs/{id}/result",
                 crate::jobs::a_kind(&job.row.kind)
             ),
             field: "id",
         });
     }
-    let Some(result) = job.result else {
-        return Err(no_result(&job.row, "its points"));
+    let what = if job.row.kind == "sweep" {
+        "its points"
+    } else {
+        "its rows"
     };
-    let csv = blocking(move || report::sweep_csv(&result)).await?;
+    let Some(result) = job.result else {
+        return Err(no_result(&job.row, what));
+    };
+    let kind = job.row.kind.clone();
+    let csv = blocking(move || report::result_csv(&kind, &result).unwrap_or_default()).await?;
     Ok(([(header::CONTENT_TYPE, CSV)], csv).into_response())
 }
 

@@ -1,4 +1,5 @@
-//! CSV export of sweep results: one row per point, for spreadsheets and pandas.
+//! CSV export of results made of rows (a sweep's points, an illumination job's distances), for
+//! spreadsheets and pandas.
 
 use serde_json::Value;
 
@@ -64,6 +65,48 @@ pub fn sweep_csv(result: &Value) -> String {
         out.push('\n');
     }
     out
+}
+
+/// An illumination job's rows as CSV: `distance_m`, `projected_area_px`, `dc_gain_total`,
+/// `dc_gain_pixel`, `normalized_peak`, `magnification`, and with a pixel model
+/// `extended_peak_mean`, `extended_peak_sd`.
+pub fn illumination_csv(result: &Value) -> String {
+    let rows = result
+        .get("rows")
+        .and_then(Value::as_array)
+        .map(Vec::as_slice)
+        .unwrap_or_default();
+    let mut columns = vec![
+        "distance_m",
+        "projected_area_px",
+        "dc_gain_total",
+        "dc_gain_pixel",
+        "normalized_peak",
+        "magnification",
+    ];
+    if rows.iter().any(|r| r.get("extended_peak_mean").is_some()) {
+        columns.extend(["extended_peak_mean", "extended_peak_sd"]);
+    }
+    let mut out = columns.join(",");
+    out.push('\n');
+    for r in rows {
+        let row: Vec<String> = columns.iter().map(|c| cell(r.get(*c))).collect();
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+/// The kinds whose results have a CSV form.
+pub const CSV_KINDS: [&str; 2] = ["sweep", "illumination"];
+
+/// The result as CSV, for the kinds in [`CSV_KINDS`]; None for another kind.
+pub fn result_csv(kind: &str, result: &Value) -> Option<String> {
+    match kind {
+        "sweep" => Some(sweep_csv(result)),
+        "illumination" => Some(illumination_csv(result)),
+        _ => None,
+    }
 }
 
 #[cfg(test)]

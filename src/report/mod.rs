@@ -34,7 +34,7 @@ mod sweep;
 
 use serde_json::Value;
 
-pub use csv::sweep_csv;
+pub use csv::{illumination_csv, result_csv, sweep_csv, CSV_KINDS};
 pub use html::{escape, html_page, index_page, IndexFilters, IndexRow, JobPageInput, Link};
 
 /// One rendered figure: `name` is what `figures/{name}.svg` serves.

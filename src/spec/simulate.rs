@@ -170,6 +170,16 @@ pub(super) fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
         if name.is_empty() || name.split('.').any(|p| p.is_empty()) {
             return Err(SpecError::new(&field, "is not a scenario field name"));
         }
+        // Sweep points run the analytic model, which follows the transmitter's reference
+        // point: its type, size and layout would give identical points.
+        if name == "transmitter" || name.starts_with("transmitter.") {
+            return Err(SpecError::new(
+                &field,
+                "a sweep runs the analytic model, which follows the transmitter's reference \
+                 point: its type, size and layout shape only rendered frames, so every point \
+                 would be the same (compare them with simulate jobs of method 'image')",
+            ));
+        }
         total = total.saturating_mul(list.len());
         axes.push((name.clone(), list.clone()));
     }
