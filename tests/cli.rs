@@ -409,15 +409,16 @@ fn csv_files_hold_the_rows_of_the_result() {
     assert!(text.starts_with("index,speed_kmh,pairs,"), "{text}");
     assert_eq!(text.lines().count(), 4);
 
-    for (args, want) in [(
-        vec!["run", "-", "--csv", csv_arg],
-        "--csv applies to sweep and illumination specs; this spec is a simulate",
-    )] {
-        let out = occsim_stdin(&args, r#"{"kind":"simulate","scenario":{"link":"i2v"}}"#);
-        let err = String::from_utf8(out.stderr).unwrap();
-        assert_eq!(out.status.code(), Some(2), "{err}");
-        assert!(err.starts_with(want), "{err}");
-    }
+    let out = occsim_stdin(
+        &["run", "-", "--csv", csv_arg],
+        r#"{"kind":"simulate","scenario":{"link":"i2v"}}"#,
+    );
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.starts_with("--csv applies to sweep and illumination specs; this spec is a simulate"),
+        "{err}"
+    );
     let out = occsim_stdin(
         &[
             "run",
