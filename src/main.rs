@@ -57,22 +57,21 @@ enum Command {
     Openapi,
 }
 
-fn read_spec(path: &str) -> Result<String, String> {
+/// The spec's bytes. A device (`/dev/zero`) is refused, as it may never end; a pipe is read.
+fn read_spec(path: &str) -> Result<Vec<u8>, String> {
+    let mut bytes = Vec::new();
     if path == "-" {
-        let mut s = String::new();
         std::io::stdin()
-            .read_to_string(&mut s)
+            .read_to_end(&mut bytes)
             .map_err(|e| format!("cannot read the spec from stdin: {e}"))?;
-        Ok(s)
-    } else {
-        match std::fs::metadata(path) {
-            Ok(m) if !m.is_file() => Err(format!(
-                "cannot read the spec {path}: not a regular file (give a JSON file, or - for stdin)"
-            )),
-            _ => std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read the spec {path}: {e}")),
-        }
+        return Ok(bytes);
     }
+    if std::fs::metadata(path).is_ok_and(|m| occsim::jobs::is_device(&m.file_type())) {
+        return Err(format!(
+            "cannot read the spec {path}: a device, not a file (give a JSON file, or - for stdin)"
+        ));
+    }
+    std::fs::read(path).map_err(|e| format!("cannot read the spec {path}: {e}"))
 }
 
 /// What a run writes besides its result JSON.
@@ -105,12 +104,23 @@ impl Outputs<'_> {
 }
 
 fn run(spec_path: &str, outputs: Outputs, shard: Option<&str>) -> ExitCode {
-    // An unreadable spec file is not an invalid spec: exit 1, as for any other failure.
-    let text = match read_spec(spec_path) {
-        Ok(t) => t,
+    // An unreadable spec file is not an invalid spec: exit 1, as for any other failure. Bytes
+    // that are not UTF-8 are an invalid spec: exit 2.
+    let bytes = match read_spec(spec_path) {
+        Ok(b) => b,
         Err(e) => {
             eprintln!("{e}");
             return ExitCode::from(1);
+        }
+    };
+    let text = match String::from_utf8(bytes) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!(
+                "the spec is not UTF-8 text (invalid byte at offset {}): write it as UTF-8 JSON",
+                e.utf8_error().valid_up_to()
+            );
+            return ExitCode::from(2);
         }
     };
     let spec = match parse_job_str(&text) {

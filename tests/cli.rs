@@ -219,7 +219,7 @@ fn bad_specs_exit_2_with_one_line_naming_the_field() {
         // A device never ends: refused before any reader waits on it.
         (
             r#"{"kind":"simulate","scenario":{"link":"i2v"},"measured":{"file":"/dev/zero"}}"#,
-            "measured: /dev/zero: not a regular file or a folder of frames",
+            "measured: /dev/zero: a device, not a file or a folder of frames",
         ),
         (r#"{"kind":"simulate","#, "invalid JSON at line 1"),
     ];
@@ -249,7 +249,7 @@ fn an_unreadable_spec_file_exits_1() {
         ),
         (
             "/dev/zero",
-            "cannot read the spec /dev/zero: not a regular file",
+            "cannot read the spec /dev/zero: a device, not a file",
         ),
     ] {
         let out = occsim_stdin(&["run", path], "");
@@ -258,6 +258,27 @@ fn an_unreadable_spec_file_exits_1() {
         assert!(err.starts_with(want), "{path}: {err}");
         assert!(out.stdout.is_empty());
     }
+    // Bytes that are not UTF-8 are an invalid spec (exit 2).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_occsim"))
+        .args(["run", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"{\"kind\": \"\xff\"}")
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.starts_with("the spec is not UTF-8 text (invalid byte at offset 10)"),
+        "{err}"
+    );
 }
 
 #[test]

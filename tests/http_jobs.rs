@@ -380,7 +380,7 @@ async fn datasets_are_listed_newest_first_filtered_and_paged() {
         let up = app.upload(&[("file", "flows.csv", flows_csv(rows))]).await;
         assert_eq!(up.status, StatusCode::CREATED, "{}", up.text);
         csv_ids.push(up.body["id"].as_str().unwrap().to_string());
-        // Ids order by their millisecond; a pause keeps the upload order the id order.
+        // Listed by when each was stored; a pause keeps their milliseconds apart.
         tokio::time::sleep(Duration::from_millis(3)).await;
     }
     let npy = app.upload(&[("file", "clip.npy", npy_u8(3, 8, 8))]).await;
@@ -459,6 +459,7 @@ async fn datasets_are_listed_newest_first_filtered_and_paged() {
         ("limit=0", "limit"),
         ("limit=1001", "limit"),
         ("cursor=nope", "cursor"),
+        ("cursor=12_nope", "cursor"),
         ("status=queued", "status"),
         ("format=csv&format=npy", "format"),
     ] {

@@ -113,6 +113,18 @@ fn sweep_figures_draw_one_line_per_link_against_speed() {
     let csv = sweep_csv(&r);
     assert_eq!(csv.lines().count(), 1 + 9);
     assert!(csv.starts_with("index,speed_kmh,link,pairs,"));
+    assert!(!t[0].1.contains("not drawn on the log scale"));
+    // On-axis v2v without vibration has no motion at all: the log scale says what it leaves out.
+    let r = run(
+        json!({"kind": "sweep", "base": {"link": "v2v", "frames": 300},
+        "axes": {"speed_kmh": [20, 60], "vibration": [{}, {"camera": null, "transmitter": null}]}}),
+    );
+    let t = texts("sweep", &r);
+    assert_eq!(t[0].0, "variance");
+    has(
+        &t[0].1,
+        &["2 point(s) with du variance (px²) = 0 are not drawn on the log scale"],
+    );
 }
 
 #[test]

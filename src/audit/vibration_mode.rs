@@ -195,6 +195,7 @@ mod tests {
         // Searched from 23 Hz the 20 Hz line (2.39 px) is out of reach: what is fitted there
         // is noise, far below the line's amplitude.
         let (f, a) = fitted(&mode_in_noise(5000, 4), 23.0);
+        assert!((f - 23.0).abs() <= SEARCH_HZ + 1e-9, "{f}");
         assert!((f - 20.0).abs() > 1.0, "{f}");
         assert!(a < 0.24, "{a} px at {f} Hz");
         let (f, _) = fitted(&mode_in_noise(5000, 4), 20.6);

@@ -56,14 +56,14 @@ impl From<DatasetRow> for Dataset {
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct DatasetPage {
     pub items: Vec<Dataset>,
-    /// Pass as `cursor` for the next page; absent on the last page.
+    /// Pass as `cursor` for the next page; null on the last page.
     pub next_cursor: Option<String>,
 }
 
 /// The formats an upload is stored as.
 const FORMATS: [&str; 3] = ["csv", "npy", "photron"];
 
-/// List uploaded datasets, newest first; filter by format; page with `cursor`.
+/// List uploaded datasets, newest stored first; filter by format; page with `cursor`.
 #[utoipa::path(get, path = "/v1/datasets", tag = "datasets",
     params(
         ("format" = Option<String>, Query, description = "csv | npy | photron"),
@@ -96,26 +96,17 @@ pub async fn list_datasets(
                 }
                 format = Some(value);
             }
-            "limit" => {
-                limit = value
-                    .parse::<i64>()
-                    .ok()
-                    .filter(|n| (1..=1000).contains(n))
-                    .ok_or_else(|| {
-                        bad(
-                            "limit",
-                            format!(
-                                "must be an integer in [1, 1000]; got '{}'",
-                                super::extract::truncate(value, 60)
-                            ),
-                        )
-                    })?;
-            }
+            "limit" => limit = super::extract::page_limit(value)?,
             "cursor" => {
-                if id_time_ms(value).is_none() {
-                    return Err(bad("cursor", "is not a cursor this list returned".into()));
-                }
-                cursor = Some(value);
+                // `<created_at ms>_<id>`, as `next_cursor` gives it.
+                let parsed = value
+                    .split_once('_')
+                    .and_then(|(at, id)| Some((at.parse::<i64>().ok()?, id)))
+                    .filter(|(_, id)| id_time_ms(id).is_some());
+                cursor =
+                    Some(parsed.ok_or_else(|| {
+                        bad("cursor", "is not a cursor this list returned".into())
+                    })?);
             }
             other => {
                 return Err(bad(
@@ -136,7 +127,7 @@ pub async fn list_datasets(
         .await?;
     let next_cursor = if rows.len() as i64 > limit {
         rows.truncate(limit as usize);
-        rows.last().map(|r| r.id.clone())
+        rows.last().map(|r| format!("{}_{}", r.created_at, r.id))
     } else {
         None
     };

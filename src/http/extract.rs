@@ -101,6 +101,24 @@ impl<S: Send + Sync> FromRequestParts<S> for QueryParams {
     }
 }
 
+/// A list's `limit` query parameter: a page of 1 to 1000 items.
+pub fn page_limit(value: &str) -> Result<i64, Error> {
+    value
+        .parse::<i64>()
+        .ok()
+        .filter(|n| (1..=1000).contains(n))
+        .ok_or_else(|| {
+            Error::bad_request(
+                "invalid_query",
+                "limit",
+                format!(
+                    "must be an integer in [1, 1000]; got '{}'",
+                    truncate(value, 60)
+                ),
+            )
+        })
+}
+
 pub fn truncate(s: &str, max: usize) -> &str {
     match s.char_indices().nth(max) {
         Some((i, _)) => &s[..i],

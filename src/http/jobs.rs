@@ -172,7 +172,7 @@ impl From<JobRow> for Job {
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct JobPage {
     pub items: Vec<Job>,
-    /// Pass as `cursor` for the next page; absent on the last page.
+    /// Pass as `cursor` for the next page; null on the last page.
     pub next_cursor: Option<String>,
 }
 
@@ -448,14 +448,7 @@ pub(crate) fn parse_list_filter(
                     _ => return Err(bad("order", format!("must be asc or desc; got '{value}'"))),
                 })
             }
-            "limit" => {
-                let n = value
-                    .parse::<i64>()
-                    .ok()
-                    .filter(|n| (1..=1000).contains(n))
-                    .ok_or_else(|| bad("limit", format!("must be an integer in [1, 1000]; got '{value}'")))?;
-                filter.limit = n + 1;
-            }
+            "limit" => filter.limit = super::extract::page_limit(value)? + 1,
             "cursor" => cursor = Some(value),
             other => {
                 let figure = FIGURES.into_iter().find_map(|f| {

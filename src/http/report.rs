@@ -1,9 +1,11 @@
-//! Pages and files a person looks at: a job's HTML report, its SVG figures, a sweep's CSV,
+//! Pages and files a person looks at: a job's HTML report, its SVG figures, a sweep's or an
+//! illumination job's CSV,
 //! and the index of recent jobs at `/`. The drawing is [`crate::report`]'s (pure); this
 //! module loads the job, picks the status code and the content type.
 //!
 //! Links are relative, so the pages work behind any prefix and with no internet: the report
-//! at `/v1/jobs/{id}/report` links `result`, `result.csv` (sweeps) and `figures/NAME.svg`.
+//! at `/v1/jobs/{id}/report` links `result`, `result.csv` (sweeps, illumination) and
+//! `figures/NAME.svg`.
 
 use std::collections::HashMap;
 
@@ -241,7 +243,7 @@ pub async fn get_report(
         (status = 200, description = "The sweep's points or the illumination job's rows", content_type = "text/csv", body = String),
         (status = 400, description = "Malformed id", body = ErrorBody),
         (status = 404, description = "No such job, or the job is neither a sweep nor an illumination job", body = ErrorBody),
-        (status = 409, description = "The sweep has no finished point yet", body = ErrorBody)))]
+        (status = 409, description = "A sweep with no finished point yet, or an illumination job that has not succeeded", body = ErrorBody)))]
 pub async fn get_result_csv(
     State(state): State<AppState>,
     ResourceId(id): ResourceId,

@@ -46,6 +46,12 @@ pub trait DataSources: Sync {
     fn resolve(&self, source: &Source, field: &str) -> Result<PathBuf, JobError>;
 }
 
+/// A character or block device, or a socket: nothing to read to its end as a record.
+pub fn is_device(t: &std::fs::FileType) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    t.is_char_device() || t.is_block_device() || t.is_socket()
+}
+
 /// A job kind with its article, for messages: "a sweep", "an illumination".
 pub fn a_kind(kind: &str) -> String {
     let article = if kind.starts_with(['a', 'e', 'i', 'o', 'u']) {
@@ -73,14 +79,14 @@ impl DataSources for LocalFiles {
                 };
                 Err(SpecError::new(field, format!("{}: no such file or directory{from}", p.display())).into())
             }
-            // A device or a pipe never ends (/dev/zero) or ends unseen: only a file or a folder
-            // of frames is a record.
-            Source::File(p) if !p.metadata().is_ok_and(|m| m.is_file() || m.is_dir()) => {
+            // A device may never end (/dev/zero): a record is a file, a folder of frames or
+            // a pipe.
+            Source::File(p) if p.metadata().is_ok_and(|m| is_device(&m.file_type())) => {
                 Err(SpecError::new(
                     field,
                     format!(
-                        "{}: not a regular file or a folder of frames (a device or a pipe is \
-                         not read as a record)",
+                        "{}: a device, not a file or a folder of frames (a device is not read \
+                         as a record)",
                         p.display()
                     ),
                 )

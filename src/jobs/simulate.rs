@@ -187,7 +187,7 @@ pub fn run(spec: &SimulateSpec, ctx: &JobContext) -> Result<SimulateResult, JobE
             let m = load_flows(ctx, src, "measured", spec.scenario.fps)?;
             let (stats, p) = flow_stats(&m.du, &m.dv);
             let kl = kl_flows((&m.du, &m.dv), (&flows.du, &flows.dv));
-            warnings.extend(small_sample_warning((&m.du, &m.dv), (&flows.du, &flows.dv)));
+            warnings.extend(small_sample_warning((&m.du, &m.dv)));
             if m.du.len() != flows.du.len() {
                 let frames = m.du.len() + 1;
                 let fix = if frames <= crate::spec::scenario::limits::FRAMES_MAX as usize {

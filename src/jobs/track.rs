@@ -58,6 +58,14 @@ pub struct BridgedPairs {
     pub dv_px: f64,
 }
 
+/// The largest |du| or |dv| of the pairs that have an estimate, px.
+fn largest_step_px(du: &[f64], dv: &[f64]) -> f64 {
+    du.iter()
+        .chain(dv)
+        .filter(|x| x.is_finite())
+        .fold(0.0, |m: f64, x| m.max(x.abs()))
+}
+
 pub fn run(spec: &TrackSpec, ctx: &JobContext) -> Result<TrackResult, JobError> {
     run_at(spec, ctx, "")
 }
@@ -79,9 +87,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
     // The search spans the default flow bound, or more where the scenario compared with
     // moves farther (its largest step plus a pixel): a scenario never narrows what is measured,
     // so the flows do not depend on the model they are compared with.
-    let simulated_max_px = simulated
-        .as_ref()
-        .map(|f| f.du.iter().chain(&f.dv).fold(0.0f64, |m, x| m.max(x.abs())));
+    let simulated_max_px = simulated.as_ref().map(|f| largest_step_px(&f.du, &f.dv));
     let max_flow_px = TrackOptions::default()
         .max_flow_px
         .max(simulated_max_px.unwrap_or(0.0) + 1.0);
@@ -127,12 +133,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
     }
     let flows = result.flows;
     if let Some(model_px) = simulated_max_px {
-        let measured_px = flows
-            .du
-            .iter()
-            .chain(&flows.dv)
-            .filter(|x| x.is_finite())
-            .fold(0.0f64, |m, x| m.max(x.abs()));
+        let measured_px = largest_step_px(&flows.du, &flows.dv);
         if measured_px > model_px + 1.0 {
             warnings.push(format!(
                 "the tracked flows reach {measured_px:.2} px per frame, the scenario's at most \
@@ -177,7 +178,7 @@ pub fn run_at(spec: &TrackSpec, ctx: &JobContext, at: &str) -> Result<TrackResul
                     p_exceed_1px: p,
                 }),
                 (!du.is_empty()).then(|| {
-                    warnings.extend(small_sample_warning((&du, &dv), (&sim.du, &sim.dv)));
+                    warnings.extend(small_sample_warning((&du, &dv)));
                     kl_flows((&du, &dv), (&sim.du, &sim.dv))
                 }),
             )

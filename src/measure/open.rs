@@ -1,6 +1,6 @@
 //! The file-system edge of the readers: opens a record by path. A `.npy` file; a Photron
 //! `.cih`/`.cihx` header (its `.mraw` beside it) or a directory holding exactly one header; a
-//! directory of `.png`/`.pgm` frames in name order.
+//! directory of `.png`/`.pgm` frames in name order, numbers in names read as numbers.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -122,34 +122,37 @@ fn open_dir(dir: &Path) -> Result<Box<dyn FrameSource + Send>, FrameError> {
     ImageFolder::new(images).map(|f| Box::new(f) as Box<dyn FrameSource + Send>)
 }
 
-/// Compares names with each run of digits taken as a number ("f2" < "f10"); equal numbers
-/// written differently ("f02", "f2") fall back to the text.
+/// Compares names character by character, a run of digits against a run of digits as
+/// numbers ("f2" < "f10"); names equal so ("f02", "f2") fall back to the text.
 pub fn natural_order(a: &str, b: &str) -> std::cmp::Ordering {
-    fn chunks(s: &str) -> Vec<(bool, &str)> {
-        let mut out = Vec::new();
-        let mut start = 0;
-        let bytes = s.as_bytes();
-        for i in 1..=bytes.len() {
-            if i == bytes.len() || bytes[i].is_ascii_digit() != bytes[start].is_ascii_digit() {
-                out.push((bytes[start].is_ascii_digit(), &s[start..i]));
-                start = i;
+    use std::cmp::Ordering;
+    let digits_end = |s: &str| s.find(|c: char| !c.is_ascii_digit()).unwrap_or(s.len());
+    let (mut x, mut y) = (a, b);
+    loop {
+        match (x.chars().next(), y.chars().next()) {
+            (None, None) => return a.cmp(b),
+            (None, Some(_)) => return Ordering::Less,
+            (Some(_), None) => return Ordering::Greater,
+            (Some(c), Some(d)) if c.is_ascii_digit() && d.is_ascii_digit() => {
+                let (xe, ye) = (digits_end(x), digits_end(y));
+                let (nx, ny) = (
+                    x[..xe].trim_start_matches('0'),
+                    y[..ye].trim_start_matches('0'),
+                );
+                let order = nx.len().cmp(&ny.len()).then_with(|| nx.cmp(ny));
+                if order.is_ne() {
+                    return order;
+                }
+                (x, y) = (&x[xe..], &y[ye..]);
+            }
+            (Some(c), Some(d)) => {
+                if c != d {
+                    return c.cmp(&d);
+                }
+                (x, y) = (&x[c.len_utf8()..], &y[d.len_utf8()..]);
             }
         }
-        out
     }
-    let (ca, cb) = (chunks(a), chunks(b));
-    for (&(da, x), &(db, y)) in ca.iter().zip(&cb) {
-        let order = if da && db {
-            let (x, y) = (x.trim_start_matches('0'), y.trim_start_matches('0'));
-            x.len().cmp(&y.len()).then_with(|| x.cmp(y))
-        } else {
-            x.cmp(y)
-        };
-        if order.is_ne() {
-            return order;
-        }
-    }
-    ca.len().cmp(&cb.len()).then_with(|| a.cmp(b))
 }
 
 /// A directory of single-image frames; the first frame fixes the size and bit depth.
@@ -209,5 +212,25 @@ impl FrameSource for ImageFolder {
         out.extend_from_slice(&img.pixels);
         self.next += 1;
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_order;
+
+    #[test]
+    fn numbers_in_names_order_as_numbers() {
+        let mut names = vec![
+            "f10.png", "f2.png", "f1.png", "f02.png", "g1.png", "f.png", "f1a.png", "",
+        ];
+        names.sort_by(|a, b| natural_order(a, b));
+        // Equal numbers written differently fall back to the text ("f02" < "f2").
+        assert_eq!(
+            names,
+            ["", "f.png", "f1.png", "f1a.png", "f02.png", "f2.png", "f10.png", "g1.png"]
+        );
+        assert!(natural_order("frame_999", "frame_1000").is_lt());
+        assert!(natural_order("é2", "é10").is_lt());
     }
 }

@@ -197,7 +197,7 @@ impl<R: Read + Seek> FrameSource for MrawReader<R> {
                 // Lower-side words must fit the effective depth: bits above it mean the header's
                 // depth or side is wrong, and masking them would corrupt the image unseen.
                 if !h.high_side {
-                    if let Some(i) = words.clone().position(|w| w > mask) {
+                    if let Some((i, word)) = words.clone().enumerate().find(|&(_, w)| w > mask) {
                         let w = h.width_px;
                         return Err(FrameError::new(
                             &self.file,
@@ -208,7 +208,7 @@ impl<R: Read + Seek> FrameSource for MrawReader<R> {
                                 self.next,
                                 i % w,
                                 i / w,
-                                words.clone().nth(i).unwrap_or(0),
+                                word,
                                 h.effective_bits
                             ),
                         ));

@@ -160,6 +160,17 @@ fn du_dv_figure(
         if let Some(n) = extreme_note(&g, &x, &format!("{axis} {y_label}"), get(axis)) {
             notes.push(n);
         }
+        // A log axis cannot show zero (a point without motion on this axis): say so.
+        let off_scale = g
+            .values()
+            .flatten()
+            .filter(|(_, p)| get(axis)(p).is_some_and(|v| v <= 0.0))
+            .count();
+        if log_y && off_scale > 0 {
+            notes.push(format!(
+                "{off_scale} point(s) with {axis} {y_label} = 0 are not drawn on the log scale"
+            ));
+        }
     }
     let panel = |axis: &'static str| XyChart {
         x_label: unit_of(&x),

@@ -62,20 +62,36 @@ pub fn from_value<T: serde::de::DeserializeOwned>(
     })
 }
 
-/// serde names the Rust type it expected ("expected struct PixelModelDto", "expected enum
-/// SourceDto"): a user is told of a JSON object instead.
+/// serde names the Rust type it expected ("expected struct PixelModelDto with 5 elements",
+/// "expected f64"): a user is told of JSON types instead. Only serde's own ", expected ..." at
+/// the end is rewritten, never text the user sent.
 fn readable_expectation(message: &str) -> String {
-    for (rust, json) in [
-        ("expected struct ", "expected a JSON object"),
-        ("expected enum ", "expected one of the documented forms"),
-    ] {
-        if let Some(at) = message.find(rust) {
-            let name = &message[at + rust.len()..];
-            let after = name.trim_start_matches(|c: char| c.is_alphanumeric() || c == '_');
-            return format!("{}{json}{after}", &message[..at]);
+    let Some(at) = message.rfind(", expected ") else {
+        return message.to_string();
+    };
+    let (head, tail) = message.split_at(at + ", expected ".len());
+    let (what, rest) = tail.split_at(tail.find([' ', ',']).map_or(tail.len(), |i| i));
+    let json = match what {
+        "struct" => {
+            // "struct Name", then perhaps " with N elements" (a JSON array given for an object).
+            let after = rest
+                .trim_start()
+                .trim_start_matches(|c: char| c.is_alphanumeric() || c == '_');
+            let after = after
+                .strip_prefix(" with ")
+                .and_then(|r| {
+                    r.split_once(" element")
+                        .map(|(_, r)| r.trim_start_matches('s'))
+                })
+                .unwrap_or(after);
+            return format!("{head}a JSON object{after}");
         }
-    }
-    message.to_string()
+        "f64" | "f32" => "a number",
+        "u8" | "u16" | "u32" | "u64" | "usize" => "a whole number, 0 or more",
+        "i32" | "i64" => "a whole number",
+        _ => return message.to_string(),
+    };
+    format!("{head}{json}{rest}")
 }
 
 /// Range checks with messages in interval notation: `must be in (0, 300], got -5`.
@@ -201,14 +217,27 @@ mod number_tests {
 
     #[test]
     fn a_type_error_names_json_not_rust_types() {
+        let r = super::readable_expectation;
         assert_eq!(
-            super::readable_expectation("invalid type: integer `5`, expected struct PixelModelDto"),
+            r("invalid type: integer `5`, expected struct PixelModelDto"),
             "invalid type: integer `5`, expected a JSON object"
         );
         assert_eq!(
-            super::readable_expectation("invalid type: map, expected struct Foo at line 1"),
-            "invalid type: map, expected a JSON object at line 1"
+            r("invalid length 0, expected struct PixelModelDto with 5 elements"),
+            "invalid length 0, expected a JSON object"
         );
-        assert_eq!(super::readable_expectation("expected f64"), "expected f64");
+        assert_eq!(
+            r("invalid type: string \"fast\", expected f64"),
+            "invalid type: string \"fast\", expected a number"
+        );
+        assert_eq!(
+            r("invalid value: integer `-1`, expected u32"),
+            "invalid value: integer `-1`, expected a whole number, 0 or more"
+        );
+        // What the user wrote is left alone; only serde's last clause is read.
+        assert_eq!(
+            r("unknown variant `expected struct Q`, expected one of `a`, `b`"),
+            "unknown variant `expected struct Q`, expected one of `a`, `b`"
+        );
     }
 }

@@ -22,10 +22,12 @@ pub mod limits {
     pub const FRAMES_MAX: u32 = 1_000_000;
     pub const DISTANCE_M: Range = Range::open_closed(1.0, 10_000.0);
     pub const OFFSET_M: Range = Range::closed(-1000.0, 1000.0);
-    /// From a phone's 0.1 mm micro-lens up: near zero every image collapses to the principal
-    /// point and the illumination model's numbers underflow.
+    /// Phone lenses are a few mm; 0.1 mm leaves room below any camera made while keeping the
+    /// illumination model's numbers from underflowing (near zero every image collapses to the
+    /// principal point).
     pub const FOCAL_LENGTH_MM: Range = Range::closed(0.1, 5000.0);
-    /// The smallest sensor pixels are about 0.5 um.
+    /// The smallest sensor pixels are about 0.5 um; 0.1 um leaves room below them, and away
+    /// from the underflow near zero.
     pub const PIXEL_PITCH_UM: Range = Range::closed(0.1, 1000.0);
     pub const SIDE_PX_MIN: u32 = 2;
     pub const SIDE_PX_MAX: u32 = 16_384;

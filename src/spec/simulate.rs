@@ -122,7 +122,9 @@ pub(super) struct SweepDto {
     /// A scenario; fields that are axes may be left out.
     #[schema(value_type = Object)]
     base: Value,
-    /// Field name (dotted for nested ones, e.g. `camera.focal_length_mm`) -> list of values.
+    /// Field name (dotted for nested ones, e.g. `camera.focal_length_mm`) -> list of values;
+    /// not `transmitter` fields (the analytic model the points run follows the transmitter's
+    /// reference point, so they would give identical points).
     #[schema(value_type = Object)]
     axes: serde_json::Map<String, Value>,
 }

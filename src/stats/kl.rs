@@ -50,29 +50,25 @@ pub fn kl_counts_nats<K: Ord + Copy>(p: &BTreeMap<K, u64>, q: &BTreeMap<K, u64>)
 }
 
 /// What the plug-in KL of `samples` measured values scores to first order when they come from
-/// the model itself: (K - 1) / 2N over the K bins either side occupies (Miller's bias). A
-/// record's KL below a few times this says little about the model.
+/// the model itself: (K - 1) / 2N over the K bins the sample occupies (Miller's bias of the
+/// measured histogram). A record's KL below a few times this says little about the model.
 pub fn plug_in_bias_nats(bins: usize, samples: usize) -> f64 {
     bins.saturating_sub(1) as f64 / (2.0 * samples.max(1) as f64)
 }
 
 /// A warning for a joint-histogram KL from too few measured pairs to tell models apart: when
 /// the first-order bias [`plug_in_bias_nats`] exceeds [`KL_BIAS_WARN_NATS`].
-pub fn small_sample_warning(
-    measured: (&[f64], &[f64]),
-    simulated: (&[f64], &[f64]),
-) -> Option<String> {
+pub fn small_sample_warning(measured: (&[f64], &[f64])) -> Option<String> {
+    // The measured histogram's bias: how long or wide the simulation is does not enter.
     let p = counts_2d(measured.0, measured.1);
     let n: u64 = p.values().sum();
-    let mut bins = p.keys().copied().collect::<std::collections::BTreeSet<_>>();
-    bins.extend(counts_2d(simulated.0, simulated.1).into_keys());
-    let bias = plug_in_bias_nats(bins.len(), n as usize);
+    let bias = plug_in_bias_nats(p.len(), n as usize);
     (n > 0 && bias > KL_BIAS_WARN_NATS).then(|| {
         format!(
             "the KL rests on {n} measured pair(s) over {} occupied 0.1 px bins: from so few, \
              a record drawn from the model itself would score about (K - 1) / 2N = {bias:.2} \
              nats, so the KL says little about the model; measure a longer record",
-            bins.len()
+            p.len()
         )
     })
 }
@@ -341,18 +337,14 @@ mod tests {
             let d = Normal::new(0.0, 0.3).unwrap();
             (0..n).map(|_| d.sample(&mut rng)).collect()
         };
-        let (model_u, model_v) = (draw(4999), draw(4999));
         let (short_u, short_v) = (draw(50), draw(50));
-        let warning = small_sample_warning((&short_u, &short_v), (&model_u, &model_v)).unwrap();
+        let warning = small_sample_warning((&short_u, &short_v)).unwrap();
         assert!(
             warning.contains("the KL rests on 50 measured pair(s)"),
             "{warning}"
         );
         let (long_u, long_v) = (draw(4999), draw(4999));
-        assert_eq!(
-            small_sample_warning((&long_u, &long_v), (&model_u, &model_v)),
-            None
-        );
+        assert_eq!(small_sample_warning((&long_u, &long_v)), None);
         assert_eq!(plug_in_bias_nats(401, 5000), 0.04);
     }
 

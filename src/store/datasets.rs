@@ -50,21 +50,24 @@ impl Store {
         .await
     }
 
-    /// A page of datasets, newest first (ids are in time order), after the cursor id when
-    /// given; `format` filters. Asks for `limit` rows.
+    /// A page of datasets, newest stored first (by `created_at`, then id), after the cursor's
+    /// (created_at, id) when given; `format` filters. Asks for `limit` rows.
     pub async fn list_datasets(
         &self,
         format: Option<&str>,
-        before_id: Option<&str>,
+        after: Option<(i64, &str)>,
         limit: i64,
     ) -> sqlx::Result<Vec<DatasetRow>> {
+        let (at, id) = after.unzip();
         sqlx::query_as(
             "SELECT id, format, filename, bytes, path, details, created_at FROM datasets \
-             WHERE (?1 IS NULL OR format = ?1) AND (?2 IS NULL OR id < ?2) \
-             ORDER BY id DESC LIMIT ?3",
+             WHERE (?1 IS NULL OR format = ?1) \
+               AND (?2 IS NULL OR created_at < ?2 OR (created_at = ?2 AND id < ?3)) \
+             ORDER BY created_at DESC, id DESC LIMIT ?4",
         )
         .bind(format)
-        .bind(before_id)
+        .bind(at)
+        .bind(id)
         .bind(limit)
         .fetch_all(&self.pool)
         .await
