@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::process::{Command, Output, Stdio};
 
-fn occsim_stdin(args: &[&str], stdin: &str) -> Output {
+fn occsim_stdin(args: &[&str], stdin: impl AsRef<[u8]>) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_occsim"))
         .args(args)
         .stdin(Stdio::piped())
@@ -15,7 +15,7 @@ fn occsim_stdin(args: &[&str], stdin: &str) -> Output {
         .stdin
         .take()
         .unwrap()
-        .write_all(stdin.as_bytes())
+        .write_all(stdin.as_ref())
         .unwrap();
     child.wait_with_output().unwrap()
 }
@@ -259,20 +259,7 @@ fn an_unreadable_spec_file_exits_1() {
         assert!(out.stdout.is_empty());
     }
     // Bytes that are not UTF-8 are an invalid spec (exit 2).
-    let mut child = Command::new(env!("CARGO_BIN_EXE_occsim"))
-        .args(["run", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(b"{\"kind\": \"\xff\"}")
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
+    let out = occsim_stdin(&["run", "-"], b"{\"kind\": \"\xff\"}");
     let err = String::from_utf8(out.stderr).unwrap();
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
