@@ -193,6 +193,42 @@ async fn a_dataset_too_small_for_its_job_is_refused_at_submit() {
     assert_eq!(in_audit.field(), "measured.roi");
 }
 
+/// A stored flow series' length is known at submit, so the record's geometry over it is
+/// checked there: a record that drives the camera into the light, one whose transmitter leaves
+/// the image, or a `scenario.frames` that does not match are refused before the 202, naming
+/// the field, with the message the job would have failed with.
+#[tokio::test]
+async fn an_audit_geometry_over_a_stored_records_length_is_refused_at_submit() {
+    let app = TestApp::spawn().await;
+    // 8 s of flows, where the scenario's own default is 5 s (5000 frames): what the spec
+    // alone passes, the record's length does not.
+    let upload = app.upload(&[("file", "long.csv", flows_csv(8000))]).await;
+    let id = upload.body["id"].as_str().unwrap();
+    let audit = |scenario: serde_json::Value| {
+        json!({"kind": "audit", "scenario": scenario, "measured": {"dataset": id},
+               "null_simulations": 4})
+    };
+    // 8 s at 30 km/h drives 66.7 m: from the default 60 m the camera reaches the light.
+    let into = app.submit(&audit(json!({"link": "i2v"}))).await;
+    into.assert_unprocessable("measured", "comes within");
+    assert!(into.text.contains(&format!("dataset '{id}'")), "{}", into.text);
+    assert!(into.text.contains("greater than"), "{}", into.text);
+    // 3 m right of the axis from 80 m: on the image at 38 m (5 s), off it at 13 m (8 s).
+    let leaves = app
+        .submit(&audit(json!({"link": "i2v", "distance_m": 80, "led_offset_m": [3.0, 0.0]})))
+        .await;
+    leaves.assert_unprocessable("scenario.led_offset_m", "leaves the image");
+    let frames = app
+        .submit(&audit(json!({"link": "i2v", "distance_m": 80, "frames": 1000})))
+        .await;
+    frames.assert_unprocessable("scenario.frames", "8000 flow pairs");
+    // The same record from 80 m on the axis queues.
+    let fits = app
+        .submit(&audit(json!({"link": "i2v", "distance_m": 80})))
+        .await;
+    assert_eq!(fits.status, StatusCode::ACCEPTED, "{}", fits.text);
+}
+
 /// A geometry that puts the light outside the image without any vibration is refused at
 /// submit, for a scenario and for a sweep's point, instead of queueing a job that must fail.
 #[tokio::test]

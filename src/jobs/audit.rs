@@ -67,31 +67,7 @@ pub fn run_on(
         }
         scenario.speed_profile_mps = Some(v.iter().map(|kmh| kmh / 3.6).collect());
     }
-    if !spec.frames_given {
-        let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
-        if measured.du.len() > max_pairs {
-            return Err(JobError::Invalid(SpecError::new(
-                "measured",
-                format!(
-                    "has {} flow pairs; an audit takes at most {max_pairs} (the scenario's \
-                     frame limit): audit a part of the record",
-                    measured.du.len()
-                ),
-            )));
-        }
-        scenario.frames = measured.du.len() as u32 + 1;
-    }
-    stays_clear_of_the_light(&scenario, speed_kmh)?;
-    if let Some(leaves) = crate::physics::motion::frame_leaving_image(&scenario) {
-        return Err(JobError::Invalid(SpecError::new(
-            "scenario.led_offset_m",
-            format!(
-                "{leaves} without vibration, driving the record's {} frames; move the \
-                 transmitter nearer the axis, or audit a shorter part of the record",
-                scenario.frames
-            ),
-        )));
-    }
+    fit_record(spec.frames_given, &mut scenario, measured.du.len(), speed_kmh)?;
     let options = crate::audit::FlowAuditOptions {
         bridged,
         ..spec.options
@@ -102,6 +78,68 @@ pub fn run_on(
         report,
         tracked: None,
     })
+}
+
+/// Gives `scenario` the record's length (`pairs` flow pairs, unless the spec fixed its frames)
+/// and checks the record's geometry over it: the camera clear of the light, the transmitter
+/// on the image.
+fn fit_record(
+    frames_given: bool,
+    scenario: &mut crate::physics::scenario::Scenario,
+    pairs: usize,
+    speed_kmh: Option<&[f64]>,
+) -> Result<(), JobError> {
+    if !frames_given {
+        let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
+        if pairs > max_pairs {
+            return Err(JobError::Invalid(SpecError::new(
+                "measured",
+                format!(
+                    "has {pairs} flow pairs; an audit takes at most {max_pairs} (the \
+                     scenario's frame limit): audit a part of the record"
+                ),
+            )));
+        }
+        scenario.frames = pairs as u32 + 1;
+    }
+    stays_clear_of_the_light(scenario, speed_kmh)?;
+    if let Some(leaves) = crate::physics::motion::frame_leaving_image(scenario) {
+        return Err(JobError::Invalid(SpecError::new(
+            "scenario.led_offset_m",
+            format!(
+                "{leaves} without vibration, driving the record's {} frames; move the \
+                 transmitter nearer the axis, or audit a shorter part of the record",
+                scenario.frames
+            ),
+        )));
+    }
+    Ok(())
+}
+
+/// What [`run_on`] refuses for the record's geometry, checked before the data are read: the
+/// service knows a stored flow series' length. A series with a `speed_kmh` column is driven at
+/// its measured speed, known only once read, so only its length is checked here.
+pub fn check_record(spec: &AuditSpec, pairs: usize, has_speed: bool) -> Result<(), SpecError> {
+    let frames = spec.scenario.frames as usize;
+    if spec.frames_given && pairs + 1 != frames {
+        return Err(SpecError::new(
+            "scenario.frames",
+            format!(
+                "is {frames} but the measured series has {pairs} flow pairs ({} frames)",
+                pairs + 1
+            ),
+        ));
+    }
+    let max_pairs = crate::spec::scenario::limits::FRAMES_MAX as usize - 1;
+    if has_speed && (spec.frames_given || pairs <= max_pairs) {
+        return Ok(()); // driven at the measured speed: the geometry waits for the data
+    }
+    let mut scenario = spec.scenario.clone();
+    match fit_record(spec.frames_given, &mut scenario, pairs, None) {
+        Ok(()) => Ok(()),
+        Err(JobError::Invalid(e)) => Err(e),
+        Err(e) => Err(SpecError::new("measured", e.to_string())),
+    }
 }
 
 /// The record, driven at the measured speed (or the scenario's), must stay more than

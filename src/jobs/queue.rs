@@ -647,6 +647,8 @@ struct DatasetSize {
     pairs: Option<u64>,
     height_px: Option<u64>,
     width_px: Option<u64>,
+    /// A flow CSV with a `speed_kmh` column.
+    has_speed: bool,
 }
 
 impl DatasetSize {
@@ -668,6 +670,7 @@ impl DatasetSize {
             pairs: rows.or_else(|| frames.map(|f| f.saturating_sub(1))),
             height_px: shape(1).or_else(|| get("height_px")),
             width_px: shape(2).or_else(|| get("width_px")),
+            has_speed: details.get("speed_kmh").and_then(Value::as_bool) == Some(true),
         })
     }
 }
@@ -738,12 +741,25 @@ fn check_dataset_size(
             format!("dataset '{}' ({}) {message}", row.id, row.filename),
         ))
     };
-    if matches!(spec, JobSpec::Audit(_)) {
+    if let JobSpec::Audit(a) = spec {
         if let Some(n) = size.pairs.filter(|&n| n < min_flows) {
             return refuse(format!(
                 "holds {n} flow pairs; an audit needs at least {min_flows} for its spectra and \
                  null distributions"
             ));
+        }
+        // A stored flow series' length is known: the record's geometry is checked over it now,
+        // not after the 202.
+        if let (crate::spec::AuditMeasured::Flows(_), Some(n)) = (&a.measured, size.pairs) {
+            crate::jobs::audit::check_record(a, n as usize, size.has_speed).map_err(|e| {
+                match e.field.as_str() {
+                    "measured" => SpecError::new(
+                        field,
+                        format!("dataset '{}' ({}): {}", row.id, row.filename, e.message),
+                    ),
+                    _ => e,
+                }
+            })?;
         }
     }
     let track = match spec {

@@ -29,7 +29,8 @@ pub const BARKER_11: [bool; 11] = [
     true, true, true, false, false, false, true, false, false, true, false,
 ];
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// A bright disk (the sun) in the frame, px.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SunDisk {
     pub u_px: f64,
@@ -38,7 +39,7 @@ pub struct SunDisk {
 }
 
 /// How frames are rendered. Every field has a default (`RenderOptions::default`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct RenderOptions {
     /// 8, 12 or 16.

@@ -29,11 +29,13 @@ pub fn join(parent: &str, child: &str) -> String {
     }
 }
 
-/// Deserialises `value` into `T`, reporting the path of a type error or unknown field.
-pub fn from_value<T: serde::de::DeserializeOwned>(
+/// Deserialises `value` into `T`, reporting the path of a type error or unknown field (and of
+/// an array written for an object, which serde would read by position: [`super::shape`]).
+pub fn from_value<T: serde::de::DeserializeOwned + utoipa::ToSchema + 'static>(
     value: &serde_json::Value,
     path: &str,
 ) -> Result<T, SpecError> {
+    super::shape::objects_as_objects::<T>(value, path)?;
     serde_path_to_error::deserialize(value).map_err(|e| {
         let inner = e.path().to_string();
         let mut field = if inner == "." {

@@ -13,6 +13,7 @@ mod illumination;
 pub(crate) mod json;
 pub mod scenario;
 pub mod schema;
+mod shape;
 mod simulate;
 mod track;
 

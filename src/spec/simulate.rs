@@ -55,10 +55,8 @@ pub(super) struct SimulateDto {
     #[schema(value_type = Option<SourceDto>)]
     measured: Option<Value>,
     include_flows: Option<bool>,
-    /// How `method: image` renders frames: `bit_depth`, `plateau_fraction`, `blur_sigma_px`,
-    /// `fill_factor`, `sky_fraction`, `sun`, `street_lights_px`, `shot_noise_dn_per_e`,
-    /// `read_noise_dn`, `blink`.
-    #[schema(value_type = Option<Object>)]
+    /// How `method: image` renders frames (every field has a default).
+    #[schema(value_type = Option<crate::measure::render::RenderOptions>)]
     render: Option<Value>,
 }
 
