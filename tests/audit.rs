@@ -282,6 +282,44 @@ fn clean_data_is_consistent_and_the_audit_is_deterministic() {
     assert_eq!(run(1), run(2));
 }
 
+/// A line above the 1-60 Hz band the catalogue fits (an engine order at 110 Hz, 0.3 px per
+/// frame in flow) was absorbed by the road term and the record called consistent: it is now
+/// named in `unexplained`, with its frequency, and blamed on no catalogued effect.
+#[test]
+fn a_line_above_the_catalogues_band_is_unexplained_not_absorbed() {
+    let mut c = flow_case(Hidden::Nothing, 91, false).unwrap();
+    let w = 2.0 * std::f64::consts::PI * 110.0 / c.nominal.fps;
+    let amplitude_px = 0.3 / (2.0 * (w / 2.0).sin());
+    for (k, du) in c.measured.du.iter_mut().enumerate() {
+        let at = |j: usize| amplitude_px * (w * j as f64 + 0.7).cos();
+        *du += at(k + 1) - at(k);
+    }
+    let r = audit_blind(&c);
+    assert_eq!(r.verdict, Verdict::Discrepant);
+    assert!(r.findings.is_empty(), "{:?}", r.findings);
+    let line = r
+        .unexplained
+        .iter()
+        .find(|u| u.signature == "line_above_band_u")
+        .unwrap_or_else(|| panic!("{:?}", r.unexplained));
+    assert!(line.evidence.contains("110."), "{}", line.evidence);
+    assert!(
+        !r.unexplained
+            .iter()
+            .any(|u| u.signature == "line_above_band_v"),
+        "{:?}",
+        r.unexplained
+    );
+    // The same record without the line stays consistent (as in the test above, case 1).
+    let clean = audit_blind(&flow_case(Hidden::Nothing, 91, false).unwrap());
+    assert_eq!(
+        clean.verdict,
+        Verdict::Consistent,
+        "{:?}",
+        clean.unexplained
+    );
+}
+
 #[test]
 fn a_record_whose_variance_changes_is_said_to_be_non_stationary_and_not_blamed_on_an_effect() {
     // Clean data whose second half moves twice as much (a rougher road from mid-record).

@@ -211,15 +211,23 @@ async fn an_audit_geometry_over_a_stored_records_length_is_refused_at_submit() {
     // 8 s at 30 km/h drives 66.7 m: from the default 60 m the camera reaches the light.
     let into = app.submit(&audit(json!({"link": "i2v"}))).await;
     into.assert_unprocessable("measured", "comes within");
-    assert!(into.text.contains(&format!("dataset '{id}'")), "{}", into.text);
+    assert!(
+        into.text.contains(&format!("dataset '{id}'")),
+        "{}",
+        into.text
+    );
     assert!(into.text.contains("greater than"), "{}", into.text);
     // 3 m right of the axis from 80 m: on the image at 38 m (5 s), off it at 13 m (8 s).
     let leaves = app
-        .submit(&audit(json!({"link": "i2v", "distance_m": 80, "led_offset_m": [3.0, 0.0]})))
+        .submit(&audit(
+            json!({"link": "i2v", "distance_m": 80, "led_offset_m": [3.0, 0.0]}),
+        ))
         .await;
     leaves.assert_unprocessable("scenario.led_offset_m", "leaves the image");
     let frames = app
-        .submit(&audit(json!({"link": "i2v", "distance_m": 80, "frames": 1000})))
+        .submit(&audit(
+            json!({"link": "i2v", "distance_m": 80, "frames": 1000}),
+        ))
         .await;
     frames.assert_unprocessable("scenario.frames", "8000 flow pairs");
     // The same record from 80 m on the axis queues.

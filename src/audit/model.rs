@@ -410,6 +410,15 @@ impl Measurement<'_> {
         BAND_HI_HZ.min(0.45 * fps).min(gyro_hz)
     }
 
+    /// The frequencies above the search band the record still resolves (up to 0.45 of the frame
+    /// rate, and the gyro's half-power frequency): where a line is looked for that the catalogue
+    /// does not fit ([`crate::audit::signatures::line_above_band`]). None when under 10 Hz wide.
+    pub fn above_band_hz(&self, fps: f64) -> Option<(f64, f64)> {
+        let gyro_hz = self.gyro_half_power_hz(fps).unwrap_or(f64::INFINITY);
+        let top_hz = (0.45 * fps).min(gyro_hz);
+        (top_hz >= BAND_HI_HZ + 10.0).then_some((BAND_HI_HZ, top_hz))
+    }
+
     /// The half-power frequency of a gyro's chain; None for flows measured at every frame.
     pub fn gyro_half_power_hz(&self, fps: f64) -> Option<f64> {
         self.gyro

@@ -423,6 +423,41 @@ pub fn peak(psd: &Spectrum, null_mean: &[f64], hi_hz: f64) -> Peak {
         )
 }
 
+/// A line above the search band: the largest ln(PSD / null mean) over the bins in (`lo_hz`,
+/// `hi_hz`] less their median. The median takes off a broadband excess (kicks, tracking noise, a
+/// road rougher at short wavelengths), which lifts every bin alike, so only a line stands out.
+pub fn line_above_band(psd: &Spectrum, null_mean: &[f64], (lo_hz, hi_hz): (f64, f64)) -> Peak {
+    let bins: Vec<usize> = (0..psd.freq_hz.len())
+        .filter(|&k| psd.freq_hz[k] > lo_hz && psd.freq_hz[k] <= hi_hz)
+        .collect();
+    let none = Peak {
+        log_ratio: f64::NEG_INFINITY,
+        freq_hz: f64::NAN,
+    };
+    if bins.len() < 3 {
+        return none;
+    }
+    let mut ratios: Vec<f64> = bins
+        .iter()
+        .map(|&k| (psd.psd[k] / null_mean[k].max(1e-300)).ln())
+        .collect();
+    let top = bins.iter().zip(&ratios).fold(none, |m, (&k, &r)| {
+        if r > m.log_ratio {
+            Peak {
+                log_ratio: r,
+                freq_hz: psd.freq_hz[k],
+            }
+        } else {
+            m
+        }
+    });
+    let level = median(&mut ratios);
+    Peak {
+        log_ratio: top.log_ratio - level,
+        ..top
+    }
+}
+
 /// Slope of ln(PSD / null mean) against ln f over the band, leaving out the bins near the peak:
 /// the spectral shape the model gets wrong (a road spectrum steeper or flatter than modelled).
 pub fn shape_slope(psd: &Spectrum, null_mean: &[f64], hi_hz: f64, peak_hz: f64) -> f64 {

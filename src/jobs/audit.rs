@@ -67,7 +67,12 @@ pub fn run_on(
         }
         scenario.speed_profile_mps = Some(v.iter().map(|kmh| kmh / 3.6).collect());
     }
-    fit_record(spec.frames_given, &mut scenario, measured.du.len(), speed_kmh)?;
+    fit_record(
+        spec.frames_given,
+        &mut scenario,
+        measured.du.len(),
+        speed_kmh,
+    )?;
     let options = crate::audit::FlowAuditOptions {
         bridged,
         ..spec.options

@@ -751,14 +751,15 @@ fn check_dataset_size(
         // A stored flow series' length is known: the record's geometry is checked over it now,
         // not after the 202.
         if let (crate::spec::AuditMeasured::Flows(_), Some(n)) = (&a.measured, size.pairs) {
-            crate::jobs::audit::check_record(a, n as usize, size.has_speed).map_err(|e| {
-                match e.field.as_str() {
-                    "measured" => SpecError::new(
-                        field,
-                        format!("dataset '{}' ({}): {}", row.id, row.filename, e.message),
-                    ),
-                    _ => e,
-                }
+            crate::jobs::audit::check_record(a, n as usize, size.has_speed).map_err(|e| match e
+                .field
+                .as_str()
+            {
+                "measured" => SpecError::new(
+                    field,
+                    format!("dataset '{}' ({}): {}", row.id, row.filename, e.message),
+                ),
+                _ => e,
             })?;
         }
     }

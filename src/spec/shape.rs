@@ -19,7 +19,10 @@ struct Schemas {
 }
 
 /// Refuses an array wherever `T`'s schema expects an object, in `value` at `path`.
-pub fn objects_as_objects<T: ToSchema + 'static>(value: &Value, path: &str) -> Result<(), SpecError> {
+pub fn objects_as_objects<T: ToSchema + 'static>(
+    value: &Value,
+    path: &str,
+) -> Result<(), SpecError> {
     let schemas = schemas_of::<T>();
     check(&schemas, &schemas.root, value, path, 0)
 }
@@ -28,7 +31,9 @@ pub fn objects_as_objects<T: ToSchema + 'static>(value: &Value, path: &str) -> R
 fn schemas_of<T: ToSchema + 'static>() -> Arc<Schemas> {
     static CACHE: OnceLock<Mutex<HashMap<TypeId, Arc<Schemas>>>> = OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
-    let mut cache = cache.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut cache = cache
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     cache
         .entry(TypeId::of::<T>())
         .or_insert_with(|| {

@@ -3,7 +3,7 @@
 //! catalogued effect explains. The order of the candidates is the order of selection.
 
 use super::context::Context;
-use super::outside::mean_flow_signatures;
+use super::outside::{line_above_band_signatures, mean_flow_signatures};
 use super::{Candidate, Evidence};
 use crate::audit::model::{Effect, ImageAxis, Model};
 use crate::audit::signatures::Geometry;
@@ -80,6 +80,7 @@ pub(super) fn assess(
             .map(|c| unless_behind_gyro(ctx, c)),
     );
     candidates.extend(mean_flow_signatures(ev));
+    candidates.extend(line_above_band_signatures(ev));
     candidates.extend(tilts);
     candidates.extend(speeds);
     Ok((

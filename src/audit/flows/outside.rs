@@ -4,7 +4,9 @@
 use super::context::Scores;
 use super::{Candidate, Evidence};
 use crate::audit::model::{variance, ImageAxis};
-use crate::audit::signatures::{null_moments, variance_spread, variance_windows, window_variances};
+use crate::audit::signatures::{
+    line_above_band, null_moments, variance_spread, variance_windows, window_variances,
+};
 use crate::audit::significant_digits;
 use crate::physics::motion::Flows;
 
@@ -25,6 +27,60 @@ pub(super) fn mean_flow_signatures(ev: &Evidence) -> Vec<Candidate> {
                  a drift the catalogue has no cause for (a curve, a relative speed, a slow posture change)",
                 axis.name(),
                 significant_digits(ev.data.mean_px[i], 2)
+            ),
+        });
+    }
+    out
+}
+
+/// A line above the search band, outside the catalogue: the catalogue's modes and bands are
+/// searched and fitted in 1-60 Hz, where vehicle and mount vibration lies, so a line above it
+/// (an engine order, a fan, a tracker's periodic error) is named, not fitted. Its null is each
+/// run's own line against the mean of the other runs (leave one out), as the in-band peak's.
+/// Absent when the record resolves nothing above the band (a gyro, a low frame rate).
+pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
+    let Some(above) = ev.measurement.above_band_hz(ev.fps) else {
+        return Vec::new();
+    };
+    let m = ev.null.len() as f64;
+    let mut out = Vec::new();
+    for axis in [ImageAxis::U, ImageAxis::V] {
+        let i = axis as usize;
+        let mean = &ev.null_mean_psd[i];
+        let null: Vec<f64> = ev
+            .null
+            .iter()
+            .map(|s| {
+                let others: Vec<f64> = mean
+                    .iter()
+                    .zip(&s.psd[i].psd)
+                    .map(|(&all, &own)| ((m * all - own) / (m - 1.0)).max(0.0))
+                    .collect();
+                line_above_band(&s.psd[i], &others, above).log_ratio
+            })
+            .collect();
+        let data = line_above_band(&ev.data.psd[i], mean, above);
+        if !data.freq_hz.is_finite() {
+            continue;
+        }
+        let (null_m, sd) = null_moments(&null, 1e-3);
+        let z = (data.log_ratio - null_m) / sd;
+        out.push(Candidate {
+            signature: ["line_above_band_u", "line_above_band_v"][i],
+            effect: None,
+            z,
+            evidence: format!(
+                "the d{a} spectrum has a line at {f:.1} Hz, above the {lo:.0} Hz top of the band \
+                 the catalogue's modes are fitted in: its Welch bin stands {ratio:.1}x above the \
+                 {lo:.0}-{hi:.0} Hz median of the data's excess over {against} (z = {z:.1}): an \
+                 engine order, a fan, a mount or a tracker's periodic error; not fitted, so \
+                 neither model's KL includes it",
+                a = axis.name(),
+                f = data.freq_hz,
+                lo = above.0,
+                hi = above.1,
+                ratio = data.log_ratio.exp(),
+                against = ev.against,
             ),
         });
     }
