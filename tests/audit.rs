@@ -46,6 +46,14 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
                 .first()
                 .unwrap_or_else(|| panic!("{hidden:?} case {case}: no finding"));
             assert_eq!(top.effect, truth.name(), "{hidden:?} case {case}");
+            // Kicks and broadband excesses lift the band above 60 Hz alike: no line there.
+            assert!(
+                !r.unexplained
+                    .iter()
+                    .any(|u| u.signature.starts_with("line_above_band")),
+                "{hidden:?} case {case}: {:?}",
+                r.unexplained
+            );
             assert!(
                 params_within_tolerance(&truth, &top.params),
                 "{hidden:?} case {case}: {truth:?} vs {}",

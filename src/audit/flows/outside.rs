@@ -73,8 +73,9 @@ pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
                 "the d{a} spectrum has a line at {f:.1} Hz, above the {lo:.0} Hz top of the band \
                  the catalogue's modes are fitted in: its Welch bin stands {ratio:.1}x above the \
                  {lo:.0}-{hi:.0} Hz median of the data's excess over {against} (z = {z:.1}): an \
-                 engine order, a fan, a mount or a tracker's periodic error; not fitted, so \
-                 neither model's KL includes it",
+                 engine order, a fan, a mount, a tracker's periodic error, or the image of a \
+                 slower sampler's rate (flows interpolated from an IMU); not fitted, so neither \
+                 model's KL includes it",
                 a = axis.name(),
                 f = data.freq_hz,
                 lo = above.0,
