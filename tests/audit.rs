@@ -328,6 +328,57 @@ fn a_line_above_the_catalogues_band_is_unexplained_not_absorbed() {
     );
 }
 
+/// What is no line above the band is not reported as one: white tracking noise, whose flow
+/// spectrum rises towards the Nyquist frequency, and a smoothed record, whose spectrum falls
+/// (both fired against the range's median, at 442 Hz and 60.5 Hz), and a mode just above
+/// 60 Hz, which the band's own fit claims (it was reported again as a line at 62.5 Hz).
+#[test]
+fn a_slope_or_a_mode_fitted_in_the_band_is_no_line_above_it() {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let no_line = |r: &AuditReport, what: &str| {
+        assert!(
+            !r.unexplained
+                .iter()
+                .any(|u| u.signature.starts_with("line_above_band")),
+            "{what}: {:?}",
+            r.unexplained
+        );
+    };
+    let mut noisy = flow_case(Hidden::Nothing, 92, false).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+    let normal = rand_distr::Normal::new(0.0, 0.3).unwrap();
+    for flows in [&mut noisy.measured.du, &mut noisy.measured.dv] {
+        let position: Vec<f64> = (0..=flows.len()).map(|_| normal.sample(&mut rng)).collect();
+        for (k, x) in flows.iter_mut().enumerate() {
+            *x += position[k + 1] - position[k];
+        }
+    }
+    no_line(&audit_blind(&noisy), "white tracking noise");
+    let mut smoothed = flow_case(Hidden::Nothing, 92, false).unwrap();
+    for flows in [&mut smoothed.measured.du, &mut smoothed.measured.dv] {
+        let x = flows.clone();
+        for k in 1..x.len() - 1 {
+            flows[k] = 0.25 * x[k - 1] + 0.5 * x[k] + 0.25 * x[k + 1];
+        }
+    }
+    no_line(&audit_blind(&smoothed), "smoothed");
+    let mut mode = flow_case(Hidden::Nothing, 92, false).unwrap();
+    let w = 2.0 * std::f64::consts::PI * 61.0 / mode.nominal.fps;
+    for (k, du) in mode.measured.du.iter_mut().enumerate() {
+        let at = |j: usize| (w * j as f64 + 0.3).cos();
+        *du += at(k + 1) - at(k);
+    }
+    let r = audit_blind(&mode);
+    assert_eq!(
+        r.findings.first().map(|f| f.effect),
+        Some("vibration_mode"),
+        "{:?}",
+        r.findings
+    );
+    no_line(&r, "a 61 Hz mode");
+}
+
 #[test]
 fn a_record_whose_variance_changes_is_said_to_be_non_stationary_and_not_blamed_on_an_effect() {
     // Clean data whose second half moves twice as much (a rougher road from mid-record).

@@ -423,39 +423,66 @@ pub fn peak(psd: &Spectrum, null_mean: &[f64], hi_hz: f64) -> Peak {
         )
 }
 
-/// A line above the search band: the largest ln(PSD / null mean) over the bins in (`lo_hz`,
-/// `hi_hz`] less their median. The median takes off a broadband excess (kicks, tracking noise, a
-/// road rougher at short wavelengths), which lifts every bin alike, so only a line stands out.
-pub fn line_above_band(psd: &Spectrum, null_mean: &[f64], (lo_hz, hi_hz): (f64, f64)) -> Peak {
-    let bins: Vec<usize> = (0..psd.freq_hz.len())
-        .filter(|&k| psd.freq_hz[k] > lo_hz && psd.freq_hz[k] <= hi_hz)
-        .collect();
+/// Bins either side of a line's own that may still carry it: a Hann window's main lobe spans
+/// two bins each way.
+const LINE_LOBE_BINS: usize = 2;
+/// Bins either side, past the lobe, whose median is the local level a line stands above.
+const LINE_LEVEL_BINS: usize = 8;
+
+/// A line above the search band: the largest excess of ln(PSD / null mean) over the bins in
+/// `lo_hz` to `hi_hz` above its local level, the median of ln(PSD / null mean) over the
+/// [`LINE_LEVEL_BINS`] bins each side beyond the line's main lobe. A local level takes off a
+/// broadband excess (kicks, a rougher road) and a smooth slope (white tracking noise rises as
+/// sin^2(pi f / fps) in flow; smoothing or a slower sensor's chain falls off): only what is
+/// confined to a main lobe stands out. The range starts 2.5 bins above `lo_hz`, so a mode in the
+/// band does not leak into it, and leaves out the bins within `reach_hz` + 2.5 bins of
+/// `in_band_peak_hz`, where the band's mode fit may place (and has fitted) a line.
+pub fn line_above_band(
+    psd: &Spectrum,
+    null_mean: &[f64],
+    (lo_hz, hi_hz): (f64, f64),
+    in_band_peak_hz: f64,
+    reach_hz: f64,
+) -> Peak {
+    let df = psd.bin_width_hz();
+    let fitted_in_band = |f: f64| (f - in_band_peak_hz).abs() <= reach_hz + 2.5 * df;
     let none = Peak {
         log_ratio: f64::NEG_INFINITY,
         freq_hz: f64::NAN,
     };
-    if bins.len() < 3 {
-        return none;
-    }
-    let mut ratios: Vec<f64> = bins
+    let ratios: Vec<f64> = psd
+        .psd
         .iter()
-        .map(|&k| (psd.psd[k] / null_mean[k].max(1e-300)).ln())
+        .zip(null_mean)
+        .map(|(&p, &m)| (p / m.max(1e-300)).ln())
         .collect();
-    let top = bins.iter().zip(&ratios).fold(none, |m, (&k, &r)| {
-        if r > m.log_ratio {
-            Peak {
-                log_ratio: r,
-                freq_hz: psd.freq_hz[k],
-            }
-        } else {
-            m
-        }
+    let start_hz = lo_hz + 2.5 * df;
+    let mut best = none;
+    let candidates = (0..ratios.len()).filter(|&k| {
+        let f = psd.freq_hz[k];
+        f > start_hz && f <= hi_hz && !fitted_in_band(f)
     });
-    let level = median(&mut ratios);
-    Peak {
-        log_ratio: top.log_ratio - level,
-        ..top
+    for k in candidates {
+        let near = |j: usize| {
+            j.abs_diff(k) > LINE_LOBE_BINS && j.abs_diff(k) <= LINE_LOBE_BINS + LINE_LEVEL_BINS
+        };
+        let mut level: Vec<f64> = (k.saturating_sub(LINE_LOBE_BINS + LINE_LEVEL_BINS)
+            ..(k + LINE_LOBE_BINS + LINE_LEVEL_BINS + 1).min(ratios.len()))
+            .filter(|&j| near(j) && ratios[j].is_finite())
+            .map(|j| ratios[j])
+            .collect();
+        if level.len() < LINE_LEVEL_BINS || !ratios[k].is_finite() {
+            continue;
+        }
+        let excess = ratios[k] - median(&mut level);
+        if excess > best.log_ratio {
+            best = Peak {
+                log_ratio: excess,
+                freq_hz: psd.freq_hz[k],
+            };
+        }
     }
+    best
 }
 
 /// Slope of ln(PSD / null mean) against ln f over the band, leaving out the bins near the peak:

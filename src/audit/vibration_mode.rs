@@ -24,6 +24,11 @@ const SEARCH_BINS: f64 = 1.5;
 const LINE_HZ: f64 = 0.5;
 const STEP_HZ: f64 = 0.005;
 
+/// How far from its Welch peak a mode is searched for (and may be fitted), Hz.
+pub fn search_hz(welch_bin_hz: f64) -> f64 {
+    SEARCH_HZ.max(SEARCH_BINS * welch_bin_hz)
+}
+
 fn dft_power(x: &[f64], freq_hz: f64, fps: f64) -> f64 {
     let w = 2.0 * PI * freq_hz / fps;
     let (mut re, mut im) = (0.0, 0.0);
@@ -55,7 +60,7 @@ pub fn fit(
 ) -> Effect {
     let n = residual.len() as f64;
     let welch_bin_hz = fps / segment_len(residual.len()) as f64;
-    let search_hz = SEARCH_HZ.max(SEARCH_BINS * welch_bin_hz);
+    let search_hz = search_hz(welch_bin_hz);
     let line_hz = LINE_HZ.max(2.0 * fps / n);
     let steps = (2.0 * search_hz / STEP_HZ) as usize;
     let grid: Vec<f64> = (0..=steps)

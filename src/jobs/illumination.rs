@@ -4,7 +4,7 @@ use serde::Serialize;
 
 use crate::physics::camera::Camera;
 use crate::physics::illumination::{
-    crossover_distance_m, lambertian_order, pixel_illumination, PixelIllumination,
+    crossover_distance_at_m, lambertian_order, pixel_illumination, PixelIllumination,
 };
 use crate::physics::pixel_aperture::PixelModel;
 use crate::spec::IlluminationSpec;
@@ -54,7 +54,11 @@ pub struct IlluminationResult {
     pub camera: Camera,
     pub led: LedOut,
     pub lambertian_order: f64,
-    /// Distance where the projected LED area is one pixel (S_I = 1).
+    /// The link's angles (deg) and whether the LED's image is foreshortened at phi.
+    pub irradiance_angle_deg: f64,
+    pub incidence_angle_deg: f64,
+    pub led_foreshortening: bool,
+    /// Distance where the projected LED area is one pixel (S_I = 1), at the link's angles.
     pub crossover_distance_m: f64,
     /// The near-field DC gain at a pixel (eq. 25), independent of distance.
     pub plateau_dc_gain_pixel: f64,
@@ -64,7 +68,7 @@ pub struct IlluminationResult {
 }
 
 pub fn run(spec: &IlluminationSpec) -> IlluminationResult {
-    let crossover = crossover_distance_m(&spec.camera, &spec.led);
+    let crossover = crossover_distance_at_m(&spec.camera, &spec.led, spec.angles);
     let plateau =
         pixel_illumination(&spec.camera, &spec.led, spec.angles, crossover * 0.5).dc_gain_pixel;
     IlluminationResult {
@@ -75,6 +79,9 @@ pub fn run(spec: &IlluminationSpec) -> IlluminationResult {
             half_angle_deg: spec.led.half_angle_deg,
         },
         lambertian_order: lambertian_order(spec.led.half_angle_deg),
+        irradiance_angle_deg: spec.angles.irradiance_deg,
+        incidence_angle_deg: spec.angles.incidence_deg,
+        led_foreshortening: spec.angles.foreshortened,
         crossover_distance_m: crossover,
         plateau_dc_gain_pixel: plateau,
         pixel_model: spec.pixel_model,

@@ -647,7 +647,8 @@ struct DatasetSize {
     pairs: Option<u64>,
     height_px: Option<u64>,
     width_px: Option<u64>,
-    /// A flow CSV with a `speed_kmh` column.
+    /// A flow CSV that may have a `speed_kmh` column: it has one, or it was stored before
+    /// datasets said (then its geometry is left to the run, as with a speed column).
     has_speed: bool,
 }
 
@@ -670,7 +671,7 @@ impl DatasetSize {
             pairs: rows.or_else(|| frames.map(|f| f.saturating_sub(1))),
             height_px: shape(1).or_else(|| get("height_px")),
             width_px: shape(2).or_else(|| get("width_px")),
-            has_speed: details.get("speed_kmh").and_then(Value::as_bool) == Some(true),
+            has_speed: details.get("speed_kmh").and_then(Value::as_bool) != Some(false),
         })
     }
 }
@@ -922,6 +923,30 @@ pub fn cost_frames(spec: &JobSpec) -> (&'static str, u64) {
 mod tests {
     use super::*;
     use serde_json::json;
+
+    /// A flow CSV stored before datasets recorded a `speed_kmh` column may have one: its
+    /// geometry waits for the run, which drives it at the measured speed, instead of being
+    /// refused at the scenario's speed.
+    #[test]
+    fn a_stored_series_that_does_not_say_whether_it_has_a_speed_may_have_one() {
+        let row = |details: serde_json::Value| crate::store::datasets::DatasetRow {
+            id: "d".into(),
+            format: "csv".into(),
+            filename: "f.csv".into(),
+            bytes: 0,
+            path: String::new(),
+            details: details.to_string(),
+            created_at: 0,
+        };
+        let has_speed = |details| DatasetSize::of(&row(details)).unwrap().has_speed;
+        assert!(!has_speed(
+            json!({"content": "flows", "rows": 8000, "speed_kmh": false})
+        ));
+        assert!(has_speed(
+            json!({"content": "flows", "rows": 8000, "speed_kmh": true})
+        ));
+        assert!(has_speed(json!({"content": "flows", "rows": 8000})));
+    }
 
     /// The preparation thread held up for 2.5 leases (as a big sweep's spec holds it on a
     /// loaded machine): the job waiting behind it keeps its lease and runs once. It was re-queued

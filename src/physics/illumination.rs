@@ -44,13 +44,28 @@ impl Led {
 pub struct LinkAngles {
     pub irradiance_deg: f64,
     pub incidence_deg: f64,
+    /// The LED is a flat emitter (a traffic light's face, a lamp's lens) seen at phi, so its
+    /// image shrinks to S cos phi. False: the paper's S_I, the LED's full area at every phi.
+    pub foreshortened: bool,
+}
+
+impl LinkAngles {
+    /// The share of the LED's area its image shows: cos phi when foreshortened, else 1.
+    pub fn area_factor(&self) -> f64 {
+        if self.foreshortened {
+            self.irradiance_deg.to_radians().cos()
+        } else {
+            1.0
+        }
+    }
 }
 
 /// The model evaluated at one distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PixelIllumination {
     pub distance_m: f64,
-    /// S_I = f^2 S / (sigma^2 d^2) (eq. 24), pixels, with the paper's M ~ f/d.
+    /// S_I = f^2 S / (sigma^2 d^2) (eq. 24), pixels, with the paper's M ~ f/d (times cos phi
+    /// for a foreshortened LED).
     pub projected_area_px: f64,
     /// H_t(0) = R0(phi) A_p cos(psi) / d^2 (eq. 23; eq. 22 is the Lambertian order m).
     pub dc_gain_total: f64,
@@ -61,9 +76,14 @@ pub struct PixelIllumination {
     pub magnification: f64,
 }
 
-/// Distance at which S_I = 1: d = (f / sigma) sqrt(S).
+/// Distance at which S_I = 1: d = (f / sigma) sqrt(S), on the LED's axis.
 pub fn crossover_distance_m(camera: &Camera, led: &Led) -> f64 {
     camera.focal_px() * led.area_m2().sqrt()
+}
+
+/// The same at the link's angles: sqrt(cos phi) nearer for a foreshortened LED.
+pub fn crossover_distance_at_m(camera: &Camera, led: &Led, angles: LinkAngles) -> f64 {
+    crossover_distance_m(camera, led) * angles.area_factor().sqrt()
 }
 
 pub fn pixel_illumination(
@@ -78,7 +98,8 @@ pub fn pixel_illumination(
         * camera.pupil_area_m2()
         * angles.incidence_deg.to_radians().cos()
         / (distance_m * distance_m);
-    let projected_area_px = camera.focal_px().powi(2) * led.area_m2() / (distance_m * distance_m);
+    let projected_area_px = camera.focal_px().powi(2) * led.area_m2() * angles.area_factor()
+        / (distance_m * distance_m);
     let dc_gain_pixel = if projected_area_px > 1.0 {
         dc_gain_total / projected_area_px
     } else {
@@ -172,13 +193,52 @@ mod tests {
         // cos(psi) of the light arriving at psi.
         let half = at(LinkAngles {
             irradiance_deg: 26.0,
-            incidence_deg: 0.0,
+            ..LinkAngles::default()
         });
         assert!((half.dc_gain_total / on_axis.dc_gain_total - 0.5).abs() < 1e-12);
+        assert_eq!(half.projected_area_px, on_axis.projected_area_px);
         let tilted = at(LinkAngles {
-            irradiance_deg: 0.0,
             incidence_deg: 60.0,
+            ..LinkAngles::default()
         });
         assert!((tilted.dc_gain_total / on_axis.dc_gain_total - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_foreshortened_led_images_smaller_and_its_pixel_is_brighter() {
+        // A flat LED seen 60 deg off its axis shows half its area: S_I 2.40528 / 2 = 1.20264 px
+        // at 10 m, still above one pixel, so the pixel takes H_t / S_I, twice the paper's H_p
+        // at that angle; the crossover comes sqrt(1/2) nearer (15.51 -> 10.97 m).
+        let cam = Camera::default();
+        let paper = LinkAngles {
+            irradiance_deg: 60.0,
+            ..LinkAngles::default()
+        };
+        let flat = LinkAngles {
+            foreshortened: true,
+            ..paper
+        };
+        let (p, f) = (
+            pixel_illumination(&cam, &LED5, paper, 10.0),
+            pixel_illumination(&cam, &LED5, flat, 10.0),
+        );
+        assert!((f.projected_area_px - 1.20264).abs() < 1e-5, "{f:?}");
+        assert_eq!(f.dc_gain_total, p.dc_gain_total);
+        assert!((f.dc_gain_pixel / p.dc_gain_pixel - 2.0).abs() < 1e-12);
+        let crossover = crossover_distance_at_m(&cam, &LED5, flat);
+        assert!((crossover - 10.9665).abs() < 1e-4, "{crossover}");
+        assert!(
+            (pixel_illumination(&cam, &LED5, flat, crossover).projected_area_px - 1.0).abs()
+                < 1e-12
+        );
+        // On the LED's axis the two agree.
+        let on_axis = LinkAngles {
+            foreshortened: true,
+            ..LinkAngles::default()
+        };
+        assert_eq!(
+            pixel_illumination(&cam, &LED5, on_axis, 10.0),
+            pixel_illumination(&cam, &LED5, LinkAngles::default(), 10.0)
+        );
     }
 }

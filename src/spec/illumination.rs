@@ -44,6 +44,9 @@ pub(super) struct IlluminationDto {
     /// The angle psi at the lens between its axis and the LED, deg, default 0: scales H_t by
     /// cos psi; must image the LED on the sensor.
     incidence_angle_deg: Option<f64>,
+    /// The LED is a flat emitter (a traffic light's face), whose image seen at phi shrinks to
+    /// S cos phi: S_I and the crossover follow. Default false, the paper's S_I at every phi.
+    led_foreshortening: Option<bool>,
     /// The extended pixel model: adds `extended_peak_mean` and `extended_peak_sd` to each row.
     pixel_model: Option<PixelModelDto>,
 }
@@ -142,6 +145,7 @@ pub(super) fn parse_illumination(value: &Value) -> Result<IlluminationSpec, Spec
             "incidence_angle_deg",
             dto.incidence_angle_deg.unwrap_or(0.0),
         )?,
+        foreshortened: dto.led_foreshortening.unwrap_or(false),
     };
     // Light arriving at psi images f tan(psi) from the principal point: it must land on the
     // sensor, whose farthest pixel is its half-diagonal away.

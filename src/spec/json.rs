@@ -19,6 +19,18 @@ pub fn describe(e: &serde_json::Error) -> String {
     format!("invalid JSON{at}: {what}")
 }
 
+/// A JSON value's type as a message names it: "an array", "a number", ...
+pub fn type_name(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
 struct Strict(Value);
 
 impl<'de> Deserialize<'de> for Strict {

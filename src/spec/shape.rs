@@ -12,10 +12,29 @@ use utoipa::ToSchema;
 
 use super::error::{join, SpecError};
 
-/// A DTO's schema as JSON, with the named schemas it refers to.
-struct Schemas {
-    root: Value,
-    named: Map<String, Value>,
+/// What a schema lets a JSON value be, compiled once from its JSON form with every reference
+/// resolved: a sweep checks each of its points.
+#[derive(Debug, Default)]
+struct Shape {
+    /// An object is allowed here (the schema or one of its alternatives is one).
+    object: bool,
+    /// An array is allowed here.
+    array: bool,
+    /// The fields of the object alternatives.
+    fields: HashMap<String, Shape>,
+    /// The items of the array alternative.
+    items: Option<Box<Shape>>,
+}
+
+impl Shape {
+    /// Anything goes, and nothing inside is checked.
+    fn any() -> Self {
+        Self {
+            object: true,
+            array: true,
+            ..Self::default()
+        }
+    }
 }
 
 /// Refuses an array wherever `T`'s schema expects an object, in `value` at `path`.
@@ -23,13 +42,28 @@ pub fn objects_as_objects<T: ToSchema + 'static>(
     value: &Value,
     path: &str,
 ) -> Result<(), SpecError> {
-    let schemas = schemas_of::<T>();
-    check(&schemas, &schemas.root, value, path, 0)
+    let shape = shape_of::<T>();
+    let mut at = Vec::new();
+    if check(&shape, value, &mut at) {
+        return Ok(());
+    }
+    // Built only for the error: `at` holds the path innermost first.
+    let field = at
+        .iter()
+        .rev()
+        .fold(path.to_string(), |p, step| match step {
+            Step::Field(name) => join(&p, name),
+            Step::Item(i) => format!("{p}[{i}]"),
+        });
+    Err(SpecError::new(
+        field,
+        "must be a JSON object (its fields by name), not an array",
+    ))
 }
 
-/// Built once per type: a sweep resolves its scenario schema for every point.
-fn schemas_of<T: ToSchema + 'static>() -> Arc<Schemas> {
-    static CACHE: OnceLock<Mutex<HashMap<TypeId, Arc<Schemas>>>> = OnceLock::new();
+/// Built once per type.
+fn shape_of<T: ToSchema + 'static>() -> Arc<Shape> {
+    static CACHE: OnceLock<Mutex<HashMap<TypeId, Arc<Shape>>>> = OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
     let mut cache = cache
         .lock()
@@ -39,67 +73,93 @@ fn schemas_of<T: ToSchema + 'static>() -> Arc<Schemas> {
         .or_insert_with(|| {
             let mut refs = Vec::new();
             T::schemas(&mut refs);
-            let named = refs
+            let named: Map<String, Value> = refs
                 .into_iter()
                 .filter_map(|(name, s)| Some((name, serde_json::to_value(s).ok()?)))
                 .collect();
             let root = serde_json::to_value(T::schema()).unwrap_or(Value::Null);
-            Arc::new(Schemas { root, named })
+            Arc::new(compile(&named, &root, 0))
         })
         .clone()
 }
 
-/// Nesting deeper than any spec's: a self-referring schema stops here.
+/// Nesting deeper than any spec's: a self-referring schema takes anything past it.
 const MAX_DEPTH: usize = 32;
 
-fn check(
-    schemas: &Schemas,
-    schema: &Value,
-    value: &Value,
-    path: &str,
-    depth: usize,
-) -> Result<(), SpecError> {
+fn compile(named: &Map<String, Value>, schema: &Value, depth: usize) -> Shape {
     if depth > MAX_DEPTH {
-        return Ok(());
+        return Shape::any();
     }
-    let alternatives = alternatives(schemas, schema, depth);
+    let alternatives = alternatives(named, schema, depth);
+    let mut shape = Shape {
+        object: alternatives.iter().any(|s| takes(s, "object")),
+        array: alternatives.iter().any(|s| takes(s, "array")),
+        ..Shape::default()
+    };
+    for s in &alternatives {
+        if let Some(properties) = s.get("properties").and_then(Value::as_object) {
+            for (name, p) in properties {
+                if !shape.fields.contains_key(name) {
+                    shape
+                        .fields
+                        .insert(name.clone(), compile(named, p, depth + 1));
+                }
+            }
+        }
+    }
+    if let Some(items) = alternatives
+        .iter()
+        .filter(|s| takes(s, "array"))
+        .find_map(|s| s.get("items"))
+    {
+        shape.items = Some(Box::new(compile(named, items, depth + 1)));
+    }
+    shape
+}
+
+enum Step<'v> {
+    Field(&'v str),
+    Item(usize),
+}
+
+/// Whether `value` fits `shape`; if not, `at` gets the path to the misfit, innermost first.
+fn check<'v>(shape: &Shape, value: &'v Value, at: &mut Vec<Step<'v>>) -> bool {
     match value {
         Value::Array(items) => {
-            let takes_array: Vec<&Value> = alternatives
-                .iter()
-                .copied()
-                .filter(|s| takes(s, "array"))
-                .collect();
-            if takes_array.is_empty() && alternatives.iter().any(|s| takes(s, "object")) {
-                return Err(SpecError::new(
-                    path,
-                    "must be a JSON object (its fields by name), not an array",
-                ));
+            if !shape.array && shape.object {
+                return false;
             }
-            if let Some(item) = takes_array.iter().find_map(|s| s.get("items")) {
+            if let Some(item) = &shape.items {
                 for (i, v) in items.iter().enumerate() {
-                    check(schemas, item, v, &format!("{path}[{i}]"), depth + 1)?;
+                    if !check(item, v, at) {
+                        at.push(Step::Item(i));
+                        return false;
+                    }
                 }
             }
         }
         Value::Object(fields) => {
             for (name, v) in fields {
-                let property = alternatives
-                    .iter()
-                    .find_map(|s| s.get("properties").and_then(|p| p.get(name)));
-                if let Some(property) = property {
-                    check(schemas, property, v, &join(path, name), depth + 1)?;
+                if let Some(field) = shape.fields.get(name) {
+                    if !check(field, v, at) {
+                        at.push(Step::Field(name));
+                        return false;
+                    }
                 }
             }
         }
         _ => {}
     }
-    Ok(())
+    true
 }
 
 /// The concrete schemas `schema` allows: itself, or its `oneOf` / `anyOf` / `allOf` members,
 /// references resolved.
-fn alternatives<'s>(schemas: &'s Schemas, schema: &'s Value, depth: usize) -> Vec<&'s Value> {
+fn alternatives<'s>(
+    named: &'s Map<String, Value>,
+    schema: &'s Value,
+    depth: usize,
+) -> Vec<&'s Value> {
     if depth > MAX_DEPTH {
         return Vec::new();
     }
@@ -108,8 +168,8 @@ fn alternatives<'s>(schemas: &'s Schemas, schema: &'s Value, depth: usize) -> Ve
         .and_then(Value::as_str)
         .and_then(|r| r.strip_prefix("#/components/schemas/"))
     {
-        return match schemas.named.get(name) {
-            Some(s) => alternatives(schemas, s, depth + 1),
+        return match named.get(name) {
+            Some(s) => alternatives(named, s, depth + 1),
             None => Vec::new(),
         };
     }
@@ -117,7 +177,7 @@ fn alternatives<'s>(schemas: &'s Schemas, schema: &'s Value, depth: usize) -> Ve
         .iter()
         .filter_map(|k| schema.get(*k).and_then(Value::as_array))
         .flatten()
-        .flat_map(|m| alternatives(schemas, m, depth + 1));
+        .flat_map(|m| alternatives(named, m, depth + 1));
     let mut out: Vec<&Value> = members.collect();
     if schema.get("type").is_some() || schema.get("properties").is_some() || out.is_empty() {
         out.push(schema);
@@ -163,6 +223,20 @@ mod tests {
         let gyro = r#"{"kind": "audit", "scenario": {"link": "i2v"},
                        "measured": {"dataset": "x"}, "gyro": [100]}"#;
         assert_eq!(refused(gyro).0, "gyro");
+    }
+
+    /// A sweep's axis sets a field inside base: what base gives on the way must be an object,
+    /// not overwritten (an array there was dropped without a word).
+    #[test]
+    fn a_sweep_axis_does_not_overwrite_what_base_gives_as_an_array() {
+        let sweep = r#"{"kind": "sweep", "base": {"link": "i2v", "frames": 100, "camera": [35, 10]},
+                        "axes": {"camera.focal_length_mm": [35, 50]}}"#;
+        let (field, message) = refused(sweep);
+        assert_eq!(field, "base.camera");
+        assert!(message.contains("got an array"), "{message}");
+        let other = r#"{"kind": "sweep", "base": {"link": "i2v", "frames": 100, "camera": [35, 10]},
+                        "axes": {"speed_kmh": [20, 40]}}"#;
+        assert_eq!(refused(other).0, "base.camera");
     }
 
     #[test]

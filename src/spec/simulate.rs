@@ -127,6 +127,21 @@ pub(super) struct SweepDto {
     axes: serde_json::Map<String, Value>,
 }
 
+/// The first field on a dotted path (`camera.focal_length_mm`) that `base` gives as something
+/// other than an object, which setting the path would overwrite: `("camera", [35, 10])`.
+fn not_an_object_on<'b>(base: &'b Value, path: &str) -> Option<(String, &'b Value)> {
+    let parts: Vec<&str> = path.split('.').collect();
+    let mut cur = base;
+    for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
+        match cur.get(part) {
+            Some(next) if next.is_object() => cur = next,
+            Some(next) => return Some((parts[..=i].join("."), next)),
+            None => return None,
+        }
+    }
+    None
+}
+
 /// Sets a dotted field path (`camera.focal_length_mm`) in a JSON object.
 fn set_path(target: &mut Value, path: &str, value: Value) {
     let mut cur = target;
@@ -169,6 +184,15 @@ pub(super) fn parse_sweep(value: &Value) -> Result<SweepSpec, SpecError> {
         }
         if name.is_empty() || name.split('.').any(|p| p.is_empty()) {
             return Err(SpecError::new(&field, "is not a scenario field name"));
+        }
+        if let Some((at, given)) = not_an_object_on(&dto.base, name) {
+            return Err(SpecError::new(
+                format!("base.{at}"),
+                format!(
+                    "must be a JSON object for the axis {name} to set a field in, got {}",
+                    super::json::type_name(given)
+                ),
+            ));
         }
         // Sweep points run the analytic model, which follows the transmitter's reference
         // point: its type, size and layout would give identical points.

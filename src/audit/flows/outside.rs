@@ -5,7 +5,7 @@ use super::context::Scores;
 use super::{Candidate, Evidence};
 use crate::audit::model::{variance, ImageAxis};
 use crate::audit::signatures::{
-    line_above_band, null_moments, variance_spread, variance_windows, window_variances,
+    line_above_band, null_moments, peak, variance_spread, variance_windows, window_variances,
 };
 use crate::audit::significant_digits;
 use crate::physics::motion::Flows;
@@ -47,19 +47,23 @@ pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
     for axis in [ImageAxis::U, ImageAxis::V] {
         let i = axis as usize;
         let mean = &ev.null_mean_psd[i];
+        let reach_hz = crate::audit::vibration_mode::search_hz(ev.data.psd[i].bin_width_hz());
+        // Each series leaves out what its own in-band peak's fit could reach.
         let null: Vec<f64> = ev
             .null
             .iter()
-            .map(|s| {
+            .zip(&ev.null_peaks[i])
+            .map(|(s, in_band)| {
                 let others: Vec<f64> = mean
                     .iter()
                     .zip(&s.psd[i].psd)
                     .map(|(&all, &own)| ((m * all - own) / (m - 1.0)).max(0.0))
                     .collect();
-                line_above_band(&s.psd[i], &others, above).log_ratio
+                line_above_band(&s.psd[i], &others, above, in_band.freq_hz, reach_hz).log_ratio
             })
             .collect();
-        let data = line_above_band(&ev.data.psd[i], mean, above);
+        let in_band = peak(&ev.data.psd[i], mean, ev.band_hi_hz);
+        let data = line_above_band(&ev.data.psd[i], mean, above, in_band.freq_hz, reach_hz);
         if !data.freq_hz.is_finite() {
             continue;
         }
@@ -71,8 +75,9 @@ pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
             z,
             evidence: format!(
                 "the d{a} spectrum has a line at {f:.1} Hz, above the {lo:.0} Hz top of the band \
-                 the catalogue's modes are fitted in: its Welch bin stands {ratio:.1}x above the \
-                 {lo:.0}-{hi:.0} Hz median of the data's excess over {against} (z = {z:.1}): an \
+                 the catalogue's modes are fitted in (searched to {hi:.0} Hz): its Welch bin \
+                 stands {ratio:.1}x above the data's excess over {against} in the bins either \
+                 side (z = {z:.1}): an \
                  engine order, a fan, a mount, a tracker's periodic error, or the image of a \
                  slower sampler's rate (flows interpolated from an IMU); not fitted, so neither \
                  model's KL includes it",
