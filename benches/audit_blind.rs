@@ -111,6 +111,8 @@ fn main() {
                 effects.as_ref().is_none_or(|l| l.contains(&format!("{h:?}")))
             }) {
                 let (mut named, mut params, mut gain, mut consistent) = (0, 0, 0, 0);
+                // Cases reporting a line above the band, which no hidden effect puts there.
+                let mut lines_above = 0;
                 let mut gains = Vec::new();
                 let mut floored_gains = Vec::new();
                 let mut true_gains = Vec::new();
@@ -129,6 +131,11 @@ fn main() {
                     seconds.push(t.elapsed().as_secs_f64());
                     cpu_seconds.push(thread_cpu_s() - cpu);
                     consistent += (r.verdict == Verdict::Consistent) as u32;
+                    lines_above += r
+                        .unexplained
+                        .iter()
+                        .any(|u| u.signature.starts_with("line_above_band"))
+                        as u32;
                     if let Some(truth) = &case.truth {
                         let top = r.findings.first();
                         if top.is_some_and(|f| f.effect == truth.name()) {
@@ -235,6 +242,11 @@ fn main() {
                     "{:<18} named {:>5.1} %  params {:>5.1} %  held-out KL gain >= 30 % in {:>5.1} % (median gain {:>5.1} %; above the sampling floor >= 30 % in {:>5.1} %, baseline within 2 sd of its floor in {:>5.1} %; true effect: >= 30 % in {:>5.1} %, median {:>5.1} %)  consistent {:>5.1} %  audit s median {:.3} max {:.3} (cpu median {:.3} max {:.3})",
                     format!("{hidden:?}"), pct(named), pct(params), pct(gain), 100.0 * median_gain, pct(floored_pass), pct(at_floor), pct(true_pass), 100.0 * median_true, pct(consistent), seconds[seconds.len() / 2], seconds[seconds.len() - 1],
                     cpu_seconds[cpu_seconds.len() / 2], cpu_seconds[cpu_seconds.len() - 1]
+                );
+                println!(
+                    "{:<18} a line above the band (unexplained) in {:>5.1} %",
+                    format!("{hidden:?}"),
+                    pct(lines_above)
                 );
             }
         }

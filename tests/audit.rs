@@ -1119,6 +1119,28 @@ fn jobs_read_files_and_name_the_offending_field() {
     let _ = ImageAxis::U;
 }
 
+/// A flat LED seen 60 deg off its axis images at half its area when `led_foreshortening` says so:
+/// the crossover comes sqrt(1/2) nearer (15.51 -> 10.97 m) and the near-field pixel is twice as
+/// bright as the paper's at that angle; the result says which model ran.
+#[test]
+fn the_illumination_job_foreshortens_a_flat_led_when_asked() {
+    let at = |foreshortening: bool| {
+        run_job(
+            json!({"kind": "illumination", "distances_m": [5], "irradiance_angle_deg": 60,
+                       "led_foreshortening": foreshortening}),
+        )
+        .unwrap()
+    };
+    let (paper, flat) = (at(false), at(true));
+    assert_eq!(flat["led_foreshortening"], true);
+    assert_eq!(flat["irradiance_angle_deg"], 60.0);
+    let crossover = |r: &serde_json::Value| r["crossover_distance_m"].as_f64().unwrap();
+    assert!((crossover(&paper) - 15.509).abs() < 1e-3);
+    assert!((crossover(&flat) - 10.966).abs() < 1e-3);
+    let pixel = |r: &serde_json::Value| r["rows"][0]["dc_gain_pixel"].as_f64().unwrap();
+    assert!((pixel(&flat) / pixel(&paper) - 2.0).abs() < 1e-9);
+}
+
 /// The audit of one dashcam IMU window (docs/real_data.md), through the IMU's gyro chain unless
 /// `as_camera`.
 fn audit_dashcam(window: u32, as_camera: bool) -> serde_json::Value {

@@ -429,27 +429,23 @@ const LINE_LOBE_BINS: usize = 2;
 /// Bins either side, past the lobe, whose median is the local level a line stands above.
 const LINE_LEVEL_BINS: usize = 8;
 
-/// A line above the search band: the largest excess of ln(PSD / null mean) over the bins in
-/// `lo_hz` to `hi_hz` above its local level, the median of ln(PSD / null mean) over the
-/// [`LINE_LEVEL_BINS`] bins each side beyond the line's main lobe. A local level takes off a
-/// broadband excess (kicks, a rougher road) and a smooth slope (white tracking noise rises as
-/// sin^2(pi f / fps) in flow; smoothing or a slower sensor's chain falls off): only what is
-/// confined to a main lobe stands out. The range starts 2.5 bins above `lo_hz`, so a mode in the
-/// band does not leak into it, and leaves out the bins within `reach_hz` + 2.5 bins of
-/// `in_band_peak_hz`, where the band's mode fit may place (and has fitted) a line.
-pub fn line_above_band(
+/// Above the search band, each bin's excess of ln(PSD / null mean) over its local level, the
+/// median of ln(PSD / null mean) over the [`LINE_LEVEL_BINS`] bins each side beyond the bin's
+/// main lobe, as (frequency, excess). A local level takes off a broadband excess (kicks, a
+/// rougher road) and a smooth slope (white tracking noise rises as sin^2(pi f / fps) in flow;
+/// smoothing or a slower sensor's chain falls off): only what is confined to a main lobe stands
+/// out. The bins start 2.5 bins above `lo_hz`, so a mode in the band does not leak into them,
+/// and leave out those within `reach_hz` + 2.5 bins of `in_band_peak_hz`, where the band's mode
+/// fit may place (and has fitted) a line.
+pub fn line_excesses(
     psd: &Spectrum,
     null_mean: &[f64],
     (lo_hz, hi_hz): (f64, f64),
     in_band_peak_hz: f64,
     reach_hz: f64,
-) -> Peak {
+) -> Vec<(f64, f64)> {
     let df = psd.bin_width_hz();
     let fitted_in_band = |f: f64| (f - in_band_peak_hz).abs() <= reach_hz + 2.5 * df;
-    let none = Peak {
-        log_ratio: f64::NEG_INFINITY,
-        freq_hz: f64::NAN,
-    };
     let ratios: Vec<f64> = psd
         .psd
         .iter()
@@ -457,32 +453,21 @@ pub fn line_above_band(
         .map(|(&p, &m)| (p / m.max(1e-300)).ln())
         .collect();
     let start_hz = lo_hz + 2.5 * df;
-    let mut best = none;
-    let candidates = (0..ratios.len()).filter(|&k| {
-        let f = psd.freq_hz[k];
-        f > start_hz && f <= hi_hz && !fitted_in_band(f)
-    });
-    for k in candidates {
-        let near = |j: usize| {
-            j.abs_diff(k) > LINE_LOBE_BINS && j.abs_diff(k) <= LINE_LOBE_BINS + LINE_LEVEL_BINS
-        };
-        let mut level: Vec<f64> = (k.saturating_sub(LINE_LOBE_BINS + LINE_LEVEL_BINS)
-            ..(k + LINE_LOBE_BINS + LINE_LEVEL_BINS + 1).min(ratios.len()))
-            .filter(|&j| near(j) && ratios[j].is_finite())
-            .map(|j| ratios[j])
-            .collect();
-        if level.len() < LINE_LEVEL_BINS || !ratios[k].is_finite() {
-            continue;
-        }
-        let excess = ratios[k] - median(&mut level);
-        if excess > best.log_ratio {
-            best = Peak {
-                log_ratio: excess,
-                freq_hz: psd.freq_hz[k],
-            };
-        }
-    }
-    best
+    let reach = LINE_LOBE_BINS + LINE_LEVEL_BINS;
+    (0..ratios.len())
+        .filter(|&k| {
+            let f = psd.freq_hz[k];
+            f > start_hz && f <= hi_hz && !fitted_in_band(f) && ratios[k].is_finite()
+        })
+        .filter_map(|k| {
+            let mut level: Vec<f64> = (k.saturating_sub(reach)..(k + reach + 1).min(ratios.len()))
+                .filter(|&j| j.abs_diff(k) > LINE_LOBE_BINS && ratios[j].is_finite())
+                .map(|j| ratios[j])
+                .collect();
+            (level.len() >= LINE_LEVEL_BINS)
+                .then(|| (psd.freq_hz[k], ratios[k] - median(&mut level)))
+        })
+        .collect()
 }
 
 /// Slope of ln(PSD / null mean) against ln f over the band, leaving out the bins near the peak:

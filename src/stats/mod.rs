@@ -13,6 +13,7 @@ pub mod kl;
 pub mod moments;
 pub mod optimise;
 pub mod spectrum;
+pub mod tail;
 
 pub use histogram::{Histogram1d, Histogram2d, BIN_PX};
 pub use kl::{kl_flows, Kl, KlPair};

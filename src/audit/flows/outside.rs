@@ -5,10 +5,11 @@ use super::context::Scores;
 use super::{Candidate, Evidence};
 use crate::audit::model::{variance, ImageAxis};
 use crate::audit::signatures::{
-    line_above_band, null_moments, peak, variance_spread, variance_windows, window_variances,
+    line_excesses, null_moments, peak, variance_spread, variance_windows, window_variances,
 };
 use crate::audit::significant_digits;
 use crate::physics::motion::Flows;
+use crate::stats::tail::z_of_maximum;
 
 /// The signature outside the catalogue: a steady mean flow.
 pub(super) fn mean_flow_signatures(ev: &Evidence) -> Vec<Candidate> {
@@ -35,9 +36,12 @@ pub(super) fn mean_flow_signatures(ev: &Evidence) -> Vec<Candidate> {
 
 /// A line above the search band, outside the catalogue: the catalogue's modes and bands are
 /// searched and fitted in 1-60 Hz, where vehicle and mount vibration lies, so a line above it
-/// (an engine order, a fan, a tracker's periodic error) is named, not fitted. Its null is each
-/// run's own line against the mean of the other runs (leave one out), as the in-band peak's.
-/// Absent when the record resolves nothing above the band (a gyro, a low frame rate).
+/// (an engine order, a fan, a tracker's periodic error) is named, not fitted. The null is one
+/// bin's excess over its local level ([`line_excesses`]), pooled over every bin of every null
+/// run (each against the mean of the other runs, leave one out); the data's largest excess is
+/// z-scored against it and reported as the z of one normal variable with the tail of the largest
+/// of that many bins ([`z_of_maximum`]). Absent when the record resolves nothing above the band
+/// (a gyro, a low frame rate).
 pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
     let Some(above) = ev.measurement.above_band_hz(ev.fps) else {
         return Vec::new();
@@ -53,40 +57,46 @@ pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
             .null
             .iter()
             .zip(&ev.null_peaks[i])
-            .map(|(s, in_band)| {
+            .flat_map(|(s, in_band)| {
                 let others: Vec<f64> = mean
                     .iter()
                     .zip(&s.psd[i].psd)
                     .map(|(&all, &own)| ((m * all - own) / (m - 1.0)).max(0.0))
                     .collect();
-                line_above_band(&s.psd[i], &others, above, in_band.freq_hz, reach_hz).log_ratio
+                line_excesses(&s.psd[i], &others, above, in_band.freq_hz, reach_hz)
+                    .into_iter()
+                    .map(|(_, e)| e)
             })
             .collect();
         let in_band = peak(&ev.data.psd[i], mean, ev.band_hi_hz);
-        let data = line_above_band(&ev.data.psd[i], mean, above, in_band.freq_hz, reach_hz);
-        if !data.freq_hz.is_finite() {
+        let data = line_excesses(&ev.data.psd[i], mean, above, in_band.freq_hz, reach_hz);
+        let Some(&(freq_hz, excess)) = data.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+            continue;
+        };
+        if null.len() < 2 {
             continue;
         }
         let (null_m, sd) = null_moments(&null, 1e-3);
-        let z = (data.log_ratio - null_m) / sd;
+        let z_bin = (excess - null_m) / sd;
+        let z = z_of_maximum(z_bin, data.len());
         out.push(Candidate {
             signature: ["line_above_band_u", "line_above_band_v"][i],
             effect: None,
             z,
             evidence: format!(
-                "the d{a} spectrum has a line at {f:.1} Hz, above the {lo:.0} Hz top of the band \
-                 the catalogue's modes are fitted in (searched to {hi:.0} Hz): its Welch bin \
+                "the d{a} spectrum has a line at {freq_hz:.1} Hz, above the {lo:.0} Hz top of the \
+                 band the catalogue's modes are fitted in (searched to {hi:.0} Hz): its Welch bin \
                  stands {ratio:.1}x above the data's excess over {against} in the bins either \
-                 side (z = {z:.1}): an \
+                 side ({z_bin:.1} sds of one bin's, z = {z:.1} as the largest of {bins}): an \
                  engine order, a fan, a mount, a tracker's periodic error, or the image of a \
                  slower sampler's rate (flows interpolated from an IMU); not fitted, so neither \
                  model's KL includes it",
                 a = axis.name(),
-                f = data.freq_hz,
                 lo = above.0,
                 hi = above.1,
-                ratio = data.log_ratio.exp(),
+                ratio = excess.exp(),
                 against = ev.against,
+                bins = data.len(),
             ),
         });
     }
