@@ -4,8 +4,9 @@
 //! shows) says where an object is expected; an array there is refused, naming the field.
 
 use std::any::TypeId;
+use std::cell::RefCell;
 use std::collections::HashMap;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::rc::Rc;
 
 use serde_json::{Map, Value};
 use utoipa::ToSchema;
@@ -61,26 +62,26 @@ pub fn objects_as_objects<T: ToSchema + 'static>(
     ))
 }
 
-/// Built once per type.
-fn shape_of<T: ToSchema + 'static>() -> Arc<Shape> {
-    static CACHE: OnceLock<Mutex<HashMap<TypeId, Arc<Shape>>>> = OnceLock::new();
-    let cache = CACHE.get_or_init(Default::default);
-    let mut cache = cache
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
-    cache
-        .entry(TypeId::of::<T>())
-        .or_insert_with(|| {
-            let mut refs = Vec::new();
-            T::schemas(&mut refs);
-            let named: Map<String, Value> = refs
-                .into_iter()
-                .filter_map(|(name, s)| Some((name, serde_json::to_value(s).ok()?)))
-                .collect();
-            let root = serde_json::to_value(T::schema()).unwrap_or(Value::Null);
-            Arc::new(compile(&named, &root, 0))
-        })
-        .clone()
+/// Built once per type and thread. Not behind a shared lock: the preparation and model threads
+/// run at a lowered priority and parse thousands of sweep points, and a lock they held while
+/// preempted under load would stall the request threads waiting on it (priority inversion).
+fn shape_of<T: ToSchema + 'static>() -> Rc<Shape> {
+    thread_local! {
+        static CACHE: RefCell<HashMap<TypeId, Rc<Shape>>> = RefCell::new(HashMap::new());
+    }
+    if let Some(shape) = CACHE.with(|c| c.borrow().get(&TypeId::of::<T>()).cloned()) {
+        return shape;
+    }
+    let mut refs = Vec::new();
+    T::schemas(&mut refs);
+    let named: Map<String, Value> = refs
+        .into_iter()
+        .filter_map(|(name, s)| Some((name, serde_json::to_value(s).ok()?)))
+        .collect();
+    let root = serde_json::to_value(T::schema()).unwrap_or(Value::Null);
+    let shape = Rc::new(compile(&named, &root, 0));
+    CACHE.with(|c| c.borrow_mut().insert(TypeId::of::<T>(), shape.clone()));
+    shape
 }
 
 /// Nesting deeper than any spec's: a self-referring schema takes anything past it.
