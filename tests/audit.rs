@@ -30,6 +30,13 @@ fn audit_blind(c: &FlowCase) -> AuditReport {
     .unwrap()
 }
 
+/// Whether the audit sent a line above the 1-60 Hz band to `unexplained`.
+fn reports_a_line_above_the_band(r: &AuditReport) -> bool {
+    r.unexplained
+        .iter()
+        .any(|u| u.signature.starts_with("line_above_band"))
+}
+
 fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
 }
@@ -48,9 +55,7 @@ fn hidden_flow_effects_are_named_fitted_and_improve_the_held_out_fit() {
             assert_eq!(top.effect, truth.name(), "{hidden:?} case {case}");
             // Kicks and broadband excesses lift the band above 60 Hz alike: no line there.
             assert!(
-                !r.unexplained
-                    .iter()
-                    .any(|u| u.signature.starts_with("line_above_band")),
+                !reports_a_line_above_the_band(&r),
                 "{hidden:?} case {case}: {:?}",
                 r.unexplained
             );
@@ -338,9 +343,7 @@ fn a_slope_or_a_mode_fitted_in_the_band_is_no_line_above_it() {
     use rand_distr::Distribution;
     let no_line = |r: &AuditReport, what: &str| {
         assert!(
-            !r.unexplained
-                .iter()
-                .any(|u| u.signature.starts_with("line_above_band")),
+            !reports_a_line_above_the_band(r),
             "{what}: {:?}",
             r.unexplained
         );
