@@ -45,6 +45,24 @@ fn start(dir: &Path, run: u32) -> Server {
     }
 }
 
+/// The servers' logs so far, for a failure's message: the temporary directory that holds
+/// them is deleted when the test ends.
+fn server_logs(dir: &Path) -> String {
+    let mut logs = String::new();
+    for run in 1..=3 {
+        if let Ok(text) = std::fs::read_to_string(dir.join(format!("server-{run}.log"))) {
+            let lines: Vec<&str> = text.lines().collect();
+            let tail = &lines[lines.len().saturating_sub(60)..];
+            logs.push_str(&format!(
+                "\n--- server run {run} (last {} lines)\n",
+                tail.len()
+            ));
+            logs.push_str(&tail.join("\n"));
+        }
+    }
+    logs
+}
+
 async fn get(client: &reqwest::Client, url: String) -> Option<Value> {
     let resp = client.get(url).send().await.ok()?;
     resp.json().await.ok()
@@ -86,7 +104,7 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
             .unwrap();
         let status = resp.status();
         let body: Value = resp.json().await.unwrap();
-        assert_eq!(status, 202, "{body}");
+        assert_eq!(status, 202, "{body}{}", server_logs(dir.path()));
         ids.push(body["id"].as_str().unwrap().to_string());
     }
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -110,7 +128,11 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
                 .map(|j| j["id"].as_str().unwrap().to_string())
                 .collect::<Vec<_>>();
         }
-        assert!(Instant::now() < deadline, "jobs never ran: {page}");
+        assert!(
+            Instant::now() < deadline,
+            "jobs never ran: {page}{}",
+            server_logs(dir.path())
+        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
     server.child.kill().unwrap(); // SIGKILL
@@ -130,7 +152,11 @@ async fn kill_9_with_running_jobs_then_restart_completes_each_job_once() {
             ) {
                 break job;
             }
-            assert!(Instant::now() < deadline, "job {id} did not finish: {job}");
+            assert!(
+                Instant::now() < deadline,
+                "job {id} did not finish: {job}{}",
+                server_logs(dir.path())
+            );
             tokio::time::sleep(Duration::from_millis(50)).await;
         };
         assert_eq!(job["status"], "succeeded", "{job}");
@@ -198,7 +224,7 @@ async fn a_sweep_killed_halfway_resumes_without_recomputing_its_finished_points(
         .send()
         .await
         .unwrap();
-    assert_eq!(resp.status(), 202);
+    assert_eq!(resp.status(), 202, "{}", server_logs(dir.path()));
     let id = resp.json::<Value>().await.unwrap()["id"]
         .as_str()
         .unwrap()
@@ -253,7 +279,8 @@ async fn a_sweep_killed_halfway_resumes_without_recomputing_its_finished_points(
         }
         assert!(
             Instant::now() < deadline,
-            "the sweep stored no points: {job}"
+            "the sweep stored no points: {job}{}",
+            server_logs(dir.path())
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
@@ -270,7 +297,11 @@ async fn a_sweep_killed_halfway_resumes_without_recomputing_its_finished_points(
         if job["status"] != "queued" && job["status"] != "running" {
             break job;
         }
-        assert!(Instant::now() < deadline, "the sweep did not finish: {job}");
+        assert!(
+            Instant::now() < deadline,
+            "the sweep did not finish: {job}{}",
+            server_logs(dir.path())
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     };
     assert_eq!(job["status"], "succeeded", "{job}");

@@ -44,9 +44,14 @@ pub enum Error {
     UnsupportedMediaType(String),
     #[error("{0}")]
     MethodNotAllowed(String),
-    /// Back-pressure: come back after `retry_after_s`.
+    /// Back-pressure: nothing was done; come back after `retry_after_s`. `code` is
+    /// `queue_full`, or `busy` when the database did not answer in time.
     #[error("{message}")]
-    Busy { message: String, retry_after_s: u64 },
+    Busy {
+        code: &'static str,
+        message: String,
+        retry_after_s: u64,
+    },
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
 }
@@ -59,7 +64,7 @@ pub struct ErrorBody {
 
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
-    /// Machine-readable: `invalid_json`, `invalid_spec`, `not_found`, `queue_full`, ...
+    /// Machine-readable: `invalid_json`, `invalid_spec`, `not_found`, `queue_full`, `busy`, ...
     pub code: String,
     /// What is wrong and what is allowed.
     pub message: String,
@@ -106,7 +111,7 @@ impl Error {
             Error::TooLarge { .. } => ("body_too_large", String::new()),
             Error::UnsupportedMediaType(_) => ("unsupported_media_type", String::new()),
             Error::MethodNotAllowed(_) => ("method_not_allowed", String::new()),
-            Error::Busy { .. } => ("queue_full", String::new()),
+            Error::Busy { code, .. } => (*code, String::new()),
             Error::Internal(_) => ("internal", String::new()),
         };
         let message = match self {
@@ -124,6 +129,17 @@ impl Error {
 
 impl From<sqlx::Error> for Error {
     fn from(e: sqlx::Error) -> Self {
+        // A database too busy to answer in time did nothing (its transaction rolled back):
+        // the client may simply retry, which a 500 would not tell it.
+        if crate::store::is_busy(&e) {
+            tracing::warn!(error = %e, "the database is busy; asking the client to retry");
+            return Error::Busy {
+                code: "busy",
+                message: "the database is busy and did nothing with this request; retry later"
+                    .into(),
+                retry_after_s: 1,
+            };
+        }
         Error::Internal(anyhow::Error::new(e).context("database"))
     }
 }
@@ -133,6 +149,7 @@ impl From<SubmitError> for Error {
         match e {
             SubmitError::Invalid(s) => Error::Invalid(s),
             SubmitError::QueueFull(n) => Error::Busy {
+                code: "queue_full",
                 message: format!("the queue is full ({n} jobs queued); retry later"),
                 retry_after_s: 5,
             },
@@ -172,3 +189,18 @@ impl IntoResponse for Error {
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A database that did not answer in time is a 429 the client may retry, not a 500.
+    #[test]
+    fn a_busy_database_asks_the_client_to_retry() {
+        let response = Error::from(sqlx::Error::PoolTimedOut).into_response();
+        assert_eq!(response.status(), StatusCode::TOO_MANY_REQUESTS);
+        assert_eq!(response.headers()[header::RETRY_AFTER], "1");
+        let other = Error::from(sqlx::Error::RowNotFound).into_response();
+        assert_eq!(other.status(), StatusCode::INTERNAL_SERVER_ERROR);
+    }
+}

@@ -187,7 +187,7 @@ pub struct JobPage {
         (status = 413, description = "Body too large", body = ErrorBody),
         (status = 415, description = "Not JSON", body = ErrorBody),
         (status = 422, description = "Invalid spec; `field` names what is wrong", body = ErrorBody),
-        (status = 429, description = "Queue full; see Retry-After", body = ErrorBody),
+        (status = 429, description = "Queue full (`queue_full`) or database busy (`busy`); nothing was stored; see Retry-After", body = ErrorBody),
     ),
     security((), ("bearer" = [])))]
 pub async fn submit_job(State(state): State<AppState>, ApiJson(spec): ApiJson) -> Result<Response> {

@@ -495,28 +495,52 @@ impl Queue {
 
     /// Awaits `work` renewing the job's lease meanwhile (its progress left as it is). None when
     /// the run lost the job meanwhile (its lease expired all the same and it was re-queued).
+    ///
+    /// The heartbeats are a future polled beside `work`, never awaited in a `select!` arm's
+    /// body: `work` may hold the one writing connection (a sweep's `start_sweep`), and a
+    /// heartbeat awaited while `work` was not polled waited for that connection until the
+    /// pool's 30 s timeout. Every write stalled with it: submissions got a 500, and the job's
+    /// own lease ran out (the crash test's stalls under load).
     async fn keeping_lease<T>(
         &self,
         job: &Claimed,
         work: impl std::future::Future<Output = T>,
     ) -> Option<T> {
         let lease_ms = self.config.lease.as_millis() as i64;
-        let mut tick = tokio::time::interval(self.config.progress_interval);
-        tick.tick().await;
-        tokio::pin!(work);
-        loop {
-            tokio::select! {
-                out = &mut work => return Some(out),
-                _ = tick.tick() => {
-                    match self.store.heartbeat(&job.id, job.attempt, None, lease_ms).await {
-                        Ok(None) => {
-                            warn!("lost the job's lease while preparing it; stopping this run");
-                            return None;
-                        }
-                        Ok(Some(_)) => {}
-                        Err(e) => warn!(error = %e, "cannot renew the job's lease"),
-                    }
+        let done = Notify::new();
+        // True once `work` is done while the run still holds the job; false once it lost it.
+        let beats = async {
+            let mut tick = tokio::time::interval(self.config.progress_interval);
+            tick.tick().await;
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {}
+                    _ = done.notified() => return true,
                 }
+                match self
+                    .store
+                    .heartbeat(&job.id, job.attempt, None, lease_ms)
+                    .await
+                {
+                    Ok(None) => {
+                        warn!("lost the job's lease while preparing it; stopping this run");
+                        return false;
+                    }
+                    Ok(Some(_)) => {}
+                    Err(e) => warn!(error = %e, "cannot renew the job's lease"),
+                }
+            }
+        };
+        tokio::pin!(work, beats);
+        tokio::select! {
+            out = &mut work => {
+                // A heartbeat under way is let finish (not dropped mid-statement).
+                done.notify_one();
+                beats.await.then_some(out)
+            }
+            held = &mut beats => {
+                debug_assert!(!held, "the beats end early only on a lost lease");
+                None
             }
         }
     }
@@ -954,20 +978,7 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_preparation_longer_than_the_lease_keeps_the_job() {
         let dir = tempfile::tempdir().unwrap();
-        let args = crate::config::ServeArgs {
-            addr: "127.0.0.1:0".parse().unwrap(),
-            db: dir.path().join("q.db"),
-            data_dir: None,
-            workers: Some(1),
-            max_queued: 10,
-            max_attempts: 3,
-            lease_s: 1.0,
-            shutdown_grace_s: 1.0,
-            max_body_bytes: 64 * 1024,
-            max_upload_bytes: 1 << 20,
-            max_job_frames: 1_000_000,
-        };
-        let config = Arc::new(Config::from_args(args, None).unwrap());
+        let config = Arc::new(Config::from_args(test_args(dir.path()), None).unwrap());
         let store = Store::open(&config.db).await.unwrap();
         let queue = Queue::new(store, config).unwrap();
         queue
@@ -995,6 +1006,56 @@ mod tests {
         );
         phase_tx.send_replace(Phase::Draining);
         workers.await.unwrap();
+    }
+
+    /// A preparation that holds the writing connection across heartbeats (as a sweep's start
+    /// does, for long on a loaded machine) ends as soon as it lets go: its heartbeats wait for
+    /// the connection beside it. They were awaited with the preparation not polled, so neither
+    /// moved until the pool's 30 s acquire timeout, and every submission waited as long.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_preparation_holding_the_writer_is_not_deadlocked_by_its_heartbeats() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = Config::from_args(test_args(dir.path()), None).unwrap();
+        let store = Store::open(&config.db).await.unwrap();
+        let queue = Queue::new(store, Arc::new(config)).unwrap();
+        let (id, _) = queue.submit(json!({"kind": "illumination"})).await.unwrap();
+        let job = queue.store.claim(60_000).await.unwrap().unwrap();
+        assert_eq!(job.id, id);
+        let writer = queue.store.writer_for_tests().clone();
+        let work = async move {
+            let connection = writer.acquire().await.unwrap();
+            // Five progress intervals: heartbeats fall due while the connection is held.
+            tokio::time::sleep(Duration::from_millis(1000)).await;
+            drop(connection);
+            7
+        };
+        let out = tokio::time::timeout(Duration::from_secs(10), queue.keeping_lease(&job, work))
+            .await
+            .expect("the preparation and its heartbeats deadlocked on the writing connection");
+        assert_eq!(out, Some(7));
+        // The run still holds the job: it was heartbeated, not lost.
+        assert!(queue
+            .store
+            .heartbeat(&id, job.attempt, None, 1000)
+            .await
+            .unwrap()
+            .is_some());
+    }
+
+    fn test_args(dir: &std::path::Path) -> crate::config::ServeArgs {
+        crate::config::ServeArgs {
+            addr: "127.0.0.1:0".parse().unwrap(),
+            db: dir.join("q.db"),
+            data_dir: None,
+            workers: Some(1),
+            max_queued: 10,
+            max_attempts: 3,
+            lease_s: 1.0,
+            shutdown_grace_s: 1.0,
+            max_body_bytes: 64 * 1024,
+            max_upload_bytes: 1 << 20,
+            max_job_frames: 1_000_000,
+        }
     }
 
     #[test]

@@ -656,10 +656,18 @@ pub(super) async fn group_commit(
                 }
             }
             Err(e) => {
+                // The error is not Clone: each waiter gets its kind (busy, to retry) and text.
+                let busy = super::is_busy(&e);
                 let message = e.to_string();
                 for s in batch {
-                    let _ = s.reply.send(Err(sqlx::Error::Protocol(message.clone())));
+                    let error = if busy {
+                        sqlx::Error::PoolTimedOut
+                    } else {
+                        sqlx::Error::Protocol(message.clone())
+                    };
+                    let _ = s.reply.send(Err(error));
                 }
+                tracing::warn!(error = %message, "a group commit failed; its submitters are told");
             }
         }
     }

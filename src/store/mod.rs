@@ -85,12 +85,33 @@ impl Store {
 }
 
 impl Store {
+    /// The writing connection's pool, for tests that hold it.
+    #[cfg(test)]
+    pub(crate) fn writer_for_tests(&self) -> &SqlitePool {
+        &self.writer
+    }
+
     /// This database's identity (migrations/0003_instance.sql), which its data directory
     /// records.
     pub async fn instance_id(&self) -> sqlx::Result<String> {
         sqlx::query_scalar("SELECT id FROM instance LIMIT 1")
             .fetch_one(&self.pool)
             .await
+    }
+}
+
+/// Whether `e` says the database was too busy to answer in time (no connection free within
+/// the pool's timeout, or SQLite's lock still held after `busy_timeout`): the statement did
+/// nothing and may be retried.
+pub fn is_busy(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::PoolTimedOut => true,
+        // SQLITE_BUSY (5) and SQLITE_LOCKED (6), with their extended codes (low byte).
+        sqlx::Error::Database(db) => db
+            .code()
+            .and_then(|c| c.parse::<i64>().ok())
+            .is_some_and(|c| matches!(c & 0xff, 5 | 6)),
+        _ => false,
     }
 }
 
@@ -176,6 +197,42 @@ mod tests {
             assert!(id.bytes().all(|b| b.is_ascii_hexdigit()));
             assert!(*id > first, "{id} is not after {first}");
         }
+    }
+
+    /// SQLite's own "database is locked" (another connection holds the write lock past the
+    /// busy timeout) reads as busy, like a pool timeout; other errors do not.
+    #[tokio::test]
+    async fn a_locked_database_reads_as_busy() {
+        use sqlx::{ConnectOptions, Connection};
+        let dir = tempfile::tempdir().unwrap();
+        let options = SqliteConnectOptions::new()
+            .filename(dir.path().join("b.db"))
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .busy_timeout(Duration::ZERO);
+        let mut holder = options.connect().await.unwrap();
+        sqlx::query("CREATE TABLE t (x)")
+            .execute(&mut holder)
+            .await
+            .unwrap();
+        let mut other = options.connect().await.unwrap();
+        let mut tx = holder.begin().await.unwrap();
+        sqlx::query("INSERT INTO t VALUES (1)")
+            .execute(&mut *tx)
+            .await
+            .unwrap();
+        let e = sqlx::query("INSERT INTO t VALUES (2)")
+            .execute(&mut other)
+            .await
+            .unwrap_err();
+        assert!(is_busy(&e), "{e:?}");
+        assert!(is_busy(&sqlx::Error::PoolTimedOut));
+        let e = sqlx::query("SELECT * FROM missing")
+            .execute(&mut other)
+            .await
+            .unwrap_err();
+        assert!(!is_busy(&e), "{e:?}");
+        tx.rollback().await.unwrap();
     }
 
     #[test]
