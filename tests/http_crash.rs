@@ -46,12 +46,16 @@ fn start(dir: &Path, run: u32) -> Server {
 }
 
 /// The servers' logs so far, for a failure's message: the temporary directory that holds
-/// them is deleted when the test ends.
+/// them is deleted when the test ends. The access log's lines are left out: the test's polls
+/// would bury the jobs' own lines.
 fn server_logs(dir: &Path) -> String {
     let mut logs = String::new();
     for run in 1..=3 {
         if let Ok(text) = std::fs::read_to_string(dir.join(format!("server-{run}.log"))) {
-            let lines: Vec<&str> = text.lines().collect();
+            let lines: Vec<&str> = text
+                .lines()
+                .filter(|l| !l.contains("occsim::http: request "))
+                .collect();
             let tail = &lines[lines.len().saturating_sub(60)..];
             logs.push_str(&format!(
                 "\n--- server run {run} (last {} lines)\n",

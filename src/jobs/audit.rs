@@ -15,6 +15,9 @@ pub struct AuditResult {
     pub kind: &'static str,
     #[serde(flatten)]
     pub report: AuditReport,
+    /// What the audit doubts about its input without refusing it (a measured speed column
+    /// that reads like m/s or mph); empty when nothing is doubtful.
+    pub warnings: Vec<String>,
     /// When the measured data were frames: how they were tracked.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tracked: Option<Tracked>,
@@ -60,6 +63,10 @@ pub fn run_on(
     ctx: &JobContext,
 ) -> Result<AuditResult, JobError> {
     let mut scenario = spec.scenario.clone();
+    let warnings = match speed_kmh {
+        Some(v) if spec.speed_given => speed_unit_warnings(spec.scenario.speed_kmh, v),
+        _ => Vec::new(),
+    };
     if let Some(v) = speed_kmh {
         // The nominal speed is the road's reference: the measured mean unless the spec set it.
         if !spec.speed_given && !v.is_empty() {
@@ -81,8 +88,36 @@ pub fn run_on(
     Ok(AuditResult {
         kind: "audit",
         report,
+        warnings,
         tracked: None,
     })
+}
+
+/// Units a speed column is sometimes written in by mistake, as (name, km/h per unit).
+const SPEED_UNITS: [(&str, f64); 2] = [("m/s", 3.6), ("mph", 1.609_344)];
+
+/// A warning when the measured `speed_kmh` column's mean is the scenario's speed in another
+/// unit (within 10 %): the column is read as km/h, as its name says, and a column in m/s would
+/// drive every simulation 3.6 times too slowly. Only with a stated `scenario.speed_kmh`, the
+/// one reference the record has.
+fn speed_unit_warnings(scenario_kmh: f64, column_kmh: &[f64]) -> Vec<String> {
+    if column_kmh.is_empty() {
+        return Vec::new();
+    }
+    let mean = column_kmh.iter().sum::<f64>() / column_kmh.len() as f64;
+    SPEED_UNITS
+        .iter()
+        .filter(|(_, kmh_per_unit)| (mean * kmh_per_unit / scenario_kmh - 1.0).abs() < 0.1)
+        .map(|(unit, kmh_per_unit)| {
+            format!(
+                "measured speed_kmh: its mean, {mean:.1}, reads as scenario.speed_kmh \
+                 ({scenario_kmh} km/h) in {unit} ({mean:.1} {unit} = {:.1} km/h); the column is \
+                 read as km/h, so if it is in {unit} every simulation was driven \
+                 {kmh_per_unit:.2} times too slowly: convert the column to km/h",
+                mean * kmh_per_unit,
+            )
+        })
+        .collect()
 }
 
 /// Gives `scenario` the record's length (`pairs` flow pairs, unless the spec fixed its frames)
@@ -297,5 +332,34 @@ pub fn run(spec: &AuditSpec, ctx: &JobContext) -> Result<AuditResult, JobError> 
             });
             Ok(result)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A speed column whose mean is the stated speed in m/s or mph is doubted, named by its
+    /// field; one in km/h, or far from either, is not.
+    #[test]
+    fn a_speed_column_in_another_unit_is_warned_of() {
+        let column = |mean: f64| vec![mean * 0.95, mean * 1.05];
+        let w = speed_unit_warnings(30.0, &column(30.0 / 3.6));
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].starts_with("measured speed_kmh: its mean, 8.3,"),
+            "{}",
+            w[0]
+        );
+        assert!(
+            w[0].contains("in m/s") && w[0].contains("3.60 times too slowly"),
+            "{}",
+            w[0]
+        );
+        let w = speed_unit_warnings(100.0, &column(62.1));
+        assert!(w.len() == 1 && w[0].contains("in mph"), "{w:?}");
+        assert!(speed_unit_warnings(30.0, &column(31.0)).is_empty());
+        assert!(speed_unit_warnings(30.0, &column(15.0)).is_empty());
+        assert!(speed_unit_warnings(30.0, &[]).is_empty());
     }
 }

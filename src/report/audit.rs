@@ -13,6 +13,15 @@ fn kl_notes(result: &Value) -> Vec<String> {
     if let Some(v) = text(result, &["verdict"]) {
         notes.push(format!("verdict: {v}"));
     }
+    // Doubts about the input (a speed column in another unit, frames that could not be used).
+    for path in [&["warnings"][..], &["tracked", "warnings"]] {
+        let list = path.iter().try_fold(result, |v, k| v.get(*k));
+        for w in list.and_then(Value::as_array).into_iter().flatten() {
+            if let Some(w) = w.as_str() {
+                notes.push(format!("warning: {w}"));
+            }
+        }
+    }
     let kl = |k: &str| num(result, &["kl", k]);
     if let (Some(b), Some(e)) = (kl("baseline_nats"), kl("extended_nats")) {
         let mut s = format!(
@@ -187,4 +196,28 @@ pub fn signature(result: &Value) -> Option<String> {
     };
     let title = text(sig, &["title"]).unwrap_or("Residual signature of the top finding");
     xy_figure(title, &notes, &chart)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The figures' notes repeat the audit's warnings, its own and its tracking's.
+    #[test]
+    fn an_audits_warnings_are_in_its_notes() {
+        let result = serde_json::json!({
+            "verdict": "consistent",
+            "warnings": ["measured speed_kmh: in m/s?"],
+            "tracked": {"warnings": ["the first 3 frames are unlit"]},
+        });
+        let notes = kl_notes(&result);
+        assert_eq!(
+            notes,
+            vec![
+                "verdict: consistent",
+                "warning: measured speed_kmh: in m/s?",
+                "warning: the first 3 frames are unlit",
+            ]
+        );
+    }
 }
