@@ -54,7 +54,7 @@ fn server_logs(dir: &Path) -> String {
         if let Ok(text) = std::fs::read_to_string(dir.join(format!("server-{run}.log"))) {
             let lines: Vec<&str> = text
                 .lines()
-                .filter(|l| !l.contains("occsim::http: request "))
+                .filter(|l| !l.contains("occsim::http: request status="))
                 .collect();
             let tail = &lines[lines.len().saturating_sub(60)..];
             logs.push_str(&format!(

@@ -17,7 +17,8 @@ fn run(spec: Value) -> Value {
     execute(&parse_job(&spec).expect("valid spec"), &ctx).expect("job runs")
 }
 
-/// Parses the SVG and returns the text of all its `<text>` elements, joined by newlines.
+/// Parses the SVG and returns the text of all its `<text>` elements, joined by spaces with
+/// runs of whitespace collapsed, so a long note wrapped onto lines reads as one.
 fn svg_text(svg: &str) -> String {
     let doc = roxmltree::Document::parse(svg).expect("figure parses as XML");
     assert_eq!(doc.root_element().tag_name().name(), "svg");
@@ -25,7 +26,10 @@ fn svg_text(svg: &str) -> String {
         .filter(|n| n.tag_name().name() == "text")
         .map(|n| n.text().unwrap_or(""))
         .collect::<Vec<_>>()
-        .join("\n")
+        .join(" ")
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn texts(kind: &str, result: &Value) -> Vec<(String, String)> {

@@ -34,7 +34,7 @@ pub fn app(state: AppState) -> Router {
     let (router, api) =
         openapi::routes(config.max_body_bytes, config.max_upload_bytes).split_for_parts();
     router
-        .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
+        .merge(SwaggerUi::new("/docs").url("/openapi.json", openapi::with_busy_responses(api)))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(middleware::from_fn_with_state(state.clone(), require_token))

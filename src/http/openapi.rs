@@ -54,7 +54,43 @@ pub fn routes(max_body_bytes: usize, max_upload_bytes: usize) -> OpenApiRouter<A
 
 /// The document as the server serves it.
 pub fn document() -> utoipa::openapi::OpenApi {
-    routes(0, 0).split_for_parts().1
+    with_busy_responses(routes(0, 0).split_for_parts().1)
+}
+
+/// Adds the 429 of a database too busy to answer in time (`busy`, with `Retry-After`) to every
+/// operation that reads or writes the store and does not document a 429 already; `/healthz`
+/// answers 503 instead.
+pub fn with_busy_responses(mut api: utoipa::openapi::OpenApi) -> utoipa::openapi::OpenApi {
+    use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
+    let busy = ResponseBuilder::new()
+        .description("Database busy (`busy`); nothing was done; see Retry-After")
+        .content(
+            "application/json",
+            ContentBuilder::new()
+                .schema(Some(Ref::from_schema_name("ErrorBody")))
+                .build(),
+        )
+        .build();
+    for (path, item) in api.paths.paths.iter_mut() {
+        if path == "/healthz" {
+            continue;
+        }
+        let operations = [
+            &mut item.get,
+            &mut item.post,
+            &mut item.put,
+            &mut item.patch,
+            &mut item.delete,
+        ];
+        for operation in operations.into_iter().flatten() {
+            operation
+                .responses
+                .responses
+                .entry("429".to_string())
+                .or_insert_with(|| busy.clone().into());
+        }
+    }
+    api
 }
 
 /// The document as pretty JSON, the form kept in `openapi/openapi.json`.
@@ -65,4 +101,25 @@ pub fn document_json() -> String {
         .expect("the OpenAPI document serialises");
     text.push('\n');
     text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every operation on the store documents the busy 429; the health check answers 503.
+    #[test]
+    fn every_store_operation_documents_the_busy_answer() {
+        let api = document();
+        let mut checked = 0;
+        for (path, item) in &api.paths.paths {
+            let operations = [&item.get, &item.post, &item.put, &item.patch, &item.delete];
+            for operation in operations.into_iter().flatten() {
+                let has_429 = operation.responses.responses.contains_key("429");
+                assert_eq!(has_429, path != "/healthz", "{path}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 10, "{checked} operations");
+    }
 }

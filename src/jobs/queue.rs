@@ -298,6 +298,7 @@ impl Queue {
         }
         let lease_ms = self.config.lease.as_millis() as i64;
         let mut tick = tokio::time::interval(self.config.progress_interval);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut released = false;
         let mut lost = false;
         // Finished sweep points not yet stored; written with each heartbeat.
@@ -511,11 +512,14 @@ impl Queue {
         // True once `work` is done while the run still holds the job; false once it lost it.
         let beats = async {
             let mut tick = tokio::time::interval(self.config.progress_interval);
+            // After a slow heartbeat the next is one interval on, not a burst of missed ones.
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             tick.tick().await;
             loop {
                 tokio::select! {
-                    _ = tick.tick() => {}
+                    biased; // once `work` is done, no further heartbeat
                     _ = done.notified() => return true,
+                    _ = tick.tick() => {}
                 }
                 match self
                     .store

@@ -42,21 +42,51 @@ pub fn headed<'a>(
     title: &str,
     notes: &[String],
 ) -> Result<Area<'a>, Box<dyn std::error::Error>> {
-    let head_px = 30 + 17 * notes.len() as u32;
+    // (x, line): a wrapped note's continuation lines stand indented (SVG collapses spaces).
+    let lines: Vec<(i32, String)> = notes
+        .iter()
+        .flat_map(|n| {
+            wrapped(n, NOTE_CHARS)
+                .into_iter()
+                .enumerate()
+                .map(|(i, line)| (if i == 0 { 14 } else { 34 }, line))
+        })
+        .collect();
+    let head_px = 30 + 17 * lines.len() as u32;
     let (top, rest) = area.split_vertically(head_px);
     top.draw(&Text::new(
         title.to_string(),
         (10, 6),
         (FONT, 20).into_font().color(&BLACK),
     ))?;
-    for (i, note) in notes.iter().enumerate() {
+    for (i, (x, line)) in lines.into_iter().enumerate() {
         top.draw(&Text::new(
-            note.clone(),
-            (14, 30 + 17 * i as i32),
+            line,
+            (x, 30 + 17 * i as i32),
             (FONT, 14).into_font().color(&RGBColor(60, 60, 60)),
         ))?;
     }
     Ok(rest)
+}
+
+/// Characters of a note's line: about what 14 px type fits across a 900 px figure.
+const NOTE_CHARS: usize = 120;
+
+/// `text` broken at spaces into lines of at most `width` characters (a longer word stands on
+/// its own line).
+fn wrapped(text: &str, width: usize) -> Vec<String> {
+    let mut lines = Vec::new();
+    let mut line = String::new();
+    for word in text.split(' ') {
+        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > width {
+            lines.push(std::mem::take(&mut line));
+        } else if !line.is_empty() {
+            line.push(' ');
+        }
+        line.push_str(word);
+    }
+    lines.push(line);
+    lines
 }
 
 /// Scientific notation with three significant digits (`4.57e-2`), `n/a` for a missing number.
@@ -363,6 +393,17 @@ pub fn histogram_moments(bins: &[(f64, f64)]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn long_notes_wrap_at_spaces() {
+        assert_eq!(wrapped("short note", 120), vec!["short note"]);
+        let lines = wrapped("aaa bbb ccc ddd", 8);
+        assert_eq!(lines, vec!["aaa bbb", "ccc ddd"]);
+        assert_eq!(
+            wrapped("averyveryverylongword x", 8),
+            vec!["averyveryverylongword", "x"]
+        );
+    }
 
     #[test]
     fn spans_are_finite_and_non_empty() {

@@ -164,11 +164,16 @@ pub(super) fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     };
     Ok(AuditSpec {
         scenario,
-        frames_given: dto.scenario.get("frames").is_some(),
-        speed_given: dto.scenario.get("speed_kmh").is_some(),
+        frames_given: stated(&dto.scenario, "frames"),
+        speed_given: stated(&dto.scenario, "speed_kmh"),
         measured,
         options,
     })
+}
+
+/// Whether the spec's scenario states `key` (a JSON `null` reads as the default, so it does not).
+fn stated(scenario: &serde_json::Value, key: &str) -> bool {
+    scenario.get(key).is_some_and(|v| !v.is_null())
 }
 
 /// `illumination_audit`: measured brightest-pixel values against the pixel model.
@@ -200,4 +205,27 @@ pub(super) fn parse_illumination_audit(value: &Value) -> Result<IlluminationAudi
         measured: parse_source(&dto.measured, "measured")?,
         bit_depth,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A `null` speed or frame count is not stated: the record's own (its mean speed, its
+    /// length) is used, and no unit check compares the record with the default speed.
+    #[test]
+    fn a_null_speed_or_frame_count_is_not_stated() {
+        let parse = |scenario: serde_json::Value| {
+            parse_audit(&serde_json::json!({
+                "kind": "audit",
+                "scenario": scenario,
+                "measured": {"file": "flows.csv"},
+            }))
+            .unwrap()
+        };
+        let spec = parse(serde_json::json!({"link": "i2v", "speed_kmh": null, "frames": null}));
+        assert!(!spec.speed_given && !spec.frames_given);
+        let spec = parse(serde_json::json!({"link": "i2v", "speed_kmh": 40, "frames": 500}));
+        assert!(spec.speed_given && spec.frames_given);
+    }
 }

@@ -101,16 +101,17 @@ impl Store {
 }
 
 /// Whether `e` says the database was too busy to answer in time (no connection free within
-/// the pool's timeout, or SQLite's lock still held after `busy_timeout`): the statement did
-/// nothing and may be retried.
+/// the pool's timeout, or another connection's lock still held after `busy_timeout`): the
+/// statement did nothing and may be retried. Not SQLITE_LOCKED: without a shared cache that is
+/// a conflict within one connection, a bug that a retry would meet again.
 pub fn is_busy(e: &sqlx::Error) -> bool {
     match e {
         sqlx::Error::PoolTimedOut => true,
-        // SQLITE_BUSY (5) and SQLITE_LOCKED (6), with their extended codes (low byte).
+        // SQLITE_BUSY (5) and its extended codes (low byte 5: recovery, snapshot, timeout).
         sqlx::Error::Database(db) => db
             .code()
             .and_then(|c| c.parse::<i64>().ok())
-            .is_some_and(|c| matches!(c & 0xff, 5 | 6)),
+            .is_some_and(|c| c & 0xff == 5),
         _ => false,
     }
 }
