@@ -6,8 +6,8 @@ use serde_json::Value;
 
 use super::error::{from_value, SpecError};
 use super::illumination::{parse_led, LedDto};
-use super::scenario::parse_scenario_fields;
 use super::scenario::ScenarioDto;
+use super::scenario::{parse_scenario_fields, states};
 use super::track::{parse_track_at, TrackSpec};
 use super::{error, scenario};
 use super::{parse_source, Source, SourceDto};
@@ -164,16 +164,11 @@ pub(super) fn parse_audit(value: &Value) -> Result<AuditSpec, SpecError> {
     };
     Ok(AuditSpec {
         scenario,
-        frames_given: stated(&dto.scenario, "frames"),
-        speed_given: stated(&dto.scenario, "speed_kmh"),
+        frames_given: states(&dto.scenario, "frames"),
+        speed_given: states(&dto.scenario, "speed_kmh"),
         measured,
         options,
     })
-}
-
-/// Whether the spec's scenario states `key` (a JSON `null` reads as the default, so it does not).
-fn stated(scenario: &serde_json::Value, key: &str) -> bool {
-    scenario.get(key).is_some_and(|v| !v.is_null())
 }
 
 /// `illumination_audit`: measured brightest-pixel values against the pixel model.

@@ -69,7 +69,7 @@ pub const CALIBRATE_MIN_FLOWS: usize = 10;
 pub(super) fn parse_calibrate(value: &Value) -> Result<CalibrateSpec, SpecError> {
     let dto: CalibrateDto = from_value(value, "")?;
     let scenario = parse_scenario_fields(&dto.scenario, "scenario")?;
-    let frames_given = dto.scenario.get("frames").is_some();
+    let frames_given = super::scenario::states(&dto.scenario, "frames");
     // A measured series sets the frames when the spec does not: the job checks the geometry
     // then.
     if frames_given || dto.measured.is_none() {

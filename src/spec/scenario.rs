@@ -257,6 +257,12 @@ impl TransmitterDto {
     }
 }
 
+/// Whether a scenario object states field `key`: present and not `null` (a `null` reads as
+/// the default, as if absent).
+pub fn states(scenario: &Value, key: &str) -> bool {
+    scenario.get(key).is_some_and(|v| !v.is_null())
+}
+
 /// RFC 7386 merge patch: objects merge key by key, `null` deletes, anything else replaces.
 pub fn merge_patch(target: &mut Value, patch: &Value) {
     match (target, patch) {
