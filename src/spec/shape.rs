@@ -4,9 +4,8 @@
 //! shows) says where an object is expected; an array there is refused, naming the field.
 
 use std::any::TypeId;
-use std::cell::RefCell;
 use std::collections::HashMap;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use serde_json::{Map, Value};
 use utoipa::ToSchema;
@@ -62,15 +61,19 @@ pub fn objects_as_objects<T: ToSchema + 'static>(
     ))
 }
 
-/// Built once per type and thread. Not behind a shared lock: the preparation and model threads
-/// run at a lowered priority and parse thousands of sweep points, and a lock they held while
-/// preempted under load would stall the request threads waiting on it (priority inversion).
-fn shape_of<T: ToSchema + 'static>() -> Rc<Shape> {
-    thread_local! {
-        static CACHE: RefCell<HashMap<TypeId, Rc<Shape>>> = RefCell::new(HashMap::new());
-    }
-    if let Some(shape) = CACHE.with(|c| c.borrow().get(&TypeId::of::<T>()).cloned()) {
-        return shape;
+/// Built once per type and shared by every thread; the lock is held for the lookup and the
+/// insert only, never while a shape compiles (two threads may compile the same one at first;
+/// the first insert wins).
+fn shape_of<T: ToSchema + 'static>() -> Arc<Shape> {
+    static CACHE: OnceLock<Mutex<HashMap<TypeId, Arc<Shape>>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(Default::default);
+    let lock = || {
+        cache
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    };
+    if let Some(shape) = lock().get(&TypeId::of::<T>()) {
+        return shape.clone();
     }
     let mut refs = Vec::new();
     T::schemas(&mut refs);
@@ -79,9 +82,8 @@ fn shape_of<T: ToSchema + 'static>() -> Rc<Shape> {
         .filter_map(|(name, s)| Some((name, serde_json::to_value(s).ok()?)))
         .collect();
     let root = serde_json::to_value(T::schema()).unwrap_or(Value::Null);
-    let shape = Rc::new(compile(&named, &root, 0));
-    CACHE.with(|c| c.borrow_mut().insert(TypeId::of::<T>(), shape.clone()));
-    shape
+    let shape = Arc::new(compile(&named, &root, 0));
+    lock().entry(TypeId::of::<T>()).or_insert(shape).clone()
 }
 
 /// Nesting deeper than any spec's: a self-referring schema takes anything past it.
