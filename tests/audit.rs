@@ -1219,28 +1219,42 @@ fn the_dashcam_imu_is_audited_through_its_gyro_chain() {
             }
         }
         if window == 50 {
-            continue; // Its 1.1 Hz band has z = 4.7 through the chain, below the claim.
+            continue; // No band on v stands out there (spectral_peak_v z 3.7-4.5 over seeds 1-8).
         }
-        assert!(!non_stationary("v"), "{window} s: {unexplained:?}");
-        // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.15 (the top
-        // finding at 5 s), and it fixes the held-out spectrum (-58 % and -67 %).
         let pitch = findings
             .iter()
-            .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v")
-            .unwrap_or_else(|| panic!("{window} s: {findings:?}"));
-        // At 5 s the band stands clear of its threshold at every seed (z 8.2-10.9 over seeds
-        // 1-8, docs/real_data.md); at 30 s it is claimed at 5 of 8 seeds, z 5.4-5.8, and the
-        // finding says it sits within two standard errors of its threshold.
+            .find(|f| f["effect"] == "body_resonance" && f["params"]["axis"] == "v");
+        if window == 30 {
+            // Read with the maximum's exact tail, the 30 s window's band (4.2x the model near
+            // 1.56 Hz) stands at z = 4.5 at seed 1, below the 5.05 a band's three parameters
+            // need (claimed at 1 of 8 seeds, docs/real_data.md; z-scored as a normal against the
+            // null's maxima it read 5.4 and was claimed): so the dv variance change it would
+            // explain is said to be unexplained.
+            let z = out["details"]["signatures"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|s| s["signature"] == "spectral_peak_v")
+                .and_then(|s| s["z"].as_f64())
+                .unwrap();
+            assert!(
+                pitch.is_none() && (3.5..5.05).contains(&z),
+                "{z}: {findings:?}"
+            );
+            assert!(non_stationary("v"), "{unexplained:?}");
+            continue;
+        }
+        assert!(!non_stationary("v"), "{window} s: {unexplained:?}");
+        // The body's pitch mode is a road-excited band near 1.6 Hz, damping about 0.18, the top
+        // finding, standing clear of its threshold at every seed (z 8.6-9.7 over seeds 1-8,
+        // docs/real_data.md), and it fixes the held-out spectrum.
+        let pitch = pitch.unwrap_or_else(|| panic!("{window} s: {findings:?}"));
+        assert_eq!(&findings[0], pitch, "{window} s: {findings:?}");
         let near = pitch["evidence"]
             .as_str()
             .unwrap()
             .contains("within two of its standard errors");
-        if window == 5 {
-            assert_eq!(&findings[0], pitch, "{window} s: {findings:?}");
-            assert!(!near, "{pitch}");
-        } else {
-            assert!(near, "{pitch}");
-        }
+        assert!(!near, "{pitch}");
         let f = pitch["params"]["freq_hz"].as_f64().unwrap();
         let zeta = pitch["params"]["damping_ratio"].as_f64().unwrap();
         assert!(

@@ -432,6 +432,71 @@ pub fn params_within_tolerance(truth: &Effect, params: &serde_json::Value) -> bo
     }
 }
 
+/// Chance in-band spectral peaks of records of the model itself (the paper's i2v, `frames`
+/// frames, ending where the paper's does), each read against a null of `runs` other runs as the
+/// audit reads a record: `sets` nulls of `per_set` records each, both axes.
+pub struct ChancePeaks {
+    /// The audit's z of each peak ([`super::signatures::PeakNull::z`]).
+    pub z: Vec<f64>,
+    /// The first version's z: the peak z-scored as a normal against the null runs' maxima.
+    pub first_version_z: Vec<f64>,
+    /// Each null's degrees of freedom per bin, per axis.
+    pub dof: Vec<f64>,
+    /// Bins in the search band.
+    pub bins: usize,
+}
+
+pub fn chance_peaks(frames: u32, sets: u64, per_set: u64, runs: u64) -> ChancePeaks {
+    use super::flows::Evidence;
+    use super::signatures::{band, null_moments, peak, stats, Geometry, Stats};
+    use rayon::prelude::*;
+
+    let mut nominal = defaults::scenario(Link::I2v);
+    nominal.distance_m +=
+        nominal.speed_mps() * ((frames as f64 - nominal.frames as f64) / nominal.fps).max(0.0);
+    nominal.frames = frames;
+    let geometry = Geometry::of(&nominal, &super::model::Model::baseline())
+        .expect("the default scenario stays in its domain");
+    let measurement = Measurement::default();
+    let n = frames as usize - 1;
+    let series = |seed: u64| -> (Flows, Stats) {
+        let flows = simulate(&nominal, seed, measurement).expect("the default scenario runs");
+        let s = stats(&flows, 0..n, &geometry, nominal.fps);
+        (flows, s)
+    };
+    let mut out = ChancePeaks {
+        z: Vec::new(),
+        first_version_z: Vec::new(),
+        dof: Vec::new(),
+        bins: 0,
+    };
+    for set in 0..sets {
+        let null: Vec<Stats> = (0..runs)
+            .into_par_iter()
+            .map(|j| series(1_000_000 * set + j).1)
+            .collect();
+        let data: Vec<(Flows, Stats)> = (0..per_set)
+            .into_par_iter()
+            .map(|j| series(1_000_000 * set + 500_000 + j))
+            .collect();
+        for (k, (flows, s)) in data.iter().enumerate() {
+            let ev = Evidence::new(flows, &nominal, "", measurement, &geometry, s, &null);
+            for i in 0..2 {
+                let p = peak(&s.psd[i], &ev.null_mean_psd[i], ev.band_hi_hz);
+                out.z.push(ev.peak_nulls[i].z(&p));
+                let maxima: Vec<f64> = ev.null_peaks[i].iter().map(|p| p.log_ratio).collect();
+                let (m, sd) = null_moments(&maxima, 1e-3);
+                out.first_version_z.push((p.log_ratio - m) / sd);
+                if k == 0 {
+                    out.dof.push(ev.peak_nulls[i].dof);
+                    out.bins = band(&s.psd[i], ev.band_hi_hz).len();
+                }
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,6 +12,7 @@ use crate::physics::motion::{analytic_flows, Flows};
 use crate::physics::scenario::Scenario;
 use crate::physics::vibration::Vibration;
 use crate::stats::spectrum::{welch, Spectrum};
+use crate::stats::tail::{ln_f_upper_tail, ln_tail_of_maximum, trigamma, z_of_ln_tail};
 
 /// Lowest frequency searched for peaks and shape: below it a 5 s record has too few cycles.
 pub const BAND_LO_HZ: f64 = 1.0;
@@ -421,6 +422,84 @@ pub fn peak(psd: &Spectrum, null_mean: &[f64], hi_hz: f64) -> Peak {
             },
             |m, p| if p.log_ratio > m.log_ratio { p } else { m },
         )
+}
+
+/// What chance makes of a band's largest ln(PSD / null mean PSD). A Welch bin is its spectrum
+/// times a chi-square over its degrees of freedom `dof` (set by the segments and their overlap,
+/// alike in every bin of the band), so a bin of the data over the mean of `runs` null runs is
+/// F(dof, runs dof), and the largest of `bins` such bins has a tail that
+/// [`PeakNull::z`] reads exactly. The maximum's tail is heavier than a normal's: z-scored against
+/// the null runs' maxima as if normal, a 5 s record's chance peak read 5 sds with probability
+/// 3-4e-5, not 2.9e-7.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeakNull {
+    pub dof: f64,
+    pub bins: usize,
+    pub runs: usize,
+}
+
+impl PeakNull {
+    /// From each null run's band of ln(PSD / mean PSD of the other runs), `log_ratios[run][bin]`:
+    /// each bin's variance over the runs is psi_1(dof / 2) + psi_1((runs - 1) dof / 2). Bins
+    /// where the model has a sinusoidal mode vary less (a line of fixed amplitude is no
+    /// chi-square), so `dof` comes from the median bin, and is then taken one standard error
+    /// low (about 5 % for 24 runs and 60 bins): an uncertain `dof` makes a heavier tail, and
+    /// without the allowance clean 5 s records read z > 2.5 0.9 % of the time, not 0.6 %.
+    pub fn of(log_ratios: &[Vec<f64>]) -> Self {
+        let runs = log_ratios.len();
+        let bins = log_ratios.first().map_or(0, Vec::len);
+        if runs < 3 || bins == 0 {
+            return Self {
+                dof: f64::NAN,
+                bins,
+                runs,
+            };
+        }
+        let mut variances: Vec<f64> = (0..bins)
+            .map(|b| {
+                let column: Vec<f64> = log_ratios.iter().map(|r| r[b]).collect();
+                super::model::variance(&column)
+            })
+            .collect();
+        // The median of a sample variance over k = runs - 1 degrees of freedom is about
+        // (1 - 2 / 9k)^3 of its mean (Wilson-Hilferty).
+        let k = (runs - 1) as f64;
+        let var = median(&mut variances) / (1.0 - 2.0 / (9.0 * k)).powi(3);
+        let estimate = dof_of_log_ratio_variance(var, k);
+        // A median's standard error is 1.2533 sd / sqrt(n); a sample variance's relative sd is
+        // sqrt(2 / k).
+        let relative_se = 1.2533 * (2.0 / k).sqrt() / (bins as f64).sqrt();
+        Self {
+            dof: estimate / (1.0 + relative_se),
+            bins,
+            runs,
+        }
+    }
+
+    /// The normal-equivalent z of the data's peak (read against the mean of all the runs): the
+    /// deviate whose upper tail is P(largest of `bins` bins > the peak).
+    pub fn z(&self, peak: &Peak) -> f64 {
+        if !self.dof.is_finite() || !peak.log_ratio.is_finite() {
+            return f64::NAN;
+        }
+        let ln_q = ln_f_upper_tail(peak.log_ratio.exp(), self.dof, self.runs as f64 * self.dof);
+        z_of_ln_tail(ln_tail_of_maximum(ln_q, self.bins))
+    }
+}
+
+/// The `dof` whose ln F(dof, k dof) has variance `var`: psi_1(dof / 2) + psi_1(k dof / 2) falls
+/// as `dof` grows, so bisect (in ln dof).
+fn dof_of_log_ratio_variance(var: f64, k: f64) -> f64 {
+    let (mut lo, mut hi) = (0.1f64, 1e7f64);
+    for _ in 0..100 {
+        let mid = (lo * hi).sqrt();
+        if trigamma(mid / 2.0) + trigamma(k * mid / 2.0) > var {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (lo * hi).sqrt()
 }
 
 /// Bins either side of a line's own that may still carry it: a Hann window's main lobe spans

@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use super::body_resonance;
 use super::flows::{Candidate, Evidence};
 use super::model::{Effect, ImageAxis, Measurement};
-use super::signatures::{null_moments, peak, segment_len};
+use super::signatures::{peak, segment_len};
 
 pub const SIGNATURES: [&str; 2] = ["spectral_peak_u", "spectral_peak_v"];
 /// Half-width of the fine frequency search around the Welch peak, Hz, and at least 1.5 of the
@@ -95,10 +95,8 @@ pub fn fit(
 pub fn assess(ev: &Evidence, axis: ImageAxis) -> Option<Candidate> {
     let i = axis as usize;
     let data = peak(&ev.data.psd[i], &ev.null_mean_psd[i], ev.band_hi_hz);
-    let null: Vec<f64> = ev.null_peaks[i].iter().map(|p| p.log_ratio).collect();
-    let (m, sd) = null_moments(&null, 1e-3);
-    let z = (data.log_ratio - m) / sd;
-    if !data.freq_hz.is_finite() {
+    let z = ev.peak_nulls[i].z(&data);
+    if !data.freq_hz.is_finite() || !z.is_finite() {
         return None;
     }
     let residual = axis.flows(&ev.data.residual);

@@ -9,7 +9,7 @@ use crate::audit::model::{Effect, ImageAxis, Model};
 use crate::audit::signatures::Geometry;
 use crate::audit::{
     camera_roll, road_impulses, road_waviness, speed_amplitude, transmitter_offset, vibration_mode,
-    AuditError,
+    z_standard_error, AuditError,
 };
 
 /// What the held-out refit needs of the assessment besides the candidates.
@@ -125,10 +125,17 @@ fn peak_and_tilt(
     )?;
     Ok(
         match keep_peak_and_tilt(
-            peak_given_tilt.as_ref().is_some_and(|c| c.significant(n)),
-            tilt_given_peak.significant(n),
-            peak.z,
-            tilt.z,
+            (
+                peak_given_tilt.as_ref().is_some_and(|c| c.significant(n)),
+                tilt_given_peak.significant(n),
+            ),
+            (
+                // No peak at all against the tilted model: the tilt explains all of it.
+                peak_given_tilt.as_ref().map_or(f64::NEG_INFINITY, |c| c.z),
+                tilt_given_peak.z,
+            ),
+            (peak.z, tilt.z),
+            ctx.m_null,
         ) {
             (true, true) => (tilt_given_peak, peak_given_tilt),
             (true, false) => (tilt_given_peak, Some(peak)),
@@ -138,19 +145,34 @@ fn peak_and_tilt(
 }
 
 /// Which of a peak and a tilt of one axis, both standing out against the baseline, to keep, given
-/// whether each still stands out against the model with the other: what the other explains is
-/// dropped; if each explains the other, the stronger (larger z against the baseline) stays.
+/// each one's z against the model with the other (`given`: the peak's, then the tilt's), each
+/// read against `null_simulations` runs: what the other explains (not significant against it) is
+/// dropped. If each explains the other, the one whose model leaves clearly less of the other's
+/// signature stays (by more than two standard errors of the difference): a steeper road explains
+/// the low-frequency peak it makes entirely, while a broad band fitted to that peak leaves some
+/// of the road's tilt (a blind w = 3.0 road on v: the peak read z = -0.01 against the tilted
+/// model, the tilt 3.4 against the banded one). Otherwise the stronger (larger z against the
+/// baseline) stays: where each model leaves nothing of the other (a blind band read 0.20 and
+/// 0.48), which leaves less is the null's draw.
 fn keep_peak_and_tilt(
-    peak_survives: bool,
-    tilt_survives: bool,
-    peak_z: f64,
-    tilt_z: f64,
+    (peak_survives, tilt_survives): (bool, bool),
+    (peak_given_tilt_z, tilt_given_peak_z): (f64, f64),
+    (peak_z, tilt_z): (f64, f64),
+    null_simulations: usize,
 ) -> (bool, bool) {
     if peak_survives || tilt_survives {
-        (peak_survives, tilt_survives)
-    } else {
-        (peak_z >= tilt_z, peak_z < tilt_z)
+        return (peak_survives, tilt_survives);
     }
+    let se = |z: f64| z_standard_error(z.max(0.0), null_simulations);
+    let clear = 2.0 * se(peak_given_tilt_z).hypot(se(tilt_given_peak_z));
+    let keep_peak = if tilt_given_peak_z - peak_given_tilt_z > clear {
+        false
+    } else if peak_given_tilt_z - tilt_given_peak_z > clear {
+        true
+    } else {
+        peak_z >= tilt_z
+    };
+    (keep_peak, !keep_peak)
 }
 
 /// Where the speed varies, a road that grows faster with it puts the record's largest flows at
@@ -211,11 +233,24 @@ mod tests {
 
     #[test]
     fn a_peak_and_a_tilt_keep_what_the_other_does_not_explain() {
-        assert_eq!(keep_peak_and_tilt(true, true, 9.0, 20.0), (true, true));
-        assert_eq!(keep_peak_and_tilt(true, false, 9.0, 20.0), (true, false));
-        assert_eq!(keep_peak_and_tilt(false, true, 20.0, 9.0), (false, true));
-        // Each explains the other: one of them stays, the stronger.
-        assert_eq!(keep_peak_and_tilt(false, false, 9.0, 20.0), (false, true));
-        assert_eq!(keep_peak_and_tilt(false, false, 20.0, 9.0), (true, false));
+        let keep = |survives, given, z| keep_peak_and_tilt(survives, given, z, 24);
+        let given = (1.0, 2.0);
+        assert_eq!(keep((true, true), given, (9.0, 20.0)), (true, true));
+        assert_eq!(keep((true, false), given, (9.0, 20.0)), (true, false));
+        assert_eq!(keep((false, true), given, (20.0, 9.0)), (false, true));
+        // Each explains the other: the one whose model leaves clearly less of the other stays,
+        // however strong each is against the baseline.
+        let neither = (false, false);
+        assert_eq!(keep(neither, (-0.01, 3.4), (8.2, 7.9)), (false, true));
+        assert_eq!(keep(neither, (3.4, -0.01), (7.9, 8.2)), (true, false));
+        assert_eq!(
+            keep(neither, (f64::NEG_INFINITY, 1.0), (20.0, 9.0)),
+            (false, true)
+        );
+        // Within the null's noise of each other (standard errors about 0.2 each at 24 runs):
+        // the stronger stays.
+        assert_eq!(keep(neither, (0.20, 0.48), (9.0, 6.3)), (true, false));
+        assert_eq!(keep(neither, (0.48, 0.20), (6.3, 9.0)), (false, true));
+        assert_eq!(keep(neither, (1.0, 1.0), (9.0, 20.0)), (false, true));
     }
 }

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::model::{simulate, Effect, ImageAxis, Measurement, Model};
-use super::signatures::{peak, stats, Geometry, Peak, Stats};
+use super::signatures::{self, peak, stats, Geometry, Peak, PeakNull, Stats};
 use super::{
     near_threshold_note, sort_findings, z_standard_error, z_threshold, AuditError, AuditReport,
     KlSummary, Marginals, ModelScores, SamplingFloors, Unexplained, Verdict, KL_SIMULATIONS,
@@ -79,6 +79,8 @@ pub struct Evidence<'a> {
     pub null_mean_psd: [Vec<f64>; 2],
     /// Each null series' peak against the mean of the others (leave one out).
     pub null_peaks: [Vec<Peak>; 2],
+    /// What chance makes of the data's in-band peak, per axis.
+    pub peak_nulls: [PeakNull; 2],
     pub fps: f64,
     /// [`Evidence::steady_drift`], computed once.
     steady_drift: std::cell::OnceCell<bool>,
@@ -97,7 +99,7 @@ impl<'a> Evidence<'a> {
     /// `null`: the signatures of simulations of the model the signatures are tested against
     /// (the calibrated baseline, or it with one effect), from which the mean spectra and the
     /// null's own peaks follow.
-    fn new(
+    pub(crate) fn new(
         measured: &'a Flows,
         nominal: &'a Scenario,
         against: &'static str,
@@ -123,10 +125,23 @@ impl<'a> Evidence<'a> {
                 })
                 .collect()
         };
+        // Each null run against the mean of the others (leave one out).
+        let others = [0, 1].map(|i| (0..m).map(|j| mean_psd(i, Some(j))).collect::<Vec<_>>());
         let null_peaks = [0, 1].map(|i| {
             (0..m)
-                .map(|j| peak(&null[j].psd[i], &mean_psd(i, Some(j)), band_hi_hz))
+                .map(|j| peak(&null[j].psd[i], &others[i][j], band_hi_hz))
                 .collect::<Vec<_>>()
+        });
+        let peak_nulls = [0, 1].map(|i| {
+            let band = signatures::band(&data.psd[i], band_hi_hz);
+            let log_ratios: Vec<Vec<f64>> = (0..m)
+                .map(|j| {
+                    band.iter()
+                        .map(|&k| (null[j].psd[i].psd[k] / others[i][j][k].max(1e-300)).ln())
+                        .collect()
+                })
+                .collect();
+            PeakNull::of(&log_ratios)
         });
         Self {
             measured,
@@ -139,6 +154,7 @@ impl<'a> Evidence<'a> {
             null,
             null_mean_psd: [mean_psd(0, None), mean_psd(1, None)],
             null_peaks,
+            peak_nulls,
             steady_drift: std::cell::OnceCell::new(),
             fps,
         }
@@ -514,4 +530,34 @@ fn details(
         // Effects whose first-half refit could not run, held out with the whole record's fit.
         "held_out_whole_record_effects": held.whole_record_effects,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::audit::blind::chance_peaks;
+
+    /// A chance in-band peak reads as often as its z says: on records of the model itself, z
+    /// passes 2, 2.5 and 3 about 2.3 %, 0.62 % and 0.135 % of the time. Read as a normal against
+    /// the null runs' maxima (the first version) it passed them about twice to eight times as
+    /// often (`benches/peak_tail.rs` has the full rates).
+    #[test]
+    fn a_chance_spectral_peak_reads_as_often_as_its_z_says() {
+        let peaks = chance_peaks(5000, 40, 25, 24);
+        let past = |z: &[f64], t: f64| z.iter().filter(|&&v| v > t).count();
+        let z = &peaks.z;
+        // 2000 peaks: 45.6 expected past 2 (sd 6.7), 12.4 past 2.5 (sd 3.5), 2.7 past 3; each
+        // null set moves its records together, so the counts spread wider.
+        assert!(
+            (22..=70).contains(&past(z, 2.0)),
+            "{} of {}",
+            past(z, 2.0),
+            z.len()
+        );
+        assert!(past(z, 2.5) <= 24, "{} of {}", past(z, 2.5), z.len());
+        assert!(past(z, 3.0) <= 8, "{} of {}", past(z, 3.0), z.len());
+        assert!(z.iter().all(|v| v.is_finite()));
+        // The first version's reading fails the same bounds.
+        let first = &peaks.first_version_z;
+        assert!(past(first, 2.0) > 70 || past(first, 2.5) > 24 || past(first, 3.0) > 8);
+    }
 }
