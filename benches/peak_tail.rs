@@ -18,6 +18,10 @@ fn main() {
             .map_or(default, |a| a.parse().expect("a whole number"))
     };
     let (sets, per_set, frames, runs) = (arg(0, 10), arg(1, 300), arg(2, 5000), arg(3, 24));
+    assert!(
+        sets >= 1 && per_set >= 1 && runs >= 4 && frames >= 1024,
+        "at least 1 null set of 1 record, 4 null runs and 1024 frames"
+    );
     let peaks = chance_peaks(frames as u32, sets, per_set, runs);
     let mut dof = peaks.dof.clone();
     dof.sort_by(f64::total_cmp);

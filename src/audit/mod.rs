@@ -40,6 +40,8 @@ use serde_json::Value;
 
 use crate::stats::kl::SamplingFloor;
 
+/// Phi(x), where the audit's confidences read it.
+pub use crate::stats::tail::standard_normal_cdf;
 pub use flows::{audit_flows, FlowAuditOptions};
 pub use illumination::audit_illumination;
 
@@ -204,11 +206,6 @@ pub fn confidence(z: f64, k_params: usize, n: usize, null_simulations: usize) ->
 /// as fixed; where it is read against the null's mean spectrum its error adds to this.
 pub fn z_standard_error(z: f64, null_simulations: usize) -> f64 {
     ((1.0 + 0.5 * z * z) / null_simulations.max(1) as f64).sqrt()
-}
-
-/// Phi(x): the standard normal distribution function.
-pub fn standard_normal_cdf(x: f64) -> f64 {
-    0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
 }
 
 /// A note for an evidence sentence when z lies within two of its standard errors of the claim

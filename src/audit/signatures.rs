@@ -407,12 +407,17 @@ pub fn band(s: &Spectrum, hi_hz: f64) -> Vec<usize> {
         .collect()
 }
 
+/// ln(PSD / null mean PSD) at bin `k` (a null mean of 0 read as 1e-300).
+pub fn log_ratio(psd: &Spectrum, null_mean: &[f64], k: usize) -> f64 {
+    (psd.psd[k] / null_mean[k].max(1e-300)).ln()
+}
+
 /// The strongest excess of `psd` over `null_mean` in the band.
 pub fn peak(psd: &Spectrum, null_mean: &[f64], hi_hz: f64) -> Peak {
     band(psd, hi_hz)
         .into_iter()
         .map(|k| Peak {
-            log_ratio: (psd.psd[k] / null_mean[k].max(1e-300)).ln(),
+            log_ratio: log_ratio(psd, null_mean, k),
             freq_hz: psd.freq_hz[k],
         })
         .fold(
@@ -427,10 +432,10 @@ pub fn peak(psd: &Spectrum, null_mean: &[f64], hi_hz: f64) -> Peak {
 /// What chance makes of a band's largest ln(PSD / null mean PSD). A Welch bin is its spectrum
 /// times a chi-square over its degrees of freedom `dof` (set by the segments and their overlap,
 /// alike in every bin of the band), so a bin of the data over the mean of `runs` null runs is
-/// F(dof, runs dof), and the largest of `bins` such bins has a tail that
-/// [`PeakNull::z`] reads exactly. The maximum's tail is heavier than a normal's: z-scored against
-/// the null runs' maxima as if normal, a 5 s record's chance peak read 5 sds with probability
-/// 3-4e-5, not 2.9e-7.
+/// F(dof, runs dof), and [`PeakNull::z`] reads the largest of `bins` such bins as the largest
+/// of independent ones (adjacent Hann bins are correlated, so that errs on the side of a smaller
+/// z). The maximum's tail is heavier than a normal's: z-scored against the null runs' maxima as
+/// if normal, a 5 s record's chance peak read 5 sds with probability 3-4e-5, not 2.9e-7.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PeakNull {
     pub dof: f64,
@@ -440,31 +445,43 @@ pub struct PeakNull {
 
 impl PeakNull {
     /// From each null run's band of ln(PSD / mean PSD of the other runs), `log_ratios[run][bin]`:
-    /// each bin's variance over the runs is psi_1(dof / 2) + psi_1((runs - 1) dof / 2). Bins
-    /// where the model has a sinusoidal mode vary less (a line of fixed amplitude is no
-    /// chi-square), so `dof` comes from the median bin, and is then taken one standard error
-    /// low (about 5 % for 24 runs and 60 bins): an uncertain `dof` makes a heavier tail, and
-    /// without the allowance clean 5 s records read z > 2.5 0.9 % of the time, not 0.6 %.
+    /// `dof` solves psi_1(dof / 2) + psi_1((runs - 1) dof / 2) = the median bin's variance over
+    /// the runs. Bins where the model has a sinusoidal mode vary less (a line of fixed amplitude
+    /// is no chi-square), hence the median. Two things put `dof` low, on the side of a smaller z:
+    /// the runs share their denominators (each run's is the others' mean), so their variance is
+    /// about runs / (runs - 1) of one run's (`dof` about 4 % low at 24 runs, a reviewer's
+    /// simulation), and the estimate is taken one standard error low (about 5 % at 24 runs and
+    /// 60 bins), since an uncertain `dof` makes a heavier tail. Measured, the two together read
+    /// chance peaks about as often as a normal says (docs/audit.md; the median alone, without
+    /// the allowance, read z > 2.5 in 0.9 % of clean 5 s records, not 0.6 %). Bins with a
+    /// non-finite ratio (an empty null bin) are left out; none left, or no spread at all, leaves
+    /// `dof` NaN, and so the peak's z.
     pub fn of(log_ratios: &[Vec<f64>]) -> Self {
         let runs = log_ratios.len();
         let bins = log_ratios.first().map_or(0, Vec::len);
+        let none = Self {
+            dof: f64::NAN,
+            bins,
+            runs,
+        };
         if runs < 3 || bins == 0 {
-            return Self {
-                dof: f64::NAN,
-                bins,
-                runs,
-            };
+            return none;
         }
         let mut variances: Vec<f64> = (0..bins)
-            .map(|b| {
-                let column: Vec<f64> = log_ratios.iter().map(|r| r[b]).collect();
-                super::model::variance(&column)
-            })
+            .map(|b| log_ratios.iter().map(|r| r[b]).collect::<Vec<f64>>())
+            .filter(|column| column.iter().all(|v| v.is_finite()))
+            .map(|column| super::model::variance(&column))
             .collect();
+        if variances.is_empty() {
+            return none;
+        }
         // The median of a sample variance over k = runs - 1 degrees of freedom is about
         // (1 - 2 / 9k)^3 of its mean (Wilson-Hilferty).
         let k = (runs - 1) as f64;
         let var = median(&mut variances) / (1.0 - 2.0 / (9.0 * k)).powi(3);
+        if !(var > 0.0 && var.is_finite()) {
+            return none;
+        }
         let estimate = dof_of_log_ratio_variance(var, k);
         // A median's standard error is 1.2533 sd / sqrt(n); a sample variance's relative sd is
         // sqrt(2 / k).
@@ -488,9 +505,11 @@ impl PeakNull {
 }
 
 /// The `dof` whose ln F(dof, k dof) has variance `var`: psi_1(dof / 2) + psi_1(k dof / 2) falls
-/// as `dof` grows, so bisect (in ln dof).
+/// as `dof` grows, so bisect (in ln dof). At most 1e4: a Welch bin has about 1.9 per segment
+/// (a 50,000-frame record about 180), and the incomplete beta function's continued fraction
+/// stops converging near 3e4.
 fn dof_of_log_ratio_variance(var: f64, k: f64) -> f64 {
-    let (mut lo, mut hi) = (0.1f64, 1e7f64);
+    let (mut lo, mut hi) = (0.1f64, 1e4f64);
     for _ in 0..100 {
         let mid = (lo * hi).sqrt();
         if trigamma(mid / 2.0) + trigamma(k * mid / 2.0) > var {
@@ -525,11 +544,8 @@ pub fn line_excesses(
 ) -> Vec<(f64, f64)> {
     let df = psd.bin_width_hz();
     let fitted_in_band = |f: f64| (f - in_band_peak_hz).abs() <= reach_hz + 2.5 * df;
-    let ratios: Vec<f64> = psd
-        .psd
-        .iter()
-        .zip(null_mean)
-        .map(|(&p, &m)| (p / m.max(1e-300)).ln())
+    let ratios: Vec<f64> = (0..psd.psd.len())
+        .map(|k| log_ratio(psd, null_mean, k))
         .collect();
     let start_hz = lo_hz + 2.5 * df;
     let reach = LINE_LOBE_BINS + LINE_LEVEL_BINS;

@@ -1,11 +1,16 @@
 //! Normal tails for a maximum: the largest of many bins stands out by chance far more often than
 //! one bin does, so its z is reported as the normal deviate of the same tail probability.
 
+/// Phi(x): the standard normal distribution function.
+pub fn standard_normal_cdf(x: f64) -> f64 {
+    0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
+}
+
 /// ln P(Z > z) for a standard normal Z, accurate far into the tail (where P underflows, its
 /// asymptotic series' first terms).
 pub fn ln_upper_tail(z: f64) -> f64 {
     if z < 30.0 {
-        (0.5 * libm::erfc(z / std::f64::consts::SQRT_2)).ln()
+        standard_normal_cdf(-z).ln()
     } else {
         -0.5 * z * z - z.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln() + (1.0 - 1.0 / (z * z)).ln()
     }
@@ -35,6 +40,9 @@ pub fn ln_tail_of_maximum(ln_q: f64, bins: usize) -> f64 {
 
 /// The normal deviate z whose upper tail is ln P(Z > z) = `ln_p` (at most 0).
 pub fn z_of_ln_tail(ln_p: f64) -> f64 {
+    if ln_p.is_nan() {
+        return f64::NAN;
+    }
     if ln_p >= 0.0 {
         return f64::NEG_INFINITY;
     }
@@ -71,14 +79,19 @@ pub fn trigamma(mut x: f64) -> f64 {
 
 /// ln P(F > x) for F ~ F(d1, d2), the ratio of two independent chi-squares over their degrees
 /// of freedom: P = I_t(d2 / 2, d1 / 2) with t = d2 / (d2 + d1 x). Where P underflows (far past
-/// z = 37) the leading term of I_t's series stands in: t^a (1 - t)^b / (a B(a, b)).
+/// z = 37) the leading term of I_t's series stands in: t^a (1 - t)^b / (a B(a, b)), which leaves
+/// out a hypergeometric factor of at least 1 (0.008 nats at F(15, 360), ln x = 8; a few nats for
+/// far larger d2), so it errs on the side of a smaller z. NaN where the arguments allow no F
+/// (x NaN, d1 or d2 not positive).
 pub fn ln_f_upper_tail(x: f64, d1: f64, d2: f64) -> f64 {
     if x <= 0.0 {
         return 0.0;
     }
     let (a, b) = (d2 / 2.0, d1 / 2.0);
     let t = d2 / (d2 + d1 * x);
-    let p = statrs::function::beta::beta_reg(a, b, t);
+    let Ok(p) = statrs::function::beta::checked_beta_reg(a, b, t) else {
+        return f64::NAN;
+    };
     if p > 1e-300 {
         p.ln()
     } else {
@@ -118,8 +131,9 @@ mod tests {
                 trigamma(x)
             );
         }
-        // The asymptotic series takes over at 6: no step there.
-        assert!((trigamma(5.999_999) - trigamma(6.0) - 1e-6 * 0.032_8).abs() < 1e-10);
+        // The asymptotic series takes over at 6: no step there (its truncation error, 1.5e-11,
+        // is the step; a series one term shorter would step by 2e-10).
+        assert!((trigamma(5.999_999) - trigamma(6.0) - 1e-6 * 0.032_79).abs() < 3e-11);
     }
 
     #[test]
@@ -136,7 +150,13 @@ mod tests {
                 );
             }
         }
+        // Where the leading term stands in, it leaves out a factor of at least 1: F(15, 360) at
+        // ln x = 8 has ln P = -843.092 (mpmath).
+        let far = ln_f_upper_tail(8f64.exp(), 15.0, 360.0);
+        assert!(far < -843.092 && far > -843.092 - 0.05, "{far}");
         assert_eq!(ln_f_upper_tail(0.0, 12.0, 300.0), 0.0);
+        assert!(ln_f_upper_tail(f64::NAN, 12.0, 300.0).is_nan());
+        assert!(ln_f_upper_tail(3.0, 0.0, 300.0).is_nan());
     }
 
     #[test]
@@ -145,6 +165,7 @@ mod tests {
             assert!((z_of_ln_tail(ln_upper_tail(z)) - z).abs() < 1e-9, "{z}");
         }
         assert_eq!(z_of_ln_tail(f64::NEG_INFINITY), f64::INFINITY);
+        assert!(z_of_ln_tail(f64::NAN).is_nan());
     }
 
     #[test]

@@ -163,11 +163,13 @@ fn keep_peak_and_tilt(
     if peak_survives || tilt_survives {
         return (peak_survives, tilt_survives);
     }
-    let se = |z: f64| z_standard_error(z.max(0.0), null_simulations);
-    let clear = 2.0 * se(peak_given_tilt_z).hypot(se(tilt_given_peak_z));
-    let keep_peak = if tilt_given_peak_z - peak_given_tilt_z > clear {
+    // Below the null's mean a signature is gone, however far below.
+    let (peak_left, tilt_left) = (peak_given_tilt_z.max(0.0), tilt_given_peak_z.max(0.0));
+    let se = |z: f64| z_standard_error(z, null_simulations);
+    let clear = 2.0 * se(peak_left).hypot(se(tilt_left));
+    let keep_peak = if tilt_left - peak_left > clear {
         false
-    } else if peak_given_tilt_z - tilt_given_peak_z > clear {
+    } else if peak_left - tilt_left > clear {
         true
     } else {
         peak_z >= tilt_z
@@ -252,5 +254,7 @@ mod tests {
         assert_eq!(keep(neither, (0.20, 0.48), (9.0, 6.3)), (true, false));
         assert_eq!(keep(neither, (0.48, 0.20), (6.3, 9.0)), (false, true));
         assert_eq!(keep(neither, (1.0, 1.0), (9.0, 20.0)), (false, true));
+        // Both below the null's mean: both gone alike, however far below.
+        assert_eq!(keep(neither, (-3.0, -0.5), (9.0, 6.3)), (true, false));
     }
 }

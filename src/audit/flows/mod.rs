@@ -137,7 +137,7 @@ impl<'a> Evidence<'a> {
             let log_ratios: Vec<Vec<f64>> = (0..m)
                 .map(|j| {
                     band.iter()
-                        .map(|&k| (null[j].psd[i].psd[k] / others[i][j][k].max(1e-300)).ln())
+                        .map(|&k| signatures::log_ratio(&null[j].psd[i], &others[i][j], k))
                         .collect()
                 })
                 .collect();
