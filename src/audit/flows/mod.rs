@@ -77,7 +77,9 @@ pub struct Evidence<'a> {
     pub data: &'a Stats,
     pub null: &'a [Stats],
     pub null_mean_psd: [Vec<f64>; 2],
-    /// Each null series' peak against the mean of the others (leave one out).
+    /// Per axis, each null series' mean of the others' PSDs (leave one out), and its peak
+    /// against that.
+    pub null_others_mean_psd: [Vec<Vec<f64>>; 2],
     pub null_peaks: [Vec<Peak>; 2],
     /// What chance makes of the data's in-band peak, per axis.
     pub peak_nulls: [PeakNull; 2],
@@ -125,7 +127,6 @@ impl<'a> Evidence<'a> {
                 })
                 .collect()
         };
-        // Each null run against the mean of the others (leave one out).
         let others = [0, 1].map(|i| (0..m).map(|j| mean_psd(i, Some(j))).collect::<Vec<_>>());
         let null_peaks = [0, 1].map(|i| {
             (0..m)
@@ -153,6 +154,7 @@ impl<'a> Evidence<'a> {
             data,
             null,
             null_mean_psd: [mean_psd(0, None), mean_psd(1, None)],
+            null_others_mean_psd: others,
             null_peaks,
             peak_nulls,
             steady_drift: std::cell::OnceCell::new(),

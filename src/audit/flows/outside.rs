@@ -46,7 +46,6 @@ pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
     let Some(above) = ev.measurement.above_band_hz(ev.fps) else {
         return Vec::new();
     };
-    let m = ev.null.len() as f64;
     let mut out = Vec::new();
     for axis in [ImageAxis::U, ImageAxis::V] {
         let i = axis as usize;
@@ -57,13 +56,9 @@ pub(super) fn line_above_band_signatures(ev: &Evidence) -> Vec<Candidate> {
             .null
             .iter()
             .zip(&ev.null_peaks[i])
-            .flat_map(|(s, in_band)| {
-                let others: Vec<f64> = mean
-                    .iter()
-                    .zip(&s.psd[i].psd)
-                    .map(|(&all, &own)| ((m * all - own) / (m - 1.0)).max(0.0))
-                    .collect();
-                line_excesses(&s.psd[i], &others, above, in_band.freq_hz, reach_hz)
+            .zip(&ev.null_others_mean_psd[i])
+            .flat_map(|((s, in_band), others)| {
+                line_excesses(&s.psd[i], others, above, in_band.freq_hz, reach_hz)
                     .into_iter()
                     .map(|(_, e)| e)
             })
